@@ -1,0 +1,141 @@
+"""Speed map of the TG alone (no policy) on our Go1: measured speed vs the computable v_ref.
+
+Sweeps (A_h', T') over our robot's box and the paper's, runs every setting open-loop for 10 s
+(scored on 2-10 s, see hopftrack.env.openloop), and a physics-timestep study on a sub-grid.
+Writes bench/results/tg_speed_map.json and bench/results/tg_speed_map.png.
+
+    .venv/bin/python bench/tg_speed_map.py
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import sys
+import time
+
+import numpy as np
+
+from hopftrack.env.openloop import run_open_loop
+from hopftrack.robot import load_robot
+from hopftrack.tg import GO1_SCALING, PAPER_SCALING, TGConfig
+
+OUT = os.path.join(os.path.dirname(__file__), "results")
+
+
+def grid(scaling, na=7, nt=6):
+    a = np.linspace(*scaling.amplitude_range, na)
+    t = np.linspace(*scaling.period_range, nt)
+    aa, tt = np.meshgrid(a, t, indexing="ij")
+    return aa.ravel(), tt.ravel()
+
+
+def sweep(robot, scaling, cfg):
+    a, t = grid(scaling)
+    t0 = time.perf_counter()
+    res = run_open_loop(robot, a, t, cfg, seconds=10.0)
+    wall = time.perf_counter() - t0
+    ratio = res["v_measured"] / res["v_ref"]
+    ok = ~res["fell"]
+    return {
+        "points": [
+            {k: (bool(res[k][i]) if k == "fell" else float(res[k][i]))
+             for k in ("amplitude", "period", "v_ref", "v_measured", "fell", "yaw_drift",
+                       "mean_abs_roll", "mean_abs_pitch")}
+            | {"ratio": float(ratio[i])}
+            for i in range(a.size)
+        ],
+        "v_ref_range": [float(res["v_ref"].min()), float(res["v_ref"].max())],
+        "ratio_mean": float(ratio[ok].mean()) if ok.any() else None,
+        "ratio_min": float(ratio[ok].min()) if ok.any() else None,
+        "ratio_max": float(ratio[ok].max()) if ok.any() else None,
+        "fraction_at_least_80pct": float(np.mean((ratio >= 0.8) & ok)),
+        "falls": int(res["fell"].sum()),
+        "wall_s": wall,
+    }
+
+
+def timestep_study(cfg):
+    a, t = np.meshgrid([0.15, 0.25, 0.35], [0.25, 0.35, 0.5], indexing="ij")
+    rows = []
+    for dt in (0.002, 0.0025, 0.005, 0.01):
+        robot = load_robot(timestep=dt)
+        t0 = time.perf_counter()
+        res = run_open_loop(robot, a.ravel(), t.ravel(), cfg, seconds=10.0, nthread=1)
+        wall = time.perf_counter() - t0
+        rows.append({
+            "timestep": dt, "substeps": robot.substeps,
+            "v_measured": [float(v) for v in res["v_measured"]],
+            "falls": int(res["fell"].sum()),
+            "env_steps_per_s_1thread": a.size * 1000 / wall,
+        })
+    ref = np.array(rows[0]["v_measured"])
+    for r in rows:
+        r["max_speed_diff_vs_0.002"] = float(np.abs(np.array(r["v_measured"]) - ref).max())
+    return rows
+
+
+def plot(results, path):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, 2, figsize=(11, 4.5))
+    for ax, name in zip(axes, ("go1", "paper")):
+        pts = results[name]["points"]
+        vref = np.array([p["v_ref"] for p in pts])
+        vm = np.array([p["v_measured"] for p in pts])
+        fell = np.array([p["fell"] for p in pts])
+        per = np.array([p["period"] for p in pts])
+        sc = ax.scatter(vref[~fell], vm[~fell], c=per[~fell], cmap="viridis", s=30, label="walked")
+        if fell.any():
+            ax.scatter(vref[fell], vm[fell], marker="x", c="red", s=40, label="fell")
+        lim = max(vref.max(), vm.max()) * 1.05
+        ax.plot([0, lim], [0, lim], "k--", lw=1, label="measured = v_ref")
+        ax.plot([0, lim], [0, 0.8 * lim], "k:", lw=1, label="80 % of v_ref")
+        ax.axhspan(0.2, 1.2, color="orange", alpha=0.08, label="target range")
+        ax.set_xlabel("v_ref = 4 l cos(theta0) sin(A_h) / (beta T)  [m/s]")
+        ax.set_ylabel("measured forward speed [m/s]")
+        r = results[name]
+        ax.set_title(f"{name} box: ratio {r['ratio_min']:.2f}-{r['ratio_max']:.2f}, falls {r['falls']}")
+        fig.colorbar(sc, ax=ax, label="T' [s]")
+        ax.legend(fontsize=7, loc="upper left")
+    fig.tight_layout()
+    tmp = path + ".tmp.png"
+    fig.savefig(tmp, dpi=110)
+    os.replace(tmp, path)
+
+
+def main() -> int:
+    os.makedirs(OUT, exist_ok=True)
+    robot = load_robot()
+    cfg = TGConfig()
+    results = {
+        "robot": {"kp": robot.kp, "kd": robot.kd, "timestep": robot.timestep, "substeps": robot.substeps,
+                  "theta0": robot.theta0, "l": robot.link_length},
+        "tg": {"beta": cfg.beta, "knee_amplitude": cfg.knee_amplitude, "gait": cfg.gait},
+        "go1": sweep(robot, GO1_SCALING, cfg) | {"scaling": GO1_SCALING.__dict__},
+        "paper": sweep(robot, PAPER_SCALING, cfg) | {"scaling": PAPER_SCALING.__dict__},
+        "timestep_study": timestep_study(cfg),
+    }
+    for name in ("go1", "paper"):
+        r = results[name]
+        print(f"{name:6s} box: v_ref {r['v_ref_range'][0]:.2f}-{r['v_ref_range'][1]:.2f} m/s, "
+              f"measured/v_ref {r['ratio_min']:.2f}-{r['ratio_max']:.2f} (mean {r['ratio_mean']:.2f}), "
+              f">= 80 %: {100 * r['fraction_at_least_80pct']:.0f} % of settings, falls {r['falls']}")
+    for r in results["timestep_study"]:
+        print(f"dt {r['timestep']:.4f} x{r['substeps']}: max |dv| vs dt 0.002 = "
+              f"{r['max_speed_diff_vs_0.002']:.3f} m/s, falls {r['falls']}, "
+              f"{r['env_steps_per_s_1thread']:.0f} env steps/s (1 thread)")
+    path = os.path.join(OUT, "tg_speed_map.json")
+    with open(path + ".tmp", "w") as f:
+        json.dump(results, f, indent=1)
+    os.replace(path + ".tmp", path)
+    plot(results, os.path.join(OUT, "tg_speed_map.png"))
+    print(f"wrote {path} and tg_speed_map.png")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,31 @@
+#!/usr/bin/env bash
+# Sets up hopftrack on a fresh machine: Debian rendering libraries, a virtualenv in .venv,
+# the CPU build of torch pinned to 2.13.0, and the package itself (editable, with test extras).
+# Idempotent: a second run only checks.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+
+debs=(libegl1 libgl1-mesa-dri libosmesa6)
+missing=()
+for p in "${debs[@]}"; do dpkg -s "$p" >/dev/null 2>&1 || missing+=("$p"); done
+if [ ${#missing[@]} -gt 0 ]; then
+  if [ "$(id -u)" = 0 ]; then
+    echo "setup: installing Debian packages for offscreen rendering: ${missing[*]}"
+    (apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq --no-install-recommends "${missing[@]}") >/dev/null \
+      || echo "setup: warning: could not install ${missing[*]}; video rendering will be unavailable"
+  else
+    echo "setup: warning: not root, cannot install ${missing[*]}; video rendering may be unavailable"
+  fi
+fi
+
+if [ ! -x .venv/bin/python ]; then
+  python3 -m venv .venv
+fi
+py=.venv/bin/python
+if ! $py -c "import torch, sys; sys.exit(torch.__version__.split('+')[0] != '2.13.0')" 2>/dev/null; then
+  $py -m pip install -q --upgrade pip
+  $py -m pip install -q torch==2.13.0
+fi
+$py -m pip install -q -e ".[dev]" 2>&1 | grep -v -e '^WARNING: Location' -e 'BuildBackendWarning' || true
+$py -c "import hopftrack, mujoco, torch, rsl_rl" || { echo "setup: the install is incomplete"; exit 1; }
+echo "setup: ok ($($py -c 'import mujoco, torch; print("mujoco", mujoco.__version__, "torch", torch.__version__)'))"

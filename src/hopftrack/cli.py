@@ -1,0 +1,101 @@
+"""The ``hopftrack`` command line. Every subcommand answers bad input with one line, exit 2."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+
+from hopftrack.errors import UsageError
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message):  # one line, exit 2, no usage dump
+        sys.stderr.write(f"hopftrack: error: {message} (see `{self.prog} --help`)\n")
+        sys.exit(2)
+
+
+def _robot_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--robot", default=None, help="path of a 12-joint quadruped MJCF (default: our Go1)")
+    p.add_argument("--joint-map", default=None,
+                   help="JSON object (or file) mapping FR_hip..RL_calf to the file's joint names")
+
+
+def load_robot_from_args(args):
+    from hopftrack.robot import load_robot
+
+    joint_map = None
+    if args.joint_map:
+        text = args.joint_map
+        try:
+            if not text.lstrip().startswith("{"):
+                with open(text) as f:
+                    text = f.read()
+            joint_map = json.loads(text)
+        except (OSError, json.JSONDecodeError) as exc:
+            raise UsageError(f"--joint-map: cannot read a JSON object ({exc})") from None
+        if not isinstance(joint_map, dict):
+            raise UsageError("--joint-map must be a JSON object {canonical: file joint name}")
+    return load_robot(args.robot, joint_map)
+
+
+def cmd_tg(args) -> int:
+    from hopftrack.env.openloop import run_open_loop
+    from hopftrack.tg import TGConfig
+
+    if args.seconds <= 2.0:
+        raise UsageError(f"--seconds {args.seconds}: must be > 2 (speed is scored from 2 s on)")
+    robot = load_robot_from_args(args)
+    cfg = TGConfig(beta=args.beta, knee_amplitude=args.knee_amplitude, gait=args.gait).validate()
+    res = run_open_loop(robot, args.amplitude, args.period, cfg, seconds=args.seconds)
+    out = {k: (v[0].item() if hasattr(v[0], "item") else v[0]) for k, v in res.items()}
+    out = {"amplitude": args.amplitude, "period": args.period, "beta": args.beta, "gait": args.gait,
+           **{k: out[k] for k in ("v_ref", "v_measured", "v_displacement", "fell", "fall_time",
+                                  "yaw_drift", "mean_abs_roll", "mean_abs_pitch")}}
+    out["fell"] = bool(out["fell"])
+    out["fall_time"] = None if out["fall_time"] != out["fall_time"] else out["fall_time"]
+    out["ratio"] = out["v_measured"] / out["v_ref"]
+    if args.json:
+        print(json.dumps(out))
+    else:
+        print(f"TG alone: gait {args.gait}, A_h' {args.amplitude:.3f} rad, T' {args.period:.3f} s, "
+              f"beta {args.beta:.2f}, {args.seconds:g} s (scored from 2 s)")
+        print(f"  v_ref       {out['v_ref']:.3f} m/s")
+        print(f"  v_measured  {out['v_measured']:.3f} m/s  ({100 * out['ratio']:.0f} % of v_ref)")
+        print(f"  fell        {'yes at %.2f s' % out['fall_time'] if out['fell'] else 'no'}")
+        print(f"  yaw drift   {out['yaw_drift']:.3f} rad")
+        print(f"  mean |roll| {out['mean_abs_roll']:.3f} rad, mean |pitch| {out['mean_abs_pitch']:.3f} rad")
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = _Parser(prog="hopftrack", description=__doc__)
+    sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
+
+    tg = sub.add_parser("tg", help="run the Hopf TG alone (no policy) on the robot and measure its speed")
+    tg.add_argument("--amplitude", type=float, required=True, help="A_h' (rad), physical thigh amplitude")
+    tg.add_argument("--period", type=float, required=True, help="T' (s), gait period")
+    tg.add_argument("--beta", type=float, default=0.5, help="duty factor (stance fraction), in (0, 1)")
+    tg.add_argument("--gait", default="trot", help="trot, pace, bound or walk")
+    tg.add_argument("--knee-amplitude", type=float, default=0.4, help="A_k (rad): knee flexion in swing")
+    tg.add_argument("--seconds", type=float, default=10.0)
+    tg.add_argument("--json", action="store_true", help="print one JSON object")
+    _robot_args(tg)
+    tg.set_defaults(func=cmd_tg)
+    return p
+
+
+def main(argv=None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        return args.func(args)
+    except UsageError as exc:
+        sys.stderr.write(f"hopftrack {args.command}: error: {exc}\n")
+        return 2
+    except KeyboardInterrupt:
+        sys.stderr.write("hopftrack: interrupted\n")
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

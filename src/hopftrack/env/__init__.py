@@ -1,0 +1,1 @@
+"""The environment: batched MuJoCo physics, observations, rewards, episodes, mirror maps."""

@@ -1,0 +1,73 @@
+"""Reading the robot's state out of batched MuJoCo arrays (all vectorised over envs)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from hopftrack.env.physics import BatchedPhysics
+
+
+def quat_to_rpy(q: np.ndarray) -> np.ndarray:
+    """(..., 4) unit quaternions (w, x, y, z) -> (..., 3) roll, pitch, yaw (ZYX Euler)."""
+    w, x, y, z = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
+    roll = np.arctan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))
+    pitch = np.arcsin(np.clip(2 * (w * y - z * x), -1.0, 1.0))
+    yaw = np.arctan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
+    return np.stack([roll, pitch, yaw], axis=-1)
+
+
+def wrap_angle(a):
+    return (a + np.pi) % (2 * np.pi) - np.pi
+
+
+class RobotState:
+    """Named views of the batched state the env, rewards and evaluation read."""
+
+    def __init__(self, physics: BatchedPhysics):
+        self.p = physics
+        r = physics.robot
+        self.robot = r
+        self.free_q = int(physics.model.jnt_qposadr[physics.model.body_jntadr[r.trunk_body]])
+        self.free_v = int(physics.model.jnt_dofadr[physics.model.body_jntadr[r.trunk_body]])
+
+    @property
+    def base_pos(self):
+        return self.p.qpos[:, self.free_q : self.free_q + 3]
+
+    @property
+    def base_quat(self):
+        return self.p.qpos[:, self.free_q + 3 : self.free_q + 7]
+
+    @property
+    def rpy(self):
+        return quat_to_rpy(self.base_quat)
+
+    @property
+    def base_linvel(self):
+        """Trunk linear velocity in the trunk frame (velocimeter)."""
+        return self.p.sensordata[:, self.robot.sensor["base_linvel"]]
+
+    @property
+    def base_angvel(self):
+        """Trunk angular velocity in the trunk frame (a free joint's qvel[3:6] is local)."""
+        return self.p.qvel[:, self.free_v + 3 : self.free_v + 6]
+
+    @property
+    def joint_pos(self):
+        return self.p.qpos[:, self.robot.qpos_adr]
+
+    @property
+    def joint_vel(self):
+        return self.p.qvel[:, self.robot.qvel_adr]
+
+    @property
+    def foot_contact(self):
+        return (self.p.sensordata[:, self.robot.sensor["foot_contact"]] > 0).astype(np.float64)
+
+    @property
+    def body_contact(self):
+        return np.any(self.p.sensordata[:, self.robot.sensor["body_contact"]] > 0, axis=1)
+
+    @property
+    def torque(self):
+        return self.p.sensordata[:, self.robot.sensor["torque"]]

@@ -1,0 +1,287 @@
+"""Everything the rest of hopftrack needs to know about a robot, in one place.
+
+A :class:`Robot` wraps a compiled MuJoCo model of a 12-joint quadruped and knows
+
+* the canonical joint order ``FR, FL, RR, RL`` x ``hip (ab/ad), thigh, calf``;
+* the nominal (standing) pose, the link length ``l`` and the nominal thigh angle ``theta0``
+  that enter the reference speed ``v_ref = 4 l cos(theta0) sin(A_h) / (beta T)``;
+* the signs that turn the TG's signals into joint angles (``thigh_sign``, ``knee_sign``);
+* the left/right index and sign maps from which every mirror map is derived
+  (``leg_mirror``, ``joint_mirror``, ``joint_mirror_sign``);
+* where each joint lives in ``qpos``/``qvel``/``ctrl`` and where each sensor lives in
+  ``sensordata``.
+
+Sensors are added here with ``mujoco.MjSpec``, the same way for our own Go1 and for any other
+quadruped MJCF loaded by path, so that the environment never depends on what a file ships:
+
+================  ===  =======================================================
+sensor            dim  meaning
+================  ===  =======================================================
+base_linvel        3   trunk linear velocity in the trunk frame (velocimeter)
+foot_contact       4   1 if the leg's calf body (foot) touches the floor
+body_contact       9   1 if trunk, a hip or a thigh body touches the floor
+torque            12   actuator force = joint torque (gear 1), canonical order
+================  ===  =======================================================
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+from importlib import resources
+
+import mujoco
+import numpy as np
+
+from hopftrack.errors import UsageError
+
+LEGS = ("FR", "FL", "RR", "RL")
+JOINTS_PER_LEG = ("hip", "thigh", "calf")
+JOINT_NAMES = tuple(f"{leg}_{j}" for leg in LEGS for j in JOINTS_PER_LEG)
+
+#: Default gains of our Go1 servos (N m / rad, N m s / rad); docs/robot.md says why.
+DEFAULT_KP = 100.0
+DEFAULT_KD = 2.5
+#: Physics: MuJoCo timestep (s) and substeps per 100 Hz control step; docs/robot.md measures it.
+DEFAULT_TIMESTEP = 0.005
+CONTROL_DT = 0.01
+
+
+class RobotError(UsageError):
+    """A robot file or joint map that cannot be used (the CLI reports it in one line)."""
+
+
+def _mirror_leg_name(leg: str) -> str:
+    return leg[0] + {"R": "L", "L": "R"}[leg[1]]
+
+
+@dataclasses.dataclass(frozen=True)
+class Robot:
+    model: mujoco.MjModel
+    nominal: np.ndarray  # (12,) joint angles of the standing pose, canonical order
+    link_length: float  # l: thigh length = calf length (m)
+    theta0: float  # nominal thigh angle (rad); the knee's nominal angle is -2 theta0
+    thigh_sign: float  # joint offset = thigh_sign * TG x (stance sweeps the foot backward)
+    knee_sign: float  # joint offset = knee_sign * TG knee lift (flexes the knee)
+    kp: float
+    kd: float
+    substeps: int
+    qpos_adr: np.ndarray  # (12,) into qpos
+    qvel_adr: np.ndarray  # (12,) into qvel
+    actuator: np.ndarray  # (12,) actuator index of each canonical joint
+    sensor: dict  # name -> slice into sensordata
+    trunk_body: int
+    home_qpos: np.ndarray  # (nq,) standing state
+    standing_height: float
+
+    # ---- mirror maps (left <-> right), the only place they are defined -------------------
+    @property
+    def leg_mirror(self) -> np.ndarray:
+        """Index map over LEGS: leg i of the mirrored robot is leg ``leg_mirror[i]``."""
+        return np.array([LEGS.index(_mirror_leg_name(leg)) for leg in LEGS])
+
+    @property
+    def joint_mirror(self) -> np.ndarray:
+        """Index map over the 12 canonical joints (legs swapped left/right)."""
+        lm = self.leg_mirror
+        return np.array([3 * lm[i // 3] + i % 3 for i in range(12)])
+
+    @property
+    def joint_mirror_sign(self) -> np.ndarray:
+        """Sign of each canonical joint under mirroring: ab/ad negated, thigh and calf kept."""
+        return np.tile(np.array([-1.0, 1.0, 1.0]), 4)
+
+    def mirror_joints(self, q: np.ndarray) -> np.ndarray:
+        """psi on joint-space arrays (..., 12): swap legs, negate ab/ad."""
+        return q[..., self.joint_mirror] * self.joint_mirror_sign
+
+    @property
+    def timestep(self) -> float:
+        return float(self.model.opt.timestep)
+
+    def nominal_joint_range(self) -> tuple[np.ndarray, np.ndarray]:
+        lo = self.model.jnt_range[self._joint_ids, 0]
+        hi = self.model.jnt_range[self._joint_ids, 1]
+        return lo.copy(), hi.copy()
+
+    @property
+    def _joint_ids(self) -> np.ndarray:
+        return np.array(
+            [np.flatnonzero(self.model.jnt_qposadr == a)[0] for a in self.qpos_adr]
+        )
+
+    def torque_limit(self) -> np.ndarray:
+        return self.model.actuator_forcerange[self.actuator, 1].copy()
+
+
+def default_xml() -> str:
+    return str(resources.files("hopftrack.robot").joinpath("go1.xml"))
+
+
+def _add_sensors(spec: mujoco.MjSpec, trunk: str, bodies: dict, actuators: list[str]) -> None:
+    """Adds hopftrack's sensors (see the module docstring) to ``spec``."""
+    trunk_body = spec.body(trunk)
+    trunk_body.add_site(name="hopftrack_base", pos=[0, 0, 0])
+    floor = "hopftrack_floor"
+    if not any(g.type == mujoco.mjtGeom.mjGEOM_PLANE for g in spec.geoms):
+        spec.worldbody.add_geom(name=floor, type=mujoco.mjtGeom.mjGEOM_PLANE, size=[0, 0, 0.05])
+    else:
+        plane = next(g for g in spec.geoms if g.type == mujoco.mjtGeom.mjGEOM_PLANE)
+        if not plane.name:
+            plane.name = floor
+        floor = plane.name
+
+    def contact(name: str, body: str) -> None:
+        spec.add_sensor(
+            name=name,
+            type=mujoco.mjtSensor.mjSENS_CONTACT,
+            objtype=mujoco.mjtObj.mjOBJ_BODY,
+            objname=body,
+            reftype=mujoco.mjtObj.mjOBJ_GEOM,
+            refname=floor,
+            intprm=[1, 0, 1],  # data="found", reduce none, num 1
+        )
+
+    spec.add_sensor(
+        name="base_linvel",
+        type=mujoco.mjtSensor.mjSENS_VELOCIMETER,
+        objtype=mujoco.mjtObj.mjOBJ_SITE,
+        objname="hopftrack_base",
+    )
+    for leg in LEGS:
+        contact(f"{leg}_foot_contact", bodies[f"{leg}_calf"])
+    contact("trunk_body_contact", trunk)
+    for leg in LEGS:
+        for part in ("hip", "thigh"):
+            contact(f"{leg}_{part}_body_contact", bodies[f"{leg}_{part}"])
+    for name, act in zip(JOINT_NAMES, actuators):
+        spec.add_sensor(
+            name=f"{name}_torque",
+            type=mujoco.mjtSensor.mjSENS_ACTUATORFRC,
+            objtype=mujoco.mjtObj.mjOBJ_ACTUATOR,
+            objname=act,
+        )
+
+
+def load_robot(
+    path: str | os.PathLike | None = None,
+    joint_map: dict[str, str] | None = None,
+    *,
+    nominal: np.ndarray | None = None,
+    link_length: float = 0.213,
+    theta0: float = 0.9,
+    kp: float = DEFAULT_KP,
+    kd: float = DEFAULT_KD,
+    timestep: float = DEFAULT_TIMESTEP,
+) -> Robot:
+    """Loads a 12-joint quadruped MJCF and adds hopftrack's sensors.
+
+    ``path`` defaults to our own Go1 (``go1.xml`` beside this module). ``joint_map`` maps the
+    canonical names ``FR_hip, FR_thigh, FR_calf, ... RL_calf`` to the file's joint names; it
+    defaults to ``<canonical>_joint`` (our file's and MuJoCo Menagerie's convention). Every joint
+    must be driven by exactly one actuator; position actuators get the gains ``kp``/``kd``.
+    The nominal pose defaults to ab/ad +-0.1 (right +, left -), thigh ``theta0``, knee
+    ``-2 theta0``: the foot then stands under the hip.
+    """
+    path = default_xml() if path is None else os.fspath(path)
+    if not os.path.isfile(path):
+        raise RobotError(f"robot file {path!r} does not exist; pass the path of an MJCF file")
+    joint_map = joint_map or {n: f"{n}_joint" for n in JOINT_NAMES}
+    missing = [n for n in JOINT_NAMES if n not in joint_map]
+    if missing:
+        raise RobotError(f"joint map lacks {missing}; map each of {list(JOINT_NAMES)}")
+    if not (0.0 < timestep <= 0.01) or round(CONTROL_DT / timestep, 6) % 1:
+        raise RobotError(f"timestep {timestep} must divide the control step {CONTROL_DT} s")
+    if kp <= 0 or kd < 0:
+        raise RobotError(f"gains kp={kp}, kd={kd}: need kp > 0 and kd >= 0")
+    try:
+        spec = mujoco.MjSpec.from_file(path)
+    except Exception as exc:  # mujoco raises ValueError with a multi-line message
+        raise RobotError(f"cannot parse {path!r}: {str(exc).splitlines()[0]}") from None
+
+    joints = {j.name: j for j in spec.joints}
+    free = [j for j in spec.joints if j.type == mujoco.mjtJoint.mjJNT_FREE]
+    if len(free) != 1:
+        raise RobotError(f"{path!r} needs exactly one free joint (the trunk), found {len(free)}")
+    bodies: dict[str, str] = {}
+    for n in JOINT_NAMES:
+        if joint_map[n] not in joints:
+            raise RobotError(f"joint {joint_map[n]!r} (for {n}) is not in {path!r}")
+        bodies[n] = joints[joint_map[n]].parent.name
+    trunk = free[0].parent.name
+    act_names: list[str] = []
+    for n in JOINT_NAMES:
+        acts = [a for a in spec.actuators if a.target == joint_map[n]]
+        if len(acts) != 1:
+            raise RobotError(f"joint {joint_map[n]!r} needs exactly one actuator, has {len(acts)}")
+        if not acts[0].name:
+            acts[0].name = f"hopftrack_{n}"
+        act_names.append(acts[0].name)
+    _add_sensors(spec, trunk, bodies, act_names)
+    spec.option.timestep = timestep
+    model = spec.compile()
+
+    jid = [model.joint(joint_map[n]).id for n in JOINT_NAMES]
+    aid = np.array([model.actuator(a).id for a in act_names])
+    # Position servos: force = kp (ctrl - q) - kd qdot.
+    model.actuator_gainprm[aid, 0] = kp
+    model.actuator_biasprm[aid, 0] = 0.0
+    model.actuator_biasprm[aid, 1] = -kp
+    model.actuator_biasprm[aid, 2] = -kd
+
+    adr = int(model.sensor("base_linvel").adr[0])
+    sensor = {"base_linvel": slice(adr, adr + 3)}
+    sensor["foot_contact"] = _consecutive(model, [f"{leg}_foot_contact" for leg in LEGS])
+    sensor["body_contact"] = _consecutive(
+        model,
+        ["trunk_body_contact"]
+        + [f"{leg}_{p}_body_contact" for leg in LEGS for p in ("hip", "thigh")],
+    )
+    sensor["torque"] = _consecutive(model, [f"{n}_torque" for n in JOINT_NAMES])
+
+    if nominal is None:
+        nominal = np.tile([0.0, theta0, -2.0 * theta0], 4)
+        nominal[[0, 6]] = 0.1  # right legs
+        nominal[[3, 9]] = -0.1  # left legs
+    nominal = np.asarray(nominal, dtype=float)
+    qpos_adr = model.jnt_qposadr[jid]
+    home = model.qpos0.copy()
+    home[qpos_adr] = nominal
+    # Stand the trunk so that the lowest foot touches the floor.
+    data = mujoco.MjData(model)
+    data.qpos[:] = home
+    mujoco.mj_kinematics(model, data)
+    trunk_id = model.body(trunk).id
+    free_adr = model.jnt_qposadr[model.body_jntadr[trunk_id]]
+    lowest = min(
+        data.geom_xpos[g, 2] - model.geom_size[g, 0]
+        for g in range(model.ngeom)
+        if model.geom_bodyid[g] in {model.joint(joint_map[f"{leg}_calf"]).bodyid[0] for leg in LEGS}
+        and model.geom_type[g] == mujoco.mjtGeom.mjGEOM_SPHERE
+    )
+    home[free_adr + 2] += -lowest + 1e-3
+    return Robot(
+        model=model,
+        nominal=nominal,
+        link_length=float(link_length),
+        theta0=float(theta0),
+        thigh_sign=-1.0,
+        knee_sign=-1.0,
+        kp=float(kp),
+        kd=float(kd),
+        substeps=int(round(CONTROL_DT / timestep)),
+        qpos_adr=qpos_adr.copy(),
+        qvel_adr=model.jnt_dofadr[jid].copy(),
+        actuator=aid,
+        sensor=sensor,
+        trunk_body=trunk_id,
+        home_qpos=home,
+        standing_height=float(home[free_adr + 2]),
+    )
+
+
+def _consecutive(model: mujoco.MjModel, names: list[str]) -> slice:
+    adr = [int(model.sensor(n).adr[0]) for n in names]
+    if adr != list(range(adr[0], adr[0] + len(adr))):
+        raise RobotError(f"sensors {names} are not consecutive")
+    return slice(adr[0], adr[0] + len(adr))

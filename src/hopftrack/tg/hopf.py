@@ -1,0 +1,68 @@
+"""The Hopf oscillator of the paper's trajectory generator, vectorised over (..., legs).
+
+Every array argument broadcasts; the usual shape is (N envs, 4 legs). Stance is z > 0,
+swing is z < 0.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+#: Paper's convergence rate and phase-transition sharpness (SPEC section 2).
+ALPHA = 100.0
+SHARPNESS = 200.0
+
+
+def hopf_omega(z, period, beta, a=SHARPNESS):
+    """Phase velocity of the oscillator.
+
+    ``omega = omega_st / (exp(-a z) + 1) + omega_sw / (exp(a z) + 1)``, with
+    ``omega_st = pi / (beta T)`` (stance, z > 0) and ``omega_sw = pi / ((1 - beta) T)`` (swing),
+    so a stance lasts ``beta T`` and a swing ``(1 - beta) T``.
+    """
+    s = 0.5 * (1.0 + np.tanh(0.5 * a * z))  # = 1 / (exp(-a z) + 1), overflow-free
+    return np.pi / (beta * period) * s + np.pi / ((1.0 - beta) * period) * (1.0 - s)
+
+
+def hopf_derivative(x, z, amplitude, period, beta, alpha=ALPHA, a=SHARPNESS):
+    """Right-hand side of the Hopf oscillator.
+
+    ``x' = alpha (mu - r^2) x - omega z``, ``z' = alpha (mu - r^2) z + omega x``,
+    ``mu = A_h^2``, ``r^2 = x^2 + z^2``: a stable limit cycle of radius ``A_h``.
+    """
+    radial = alpha * (amplitude * amplitude - (x * x + z * z))
+    omega = hopf_omega(z, period, beta, a)
+    return radial * x - omega * z, radial * z + omega * x
+
+
+def hopf_step(x, z, amplitude, period, beta, dt, substeps=4, alpha=ALPHA, a=SHARPNESS):
+    """Advances the oscillator by ``dt`` with ``substeps`` classical Runge-Kutta (RK4) steps.
+
+    The parameters are held constant over ``dt`` (one control step), so they may change from
+    one call to the next without breaking the limit cycle. Returns the new ``(x, z)``.
+    """
+    h = dt / substeps
+    for _ in range(substeps):
+        k1x, k1z = hopf_derivative(x, z, amplitude, period, beta, alpha, a)
+        k2x, k2z = hopf_derivative(x + 0.5 * h * k1x, z + 0.5 * h * k1z, amplitude, period, beta, alpha, a)
+        k3x, k3z = hopf_derivative(x + 0.5 * h * k2x, z + 0.5 * h * k2z, amplitude, period, beta, alpha, a)
+        k4x, k4z = hopf_derivative(x + h * k3x, z + h * k3z, amplitude, period, beta, alpha, a)
+        x = x + h / 6.0 * (k1x + 2 * k2x + 2 * k3x + k4x)
+        z = z + h / 6.0 * (k1z + 2 * k2z + 2 * k3z + k4z)
+    return x, z
+
+
+def joint_signals(x, z, amplitude, knee_amplitude):
+    """The TG's joint signals (before the robot's joint signs are applied).
+
+    ``S_thigh = x``; ``S_knee = 0`` in stance (z > 0) and ``(A_k / A_h) |z|`` in swing (z < 0):
+    a knee *flexion* that lifts the foot, peaking at ``A_k`` mid-swing. (The paper writes
+    ``-(A_k / A_h) z`` for z < 0, the same magnitude; the sign that flexes the knee is the
+    robot's ``knee_sign``.)
+    """
+    return x, (knee_amplitude / amplitude) * np.maximum(-z, 0.0)
+
+
+def stance(z):
+    """Phase indicator ``I_phase``: 1 in stance (z > 0), 0 in swing."""
+    return (z > 0.0).astype(np.float64)

@@ -1,0 +1,52 @@
+"""TG parameters: the policy's affine scaling and the computable reference speed."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+
+
+@dataclasses.dataclass(frozen=True)
+class TGScaling:
+    """Maps the policy's TG actions in [-1, 1] to physical parameters.
+
+    ``A_h' = a0 + a1 |A_h|`` (rad) and ``T' = t0 + t1 |T|`` (s): the paper's affine form.
+    """
+
+    a0: float
+    a1: float
+    t0: float
+    t1: float
+
+    def amplitude(self, action):
+        return self.a0 + self.a1 * np.abs(np.clip(action, -1.0, 1.0))
+
+    def period(self, action):
+        return self.t0 + self.t1 * np.abs(np.clip(action, -1.0, 1.0))
+
+    @property
+    def amplitude_range(self) -> tuple[float, float]:
+        return self.a0, self.a0 + self.a1
+
+    @property
+    def period_range(self) -> tuple[float, float]:
+        return self.t0, self.t0 + self.t1
+
+
+#: The paper's constants, for its robot: A_h' in [0.1, 0.3] rad, T' in [0.4, 1.0] s.
+PAPER_SCALING = TGScaling(a0=0.1, a1=0.2, t0=0.4, t1=0.6)
+#: Our Go1's constants, chosen from the measured TG speed map (docs/tg.md).
+GO1_SCALING = TGScaling(a0=0.08, a1=0.27, t0=0.25, t1=0.25)
+SCALINGS = {"go1": GO1_SCALING, "paper": PAPER_SCALING}
+
+
+def reference_speed(amplitude, period, beta, link_length, theta0):
+    """Computable reference speed of the TG.
+
+    ``v_ref = S / (beta T) = 4 l cos(theta0) sin(A_h) / (beta T)``: with the knee held at its
+    nominal ``-2 theta0`` in stance, the foot's fore-aft position is ``-2 l cos(theta0) sin(d)``
+    for a thigh offset ``d``, so a stance that sweeps ``d`` from ``-A_h`` to ``+A_h`` moves the
+    foot by the stride ``S = 4 l cos(theta0) sin(A_h)`` in ``beta T`` (docs/tg.md derives it).
+    """
+    return 4.0 * link_length * np.cos(theta0) * np.sin(amplitude) / (beta * period)
