@@ -162,10 +162,17 @@ class LocomotionEnv:
         self.tg.step(self.amplitude, self.period, self.dt)
         r = self.robot
         targets = r.nominal + self.tg.joint_offsets(r.thigh_sign, r.knee_sign) + self.cfg.residual_scale * a[:, :12]
+        t_before = self.physics.time.copy()
         self.physics.step(np.clip(targets, self._lo, self._hi))
         self.episode_length += 1
 
-        broken = ~np.all(np.isfinite(self.physics.state), axis=1) | (np.abs(self.physics.qvel).max(axis=1) > self.cfg.max_qvel)
+        # MuJoCo itself resets an MjData whose qpos/qvel/qacc went bad (mj_resetData: time back
+        # to 0, state finite again), so a broken env is also one whose clock went backwards.
+        broken = (
+            (self.physics.time < t_before + 0.5 * self.dt)
+            | ~np.all(np.isfinite(self.physics.state), axis=1)
+            | (np.abs(self.physics.qvel).max(axis=1) > self.cfg.max_qvel)
+        )
         if broken.any():  # make the rows readable before computing anything from them
             self.physics.state[broken] = 0.0
             self.physics.qpos[broken] = r.home_qpos
