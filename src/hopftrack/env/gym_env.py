@@ -1,0 +1,253 @@
+"""Gymnasium interfaces to :class:`~hopftrack.env.locomotion.LocomotionEnv`.
+
+``Go1SpeedEnv`` is one Go1 (``gymnasium.make("hopftrack/Go1Speed-v0")``);
+``Go1SpeedVectorEnv`` is N of them stepped together by MuJoCo's threads
+(``gymnasium.make_vec("hopftrack/Go1Speed-v0", num_envs=N)``), with same-step autoreset.
+Both keep the numbers of ``LocomotionEnv`` bit for bit: observations are float64, exactly the
+rows ``LocomotionEnv.observation()`` returns. Full documentation: ``docs/env.md``.
+
+Observation, ``Box(-inf, inf, (58,), float64)``:
+
+======  ====  =====================================================  =========================
+index   size  quantity                                               under left/right mirror
+======  ====  =====================================================  =========================
+0-2     3     base linear velocity, trunk frame (vx, vy, vz) [m/s]   vy negated
+3       1     target speed v_T [m/s]                                 kept
+4       1     reference speed v_ref of the TG [m/s]                  kept
+5-8     4     cos of each leg's TG phase (FR, FL, RR, RL)            legs swapped
+9-12    4     sin of each leg's TG phase                             legs swapped
+13      1     base height [m]                                        kept
+14-16   3     roll, pitch, yaw - yaw at episode start [rad]          roll, yaw negated
+17-19   3     base angular velocity, trunk frame [rad/s]             x and z negated
+20-31   12    joint positions - nominal pose [rad]                   legs swapped, ab/ad negated
+32-43   12    joint velocities [rad/s]                               legs swapped, ab/ad negated
+44-57   14    previous action                                        see action layout
+======  ====  =====================================================  =========================
+
+Action, ``Box(-1, 1, (14,), float32)`` (values outside are clipped):
+
+======  ====  ==================================================  ==========================
+index   size  meaning                                             under left/right mirror
+======  ====  ==================================================  ==========================
+0-11    12    joint residuals, canonical joint order (FR, FL,     legs swapped, ab/ad negated
+              RR, RL x ab/ad, thigh, knee), x ``residual_scale``
+              rad (0.1)
+12      1     TG amplitude action: ``A_h' = a0 + a1 |a12|``       kept
+13      1     TG period action: ``T' = t0 + t1 |a13|``            kept
+======  ====  ==================================================  ==========================
+
+Reward (per term in ``info["reward_terms"]``), ``R = sum weight * term``:
+
+==========  ===============================================  ==========
+term        definition                                       weight
+==========  ===============================================  ==========
+vel         (1 - |v_ref - v_R|) exp(-C |v_R - v_T|)          1
+            (``original``: exp(-C |v_R - v_T|)),
+            C = 1 / (2 max(|v_R|, 0.1))
+ori         exp(-24 |omega_z - 0|)                           0.5
+motion      exp(-sum |I_phase - I_contact|)                  0.2
+smooth      |a_{t-2} - 2 a_{t-1} + a_t|                      -0.001
+balance     |roll rate| + |pitch rate|                       -0.2
+torque      |tau|                                            -0.00002
+==========  ===============================================  ==========
+
+Episodes: v_T drawn uniformly from ``speed_range`` (0.2-1.2 m/s) at reset unless
+``reset(options={"target_speed": v})`` fixes it; ``terminated`` on a fall or a broken (NaN /
+exploding) simulation, ``truncated`` after ``episode_length`` (1000) steps. The env counts the
+steps itself: the registration adds no ``TimeLimit``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Any
+
+import gymnasium
+import numpy as np
+from gymnasium import spaces
+from gymnasium.vector.utils import batch_space
+
+from hopftrack.env import ENV_ID
+from hopftrack.env.config import EnvConfig
+from hopftrack.env.locomotion import LocomotionEnv
+from hopftrack.env.observation import ACTION_DIM, OBS_DIM
+from hopftrack.errors import UsageError
+
+try:  # gymnasium >= 1.1
+    from gymnasium.vector import AutoresetMode
+
+    _SAME_STEP: Any = AutoresetMode.SAME_STEP
+except ImportError:  # pragma: no cover - older gymnasium
+    _SAME_STEP = "SameStep"
+
+#: Per-env scalar entries of ``LocomotionEnv.step``'s info passed through to the gym infos.
+_SCALAR_INFO = ("v_robot", "v_target", "v_ref", "amplitude", "period", "tracking_error",
+                "yaw", "roll", "pitch", "fell", "time_outs")
+
+
+def single_observation_space() -> spaces.Box:
+    return spaces.Box(-np.inf, np.inf, (OBS_DIM,), np.float64)
+
+
+def single_action_space() -> spaces.Box:
+    return spaces.Box(-1.0, 1.0, (ACTION_DIM,), np.float32)
+
+
+def _make_config(config: EnvConfig | None, num_envs: int, overrides: dict) -> EnvConfig:
+    """``config`` (default ``EnvConfig()``) with ``num_envs`` and any EnvConfig field overridden."""
+    cfg = config if config is not None else EnvConfig()
+    if "max_episode_steps" in overrides:  # gymnasium's name for the episode length
+        steps = overrides.pop("max_episode_steps")
+        if steps is not None:
+            overrides["episode_length"] = int(steps)
+    fields = {f.name for f in dataclasses.fields(EnvConfig)}
+    unknown = sorted(set(overrides) - fields)
+    if unknown:
+        raise UsageError(f"unknown environment option(s) {', '.join(unknown)}; "
+                         f"EnvConfig has {', '.join(sorted(fields))}")
+    return dataclasses.replace(cfg, num_envs=num_envs, **overrides).validate()
+
+
+def _target_speed_option(env: LocomotionEnv, options: dict | None) -> None:
+    """Applies ``options["target_speed"]`` (scalar or one per env), or goes back to drawing v_T."""
+    options = options or {}
+    unknown = sorted(set(options) - {"target_speed"})
+    if unknown:
+        raise UsageError(f"unknown reset option(s) {', '.join(unknown)}; supported: target_speed")
+    speed = options.get("target_speed")
+    if speed is None:
+        env._target_override = None  # back to v_T drawn from speed_range at every reset
+    else:
+        env._target_override = None
+        env.set_target_speed(np.broadcast_to(np.asarray(speed, float), (env.num_envs,)))
+
+
+class Go1SpeedEnv(gymnasium.Env):
+    """One Go1 tracking a target forward speed with the PMTG architecture (Hopf TG + residuals).
+
+    ``Go1SpeedEnv(config=None, **options)``: ``config`` is an :class:`EnvConfig` (its
+    ``num_envs`` is ignored: always 1) and ``options`` override its fields, e.g.
+    ``gymnasium.make("hopftrack/Go1Speed-v0", reward_mode="original", episode_length=500)``.
+    Physics runs on one thread unless ``nthread`` says otherwise.
+
+    ``reset(seed=None, options=None)``: ``seed`` seeds the env's generator (initial joint noise,
+    target speeds); ``options={"target_speed": v}`` fixes v_T (m/s, inside ``speed_range``,
+    else :class:`~hopftrack.errors.UsageError`) for the episode, without it v_T is drawn.
+
+    ``step(action)`` returns ``(obs, reward, terminated, truncated, info)``; on the step that
+    ends an episode ``obs`` is that episode's last observation. ``info``: ``reward_terms``
+    (dict of the six unweighted terms above), ``v_robot``, ``v_target``, ``v_ref``,
+    ``amplitude`` (A_h', rad), ``period`` (T', s), ``tracking_error`` (|v_R - v_T|), ``yaw``,
+    ``roll``, ``pitch``, ``foot_contact`` (4,), ``fell``, ``time_outs``, ``nan_reset``.
+    The layout, action and reward tables are in the module docstring and ``docs/env.md``.
+    """
+
+    metadata = {"render_modes": [], "render_fps": 100}
+
+    def __init__(self, config: EnvConfig | None = None, render_mode: str | None = None, **options):
+        if render_mode is not None:
+            raise UsageError(f"render_mode {render_mode!r}: Go1SpeedEnv does not render")
+        options.setdefault("nthread", 1)
+        self.config = _make_config(config, 1, options)
+        self.env = LocomotionEnv(self.config)
+        self.observation_space = single_observation_space()
+        self.action_space = single_action_space()
+        self.render_mode = None
+
+    @property
+    def mirror(self):
+        """The mirror maps psi_o / psi_a (:class:`~hopftrack.env.mirror.MirrorMaps`)."""
+        return self.env.mirror
+
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        super().reset(seed=seed)
+        self.env.rng = self.np_random  # one generator: gymnasium's seeding drives the env
+        _target_speed_option(self.env, options)
+        obs = self.env.reset_all()
+        return obs[0], {"v_target": float(self.env.target_speed[0])}
+
+    def step(self, action):
+        obs, reward, terminated, truncated, info = self.env.step(np.asarray(action, float).reshape(1, ACTION_DIM))
+        term, trunc = bool(terminated[0]), bool(truncated[0])
+        if term or trunc:  # LocomotionEnv already began the next episode: report the last obs
+            obs = info["final_obs"]
+        out = {"reward_terms": {k: float(v[0]) for k, v in info["reward_terms"].items()}}
+        for k in _SCALAR_INFO:
+            out[k] = info[k][0].item()
+        out["foot_contact"] = info["foot_contact"][0].copy()
+        out["nan_reset"] = bool(info["nan_resets"] > 0)
+        return obs[0], float(reward[0]), term, trunc, out
+
+    def close(self):
+        self.env.close()
+
+
+class Go1SpeedVectorEnv(gymnasium.vector.VectorEnv):
+    """N Go1s in one :class:`LocomotionEnv` (MuJoCo threads), as a Gymnasium ``VectorEnv``.
+
+    ``Go1SpeedVectorEnv(num_envs=16, config=None, **options)`` (``options`` override
+    :class:`EnvConfig` fields, e.g. ``nthread=2``). Autoreset is same-step
+    (``metadata["autoreset_mode"] = AutoresetMode.SAME_STEP``): an env whose episode ends in
+    a step is reset in that step; the returned observation is the new episode's first and
+    ``infos["final_obs"]`` (object array, ``None`` where no episode ended; mask
+    ``infos["_final_obs"]``) holds the last one. The other infos describe the step just taken
+    (before any reset) as arrays over envs, each with its ``_key`` mask (all True):
+    ``reward_terms`` (dict), the scalar entries of :class:`Go1SpeedEnv`, ``foot_contact``
+    (N, 4) and ``nan_reset``.
+
+    ``reset(seed=None, options=None)``: ``seed`` an int; ``options={"target_speed": v}`` with
+    ``v`` a scalar or one speed per env fixes v_T (also across autoresets) until the next reset
+    without it.
+    """
+
+    metadata = {"autoreset_mode": _SAME_STEP, "render_modes": []}
+
+    def __init__(self, num_envs: int = 16, config: EnvConfig | None = None,
+                 render_mode: str | None = None, **options):
+        if render_mode is not None:
+            raise UsageError(f"render_mode {render_mode!r}: Go1SpeedVectorEnv does not render")
+        self.config = _make_config(config, int(num_envs), options)
+        self.env = LocomotionEnv(self.config)
+        self.num_envs = self.config.num_envs
+        self.single_observation_space = single_observation_space()
+        self.single_action_space = single_action_space()
+        self.observation_space = batch_space(self.single_observation_space, self.num_envs)
+        self.action_space = batch_space(self.single_action_space, self.num_envs)
+        self.render_mode = None
+        self._all = np.ones(self.num_envs, dtype=bool)
+
+    @property
+    def mirror(self):
+        return self.env.mirror
+
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        if seed is not None and not isinstance(seed, (int, np.integer)):
+            raise UsageError("Go1SpeedVectorEnv.reset: seed must be one int (the envs share a generator)")
+        super().reset(seed=seed)
+        self.env.rng = self.np_random
+        _target_speed_option(self.env, options)
+        obs = self.env.reset_all()
+        return obs, {"v_target": self.env.target_speed.copy(), "_v_target": self._all.copy()}
+
+    def step(self, actions):
+        obs, reward, terminated, truncated, info = self.env.step(np.asarray(actions, float))
+        infos: dict[str, Any] = {
+            "reward_terms": dict(info["reward_terms"]),
+            "_reward_terms": self._all.copy(),
+        }
+        infos["reward_terms"].update({f"_{k}": self._all.copy() for k in info["reward_terms"]})
+        for k in (*_SCALAR_INFO, "foot_contact"):
+            infos[k], infos[f"_{k}"] = info[k], self._all.copy()
+        infos["nan_reset"], infos["_nan_reset"] = terminated & ~info["fell"], self._all.copy()
+        if "final_obs" in info:
+            final = np.full(self.num_envs, None, dtype=object)
+            mask = np.zeros(self.num_envs, dtype=bool)
+            for row, i in zip(info["final_obs"], info["final_envs"]):
+                final[i] = row
+                mask[i] = True
+            infos["final_obs"], infos["_final_obs"] = final, mask
+        return obs, reward, terminated, truncated, infos
+
+    def close_extras(self, **kwargs):
+        self.env.close()
+
