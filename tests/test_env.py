@@ -1,0 +1,378 @@
+"""The locomotion environment: rewards, mirror maps, Gymnasium interfaces, determinism, faults,
+clipping, validation, episodes. Small batches, one or two threads, a few seconds each."""
+
+from __future__ import annotations
+
+import warnings
+
+import gymnasium
+import numpy as np
+import pytest
+
+import hopftrack.env  # registers hopftrack/Go1Speed-v0
+from hopftrack.env import rewards as R
+from hopftrack.env.config import EnvConfig
+from hopftrack.env.gym_env import Go1SpeedEnv, Go1SpeedVectorEnv
+from hopftrack.env.locomotion import LocomotionEnv
+from hopftrack.env.mirror import mirror_state
+from hopftrack.env.observation import ACTION_DIM, OBS_DIM, obs_slices
+from hopftrack.errors import UsageError
+
+S = obs_slices()
+
+
+def make_env(robot, seed=0, **kw):
+    kw.setdefault("num_envs", 2)
+    kw.setdefault("nthread", 1)
+    return LocomotionEnv(EnvConfig(**kw), robot=robot, seed=seed)
+
+
+def smooth_action(k: int, n: int = 1) -> np.ndarray:
+    """A smooth, deterministic action sequence (row k), the same for every env."""
+    t = k * 0.01
+    a = np.zeros(ACTION_DIM)
+    a[:12] = 0.3 * np.sin(2 * np.pi * (0.7 * t + np.arange(12) / 12))
+    a[12] = 0.5 * np.sin(t)
+    a[13] = 0.3 * np.cos(0.5 * t)
+    return np.tile(a, (n, 1))
+
+
+# ------------------------------------------------------------------------------- rewards
+def test_paper_weights():
+    w = R.RewardWeights()
+    assert (w.vel, w.ori, w.motion, w.smooth, w.balance, w.torque) == (1.0, 0.5, 0.2, 0.001, 0.2, 0.00002)
+
+
+def test_speed_scale_and_its_floor():
+    assert R.SPEED_FLOOR == 0.1
+    np.testing.assert_allclose(R.speed_scale(np.array([0.5, -0.4, 1.0])), [1.0, 1.25, 0.5])
+    # |v_R| -> 0: C = 1 / (2 * 0.1) = 5, finite, the same for any |v_R| below the floor
+    np.testing.assert_allclose(R.speed_scale(np.array([0.0, 0.05, -0.05, 0.1])), [5.0, 5.0, 5.0, 5.0])
+    assert R.speed_scale(0.0, floor=0.25) == pytest.approx(2.0)
+
+
+def test_velocity_reward_shaping_and_original():
+    # v_R = 0.5 -> C = 1; |v_R - v_T| = 0.2; |v_ref - v_R| = 0.1
+    assert R.velocity_reward(0.5, 0.7, 0.6, shaping=True) == pytest.approx(0.9 * np.exp(-0.2))
+    assert R.velocity_reward(0.5, 0.7, 0.6, shaping=False) == pytest.approx(np.exp(-0.2))
+    # original ignores v_ref entirely
+    assert R.velocity_reward(0.5, 0.7, None, shaping=False) == pytest.approx(np.exp(-0.2))
+    # standing still: C = 5 (floor), tracking exp(-5 * 0.7), shaping factor 1 - 0.6
+    assert R.velocity_reward(0.0, 0.7, 0.6, shaping=True) == pytest.approx(0.4 * np.exp(-3.5))
+    assert np.isfinite(R.velocity_reward(np.array([0.0, -0.0, 1e-300]), 0.7, 0.6)).all()
+    # perfect tracking at v_ref: 1
+    assert R.velocity_reward(0.8, 0.8, 0.8) == pytest.approx(1.0)
+    # the shaping factor goes negative when v_ref is far from v_R (paper's formula, unclipped)
+    assert R.velocity_reward(0.5, 0.5, 2.0) == pytest.approx(-0.5)
+    # vectorised
+    out = R.velocity_reward(np.array([0.5, 1.0]), np.array([0.7, 1.0]), np.array([0.6, 0.5]))
+    np.testing.assert_allclose(out, [0.9 * np.exp(-0.2), 0.5])
+
+
+def test_other_terms_by_hand():
+    assert R.orientation_reward(0.1) == pytest.approx(np.exp(-2.4))
+    assert R.orientation_reward(-0.1) == pytest.approx(np.exp(-2.4))
+    assert R.orientation_reward(0.1, 0.05) == pytest.approx(np.exp(-1.2))
+    assert R.motion_reward(np.array([1, 0, 1, 0.0]), np.array([1, 1, 0, 0.0])) == pytest.approx(np.exp(-2))
+    assert R.motion_reward(np.array([[1, 0, 0, 1.0]]), np.array([[1, 0, 0, 1.0]]))[0] == pytest.approx(1.0)
+    a, a1, a2 = np.array([1.0, 0.5]), np.array([0.5, 0.0]), np.array([0.0, 0.0])
+    assert R.smoothness_penalty(a, a1, a2) == pytest.approx(0.0 + 0.5)  # |0 - 1 + 1| + |0 - 0 + 0.5|
+    assert R.smoothness_penalty(np.full(14, 0.3), np.full(14, 0.3), np.full(14, 0.3)) == pytest.approx(0.0)
+    assert R.balance_penalty(-0.3, 0.2) == pytest.approx(0.5)
+    assert R.torque_penalty(np.array([1.0, -2.0, 3.0])) == pytest.approx(6.0)
+
+
+def test_total_reward_paper_weights():
+    terms = {"vel": 0.8, "ori": 0.6, "motion": 0.4, "smooth": 2.0, "balance": 0.5, "torque": 100.0}
+    # 0.8 + 0.5*0.6 + 0.2*0.4 - 0.001*2 - 0.2*0.5 - 0.00002*100
+    assert R.total_reward(terms) == pytest.approx(0.8 + 0.3 + 0.08 - 0.002 - 0.1 - 0.002)
+    w = R.RewardWeights(vel=2.0, ori=0.0, motion=0.0, smooth=0.0, balance=0.0, torque=0.0)
+    assert R.total_reward(terms, w) == pytest.approx(1.6)
+
+
+def test_env_reward_is_the_weighted_sum_of_its_terms(robot):
+    for mode in ("shaping", "original"):
+        env = make_env(robot, reward_mode=mode)
+        for k in range(5):
+            _, reward, _, _, info = env.step(smooth_action(k, 2))
+        t = info["reward_terms"]
+        assert set(t) == {"vel", "ori", "motion", "smooth", "balance", "torque"}
+        np.testing.assert_allclose(reward, R.total_reward(t), rtol=0, atol=1e-12)
+        expected_vel = R.velocity_reward(info["v_robot"], info["v_target"], info["v_ref"], mode == "shaping")
+        np.testing.assert_allclose(t["vel"], expected_vel, rtol=0, atol=1e-12)
+        env.close()
+
+
+# ------------------------------------------------------------------------------- mirror maps
+def test_mirror_maps_are_involutions(robot):
+    env = make_env(robot, num_envs=1)
+    m = env.mirror
+    x = np.random.default_rng(0).normal(size=(7, OBS_DIM))
+    a = np.random.default_rng(1).normal(size=(7, ACTION_DIM))
+    np.testing.assert_array_equal(m.mirror_observation(m.mirror_observation(x)), x)
+    np.testing.assert_array_equal(m.mirror_action(m.mirror_action(a)), a)
+    assert not np.allclose(m.mirror_observation(x), x) and not np.allclose(m.mirror_action(a), a)
+    # mirror_state too
+    p, st = env.physics, env.state
+    q, v = mirror_state(robot, *mirror_state(robot, p.qpos[0], p.qvel[0], st.free_q, st.free_v),
+                        st.free_q, st.free_v)
+    np.testing.assert_array_equal(q, p.qpos[0])
+    np.testing.assert_array_equal(v, p.qvel[0])
+    env.close()
+
+
+def test_mirror_maps_on_torch_tensors(robot):
+    torch = pytest.importorskip("torch")
+    env = make_env(robot, num_envs=1)
+    m = env.mirror
+    x = np.random.default_rng(0).normal(size=(3, OBS_DIM))
+    a = np.random.default_rng(1).normal(size=(3, ACTION_DIM))
+    np.testing.assert_allclose(m.mirror_observation(torch.as_tensor(x)).numpy(), m.mirror_observation(x))
+    np.testing.assert_allclose(m.mirror_action(torch.as_tensor(a)).numpy(), m.mirror_action(a))
+    env.close()
+
+
+def _mirror_env_into_row1(env):
+    """Makes env row 1 the left/right mirror image of row 0: MuJoCo state, TG, yaw0, actions."""
+    r, p, st = env.robot, env.physics, env.state
+    qm, vm = mirror_state(r, p.qpos[0], p.qvel[0], st.free_q, st.free_v)
+    # both rows through set_state, so both start from the same (zero) solver warm start
+    p.set_state(np.array([0, 1]), np.stack([p.qpos[0].copy(), qm]), np.stack([p.qvel[0].copy(), vm]))
+    lm = r.leg_mirror
+    env.tg.x[1], env.tg.z[1] = env.tg.x[0][lm], env.tg.z[0][lm]
+    env.tg.amplitude[1] = env.tg.amplitude[0]
+    env.yaw0[1] = -env.yaw0[0]
+    for name in ("actions", "prev_actions", "prev_prev_actions"):
+        arr = getattr(env, name)
+        arr[1] = env.mirror.mirror_action(arr[0])
+    for name in ("amplitude", "period", "target_speed", "episode_length"):
+        arr = getattr(env, name)
+        arr[1] = arr[0]
+
+
+def test_mirror_of_simulated_state_gives_mirror_of_observation_and_trajectory(robot):
+    env = make_env(robot, seed=3, init_joint_noise=0.0)
+    env.set_target_speed(0.6)
+    for k in range(60):  # a walking, rolling, yawing state
+        env.step(smooth_action(k, 2))
+    obs0 = env.observation()[0]
+    assert abs(obs0[S["rpy"]][0]) > 1e-3 and abs(obs0[S["base_linvel"]][1]) > 1e-4  # not trivially symmetric
+    _mirror_env_into_row1(env)
+    obs = env.observation()
+    # Row 0 is unchanged by the rewrite except base_linvel: it is a velocimeter, and after
+    # mj_step sensors hold the values of the *start* of the last substep (one 5 ms substep old);
+    # set_state's mj_forward recomputes them at the current state.
+    keep = np.ones(OBS_DIM, bool)
+    keep[S["base_linvel"]] = False
+    np.testing.assert_allclose(obs[0, keep], obs0[keep], rtol=0, atol=1e-12)
+    assert np.abs(obs[0, S["base_linvel"]] - obs0[S["base_linvel"]]).max() < 0.1
+    np.testing.assert_allclose(env.mirror.mirror_observation(obs[0]), obs[1], rtol=0, atol=1e-6)
+
+    m, st = env.mirror, env.state
+    worst = 0.0
+    for k in range(60, 160):  # 1 s: the mirrored action sequence on the mirrored state
+        a = smooth_action(k)[0]
+        obs, reward, term, trunc, info = env.step(np.stack([a, m.mirror_action(a)]))
+        assert not (term.any() or trunc.any())
+        np.testing.assert_allclose(reward[1], reward[0], rtol=0, atol=1e-6)
+        base, rpy, q = st.base_pos, st.rpy, st.joint_pos
+        errs = [
+            abs(base[1, 1] + base[0, 1]),  # y
+            abs(rpy[1, 0] + rpy[0, 0]),  # roll
+            abs(rpy[1, 2] + rpy[0, 2]),  # yaw
+            np.abs(q[1] - robot.mirror_joints(q[0])).max(),
+            np.abs(obs[1] - m.mirror_observation(obs[0])).max(),
+        ]
+        worst = max(worst, *errs)
+    # the model is symmetric by construction and MuJoCo is deterministic: measured ~1e-14
+    assert worst < 1e-6, worst
+    assert abs(st.base_pos[0, 1]) > 1e-3  # the trajectory did go sideways (the test has teeth)
+    env.close()
+
+
+# ------------------------------------------------------------------------------- gymnasium
+def test_check_env_passes():
+    from gymnasium.utils.env_checker import check_env
+
+    env = gymnasium.make("hopftrack/Go1Speed-v0")
+    with warnings.catch_warnings():
+        # our observation bounds are (-inf, inf) on purpose; every other warning is an error
+        warnings.simplefilter("error")
+        warnings.filterwarnings("ignore", message=".*Box observation space (minimum|maximum) value")
+        check_env(env.unwrapped)
+    env.close()
+
+
+def test_gym_env_reset_options_step_and_final_obs():
+    env = gymnasium.make("hopftrack/Go1Speed-v0", episode_length=5)
+    assert env.observation_space.shape == (58,) and env.action_space.shape == (14,)
+    obs, info = env.reset(seed=4, options={"target_speed": 0.5})
+    assert obs.dtype == np.float64 and obs[S["target_speed"]][0] == 0.5 and info["v_target"] == 0.5
+    a = np.full(14, 0.25, dtype=np.float32)
+    for k in range(5):
+        obs, reward, term, trunc, info = env.step(a)
+        assert isinstance(reward, float) and set(info["reward_terms"]) == {
+            "vel", "ori", "motion", "smooth", "balance", "torque"}
+    assert trunc and not term and info["time_outs"]
+    # the episode's last observation, not the next episode's first (whose previous action is 0)
+    np.testing.assert_allclose(obs[S["prev_action"]], 0.25)
+    assert obs[S["target_speed"]][0] == 0.5
+    # without the option, v_T is drawn again
+    speeds = {float(env.reset()[0][S["target_speed"]][0]) for _ in range(3)}
+    assert len(speeds) == 3 and all(0.2 <= v <= 1.2 for v in speeds)
+    with pytest.raises(UsageError, match="outside the supported range"):
+        env.reset(options={"target_speed": 3.0})
+    with pytest.raises(UsageError, match="unknown reset option"):
+        env.reset(options={"speed": 0.5})
+    env.close()
+    with pytest.raises(UsageError, match="unknown environment option"):
+        Go1SpeedEnv(reward="shaping")
+
+
+def test_gym_env_matches_locomotion_env(robot):
+    g = Go1SpeedEnv()
+    obs, _ = g.reset(seed=11)
+    ref = LocomotionEnv(EnvConfig(num_envs=1, nthread=1), robot=robot, seed=11)
+    np.testing.assert_array_equal(obs, ref.observation()[0])
+    for k in range(10):
+        obs, reward, *_ = g.step(smooth_action(k)[0])
+        o, r, *_ = ref.step(smooth_action(k))
+        np.testing.assert_array_equal(obs, o[0])
+        assert reward == r[0]
+    g.close()
+    ref.close()
+
+
+def test_vector_env_same_step_autoreset(robot):
+    vec = gymnasium.make_vec("hopftrack/Go1Speed-v0", num_envs=3, nthread=1, episode_length=5)
+    assert isinstance(vec.unwrapped, Go1SpeedVectorEnv)
+    assert vec.metadata["autoreset_mode"] == gymnasium.vector.AutoresetMode.SAME_STEP
+    assert vec.single_observation_space.shape == (58,) and vec.observation_space.shape == (3, 58)
+    assert vec.single_action_space.shape == (14,) and vec.action_space.shape == (3, 14)
+    obs, info = vec.reset(seed=7, options={"target_speed": [0.3, 0.6, 0.9]})
+    np.testing.assert_array_equal(obs[:, S["target_speed"].start], [0.3, 0.6, 0.9])
+    a = np.full((3, 14), -0.5, dtype=np.float32)
+    for k in range(4):
+        obs, rew, term, trunc, infos = vec.step(a)
+        assert "final_obs" not in infos and rew.shape == (3,)
+    obs, rew, term, trunc, infos = vec.step(a)
+    assert trunc.all() and not term.any()
+    assert infos["_final_obs"].all() and infos["reward_terms"]["vel"].shape == (3,)
+    for i in range(3):
+        final = infos["final_obs"][i]
+        np.testing.assert_allclose(final[S["prev_action"]], -0.5)  # last obs of the old episode
+        np.testing.assert_array_equal(obs[i, S["prev_action"]], 0.0)  # first obs of the new one
+        assert obs[i, S["target_speed"].start] == final[S["target_speed"].start]  # fixed v_T kept
+    # seeding: the same numbers as LocomotionEnv(seed=7)
+    ref = LocomotionEnv(EnvConfig(num_envs=3, nthread=1, episode_length=5), robot=robot, seed=7)
+    obs, _ = vec.reset(seed=7)
+    np.testing.assert_array_equal(obs, ref.observation())
+    vec.close()
+    ref.close()
+
+
+# ------------------------------------------------------------------------------- determinism
+def _rollout(robot, nthread, steps=30, seed=5, n=4):
+    env = make_env(robot, seed=seed, num_envs=n, nthread=nthread)
+    rng = np.random.default_rng(123)
+    out = [env.observation()]
+    for _ in range(steps):
+        out.append(env.step(rng.uniform(-1, 1, (n, ACTION_DIM)))[0])
+    env.close()
+    return np.stack(out)
+
+
+def test_determinism_same_seed_and_threads(robot):
+    a = _rollout(robot, 1)
+    np.testing.assert_array_equal(a, _rollout(robot, 1))
+    np.testing.assert_array_equal(a, _rollout(robot, 2))
+    assert not np.array_equal(a, _rollout(robot, 1, seed=6))
+
+
+# ------------------------------------------------------------------------------- faults
+@pytest.mark.parametrize("where,value", [("qvel", np.nan), ("qpos", np.inf), ("qvel", 1e4)])
+def test_broken_env_resets_alone(robot, where, value):
+    n, env_a, env_b = 3, make_env(robot, num_envs=3), make_env(robot, num_envs=3)
+    for k in range(5):
+        env_a.step(smooth_action(k, n))
+        env_b.step(smooth_action(k, n))
+    getattr(env_b.physics, where)[1, 7] = value  # env_b.physics.state row 1
+    oa, ra, ta, _, ia = env_a.step(smooth_action(5, n))
+    ob, rb, tb, _, ib = env_b.step(smooth_action(5, n))
+    assert ib["nan_resets"] == 1 and env_b.nan_resets == 1 and ia["nan_resets"] == 0
+    assert tb.tolist() == [False, True, False] and not ib["fell"][1]
+    assert rb[1] == 0.0 and np.isfinite(ob).all() and env_b.episode_length[1] == 0
+    np.testing.assert_array_equal(ob[[0, 2]], oa[[0, 2]])
+    np.testing.assert_array_equal(rb[[0, 2]], ra[[0, 2]])
+    for k in range(6, 12):  # the others carry on exactly as without the fault
+        oa = env_a.step(smooth_action(k, n))[0]
+        ob = env_b.step(smooth_action(k, n))[0]
+        np.testing.assert_array_equal(ob[[0, 2]], oa[[0, 2]])
+    env_a.close()
+    env_b.close()
+
+
+# ------------------------------------------------------------------------------- inputs
+def test_actions_outside_range_are_clipped(robot):
+    env_a, env_b = make_env(robot), make_env(robot)
+    rng = np.random.default_rng(2)
+    for _ in range(10):
+        a = rng.uniform(-3, 3, (2, ACTION_DIM))
+        oa = env_a.step(a)[0]
+        ob = env_b.step(np.clip(a, -1, 1))[0]
+        np.testing.assert_array_equal(oa, ob)
+    assert np.abs(oa[:, S["prev_action"]]).max() <= 1.0
+    env_a.close()
+    env_b.close()
+
+
+def test_target_speed_range_and_config_validation(robot):
+    env = make_env(robot)
+    env.set_target_speed(0.7)
+    np.testing.assert_array_equal(env.target_speed, 0.7)
+    for bad in (1.5, 0.1, -0.5, np.nan):
+        with pytest.raises(UsageError, match=r"outside the supported range 0\.2-1\.2 m/s"):
+            env.set_target_speed(bad)
+    env.close()
+    with pytest.raises(UsageError, match="reward_mode 'fancy'"):
+        LocomotionEnv(EnvConfig(reward_mode="fancy"), robot=robot)
+    with pytest.raises(UsageError, match="num_envs=0"):
+        LocomotionEnv(EnvConfig(num_envs=0), robot=robot)
+    with pytest.raises(UsageError):
+        EnvConfig(speed_range=(1.0, 0.5)).validate()
+    with pytest.raises(UsageError):
+        gymnasium.make("hopftrack/Go1Speed-v0", reward_mode="fancy")
+
+
+# ------------------------------------------------------------------------------- episodes
+def test_time_out_truncates_without_terminating(robot):
+    env = make_env(robot, episode_length=20)
+    for k in range(19):
+        _, _, term, trunc, info = env.step(np.zeros((2, ACTION_DIM)))
+        assert not term.any() and not trunc.any() and "final_obs" not in info
+    obs, _, term, trunc, info = env.step(np.zeros((2, ACTION_DIM)))
+    assert trunc.all() and info["time_outs"].all() and not term.any() and not info["fell"].any()
+    assert info["final_obs"].shape == (2, OBS_DIM) and info["final_envs"].tolist() == [0, 1]
+    np.testing.assert_array_equal(env.episode_length, 0)
+    env.close()
+
+
+def test_forced_fall_terminates_and_is_not_a_time_out(robot):
+    env = make_env(robot)
+    env.step(np.zeros((2, ACTION_DIM)))
+    p, st = env.physics, env.state
+    q, v = p.qpos.copy(), p.qvel.copy()
+    roll = np.pi / 2  # on its side
+    q[1, st.free_q + 3 : st.free_q + 7] = [np.cos(roll / 2), np.sin(roll / 2), 0.0, 0.0]
+    p.set_state(np.array([1]), q[1:2], v[1:2])
+    _, _, term, trunc, info = env.step(np.zeros((2, ACTION_DIM)))
+    assert term.tolist() == [False, True] and info["fell"].tolist() == [False, True]
+    assert not trunc.any() and not info["time_outs"].any() and info["nan_resets"] == 0
+    assert abs(info["final_obs"][0, S["rpy"].start] - roll) < 0.3 and info["final_envs"].tolist() == [1]
+    # too low also counts
+    q = p.qpos.copy()
+    q[0, st.free_q + 2] = 0.08
+    p.set_state(np.array([0]), q[0:1], np.zeros((1, robot.model.nv)))
+    _, _, term, trunc, info = env.step(np.zeros((2, ACTION_DIM)))
+    assert term[0] and info["fell"][0] and not trunc[0]
+    env.close()
