@@ -291,7 +291,8 @@ def test_determinism_same_seed_and_threads(robot):
 
 # ------------------------------------------------------------------------------- faults
 @pytest.mark.parametrize("where,value", [("qvel", np.nan), ("qpos", np.inf), ("qvel", 1e4)])
-def test_broken_env_resets_alone(robot, where, value):
+def test_broken_env_resets_alone(robot, where, value, tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)  # MuJoCo appends its warning to ./MUJOCO_LOG.TXT
     n, env_a, env_b = 3, make_env(robot, num_envs=3), make_env(robot, num_envs=3)
     for k in range(5):
         env_a.step(smooth_action(k, n))
