@@ -68,6 +68,51 @@ def cmd_tg(args) -> int:
     return 0
 
 
+def cmd_train(args) -> int:
+    from hopftrack.learn.config import TrainConfig
+    from hopftrack.learn.trainer import Trainer
+
+    cfg = TrainConfig(method=args.method, seed=args.seed, steps=args.steps, num_envs=args.num_envs,
+                      save_every=args.save_every).validate()
+    out = args.out or f"runs/{args.method}-{args.seed}"
+    trainer = Trainer(cfg, out, resume=args.resume)
+    try:
+        last = trainer.train()
+    finally:
+        trainer.close()
+    print(f"trained {cfg.method} seed {cfg.seed}: {last.get('env_steps', 0)} env steps, "
+          f"last iteration reward {last.get('reward', float('nan')):.3f}, "
+          f"tracking error {last.get('tracking_error', float('nan')):.3f} m/s; policy in {out}/policy")
+    return 0
+
+
+def _speeds(text: str):
+    try:
+        return [float(v) for v in text.split(",") if v.strip()]
+    except ValueError:
+        raise UsageError(f"--speeds {text!r}: give comma-separated speeds in m/s, e.g. 0.2,0.6,1.2") from None
+
+
+def cmd_eval(args) -> int:
+    from hopftrack.evaluate.protocol import check_speeds, evaluate, markdown_table
+    from hopftrack.learn.checkpoint import atomic_write_text
+    from hopftrack.learn.policy import load_policy
+
+    speeds = check_speeds(_speeds(args.speeds))
+    if not args.seconds > 0:
+        raise UsageError(f"--seconds {args.seconds}: must be > 0")
+    policy = load_policy(args.policy)
+    result = evaluate(policy, speeds, args.seconds)
+    table = markdown_table(result)
+    print(f"policy {policy.source} ({policy.config.method}), {args.seconds:g} s per target")
+    print(table, end="")
+    if args.json:
+        atomic_write_text(args.json, json.dumps(result, indent=1))
+    if args.markdown:
+        atomic_write_text(args.markdown, table)
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = _Parser(prog="hopftrack", description=__doc__)
     sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
@@ -82,6 +127,24 @@ def build_parser() -> argparse.ArgumentParser:
     tg.add_argument("--json", action="store_true", help="print one JSON object")
     _robot_args(tg)
     tg.set_defaults(func=cmd_tg)
+
+    tr = sub.add_parser("train", help="train a PMTG policy with PPO")
+    tr.add_argument("--method", default="full", help="original, shaping, symmetry or full")
+    tr.add_argument("--seed", type=int, default=0)
+    tr.add_argument("--steps", type=int, default=800_000, help="environment steps (paper: 800 x 1000)")
+    tr.add_argument("--num-envs", type=int, default=64)
+    tr.add_argument("--save-every", type=int, default=20, help="iterations between checkpoints")
+    tr.add_argument("--out", default=None, help="run folder (default runs/METHOD-SEED)")
+    tr.add_argument("--resume", action="store_true", help="continue the run in --out from its checkpoint")
+    tr.set_defaults(func=cmd_train)
+
+    ev = sub.add_parser("eval", help="evaluate a policy with the paper's protocol")
+    ev.add_argument("--policy", default=None, help="policy folder, run folder or checkpoint.pt (default: shipped)")
+    ev.add_argument("--speeds", default="0.2,0.4,0.6,0.8,1.0,1.2", help="comma-separated target speeds (m/s)")
+    ev.add_argument("--seconds", type=float, default=50.0, help="seconds per target (paper: 50)")
+    ev.add_argument("--json", default=None, help="write the results as JSON here")
+    ev.add_argument("--markdown", default=None, help="write the table as Markdown here")
+    ev.set_defaults(func=cmd_eval)
     return p
 
 

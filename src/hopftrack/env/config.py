@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 
-from hopftrack.env.rewards import RewardWeights
+from hopftrack.env.rewards import C_FROM, RewardWeights
 from hopftrack.env.termination import FallCriteria
 from hopftrack.errors import UsageError
 from hopftrack.tg import SCALINGS, TGConfig
@@ -17,6 +17,7 @@ class EnvConfig:
     num_envs: int = 64
     reward_mode: str = "shaping"  # "shaping" (paper's R_vel) or "original" (no shaping)
     weights: RewardWeights = RewardWeights()
+    c_from: str = "robot"  # C = 1/(2|v_R|) ("robot", paper) or 1/(2|v_T|) ("target")
     scaling: str = "go1"  # TG parameter scaling preset: "go1" (ours) or "paper"
     tg: TGConfig = TGConfig(rk4_substeps=2)
     residual_scale: float = 0.1  # rad per unit of residual action
@@ -33,6 +34,8 @@ class EnvConfig:
             raise UsageError(f"num_envs={self.num_envs}: need at least 1 environment")
         if self.reward_mode not in REWARD_MODES:
             raise UsageError(f"reward_mode {self.reward_mode!r}: choose one of {', '.join(REWARD_MODES)}")
+        if self.c_from not in C_FROM:
+            raise UsageError(f"c_from {self.c_from!r}: choose one of {', '.join(C_FROM)}")
         if self.scaling not in SCALINGS:
             raise UsageError(f"scaling {self.scaling!r}: choose one of {', '.join(SCALINGS)}")
         lo, hi = self.speed_range

@@ -31,13 +31,21 @@ def speed_scale(v_robot, floor: float = SPEED_FLOOR):
     return 1.0 / (2.0 * np.maximum(np.abs(v_robot), floor))
 
 
-def velocity_reward(v_robot, v_target, v_ref=None, shaping: bool = True, floor: float = SPEED_FLOOR):
+#: Which speed sets C: "robot" is the paper's C = 1 / (2 |v_R|); "target" uses C = 1 / (2 |v_T|).
+C_FROM = ("robot", "target")
+
+
+def velocity_reward(v_robot, v_target, v_ref=None, shaping: bool = True, floor: float = SPEED_FLOOR,
+                    c_from: str = "robot"):
     """Velocity term.
 
     shaping: ``R_vel = (1 - |v_ref - v_R|) exp(-C |v_R - v_T|)`` (the paper's shaping reward);
-    original PMTG: ``R_vel = exp(-C |v_R - v_T|)``; ``C = 1 / (2 |v_R|)``.
+    original PMTG: ``R_vel = exp(-C |v_R - v_T|)``; ``C = 1 / (2 |v_R|)`` (paper, ``c_from="robot"``)
+    or ``C = 1 / (2 |v_T|)`` (``c_from="target"``: running faster no longer flattens the
+    kernel, see docs/training.md).
     """
-    tracking = np.exp(-speed_scale(v_robot, floor) * np.abs(v_robot - v_target))
+    c = speed_scale(v_robot if c_from == "robot" else v_target, floor)
+    tracking = np.exp(-c * np.abs(v_robot - v_target))
     if not shaping:
         return tracking
     return (1.0 - np.abs(v_ref - v_robot)) * tracking

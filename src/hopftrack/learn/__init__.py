@@ -1,0 +1,1 @@
+"""The learner: PPO (rsl_rl) with the shaping reward and the mirror-symmetry loss."""

@@ -1,0 +1,156 @@
+"""Training and evaluation: a tiny run, resume = uninterrupted, symmetry loss, adaptive lr, eval JSON."""
+
+import json
+import os
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+import torch
+
+from hopftrack.errors import UsageError
+from hopftrack.learn.config import TrainConfig
+from hopftrack.learn.trainer import Trainer
+
+TINY = dict(steps=2 * 16 * 8, num_envs=16, num_steps_per_env=8, num_mini_batches=2,
+            num_learning_epochs=2, hidden_dims=(32, 32), nthread=1)
+
+
+def _params(trainer):
+    return torch.cat([p.detach().flatten() for p in trainer.alg.actor.parameters()]
+                     + [p.detach().flatten() for p in trainer.alg.critic.parameters()])
+
+
+def _train(out, resume=False, **kw):
+    t = Trainer(TrainConfig(method="full", seed=3, save_every=1, **(TINY | kw)), str(out), resume=resume, quiet=True)
+    try:
+        t.train()
+        return t, _params(t), t.alg.learning_rate
+    finally:
+        t.close()
+
+
+def test_tiny_training_runs_logs_and_checkpoints(tmp_path):
+    t, _, _ = _train(tmp_path / "run")
+    run = tmp_path / "run"
+    assert (run / "checkpoint.pt").is_file()
+    assert (run / "policy" / "policy.safetensors").is_file()
+    assert any(f.startswith("events") for f in os.listdir(run / "tb"))
+    hist = json.loads((run / "history.json").read_text())
+    assert len(hist) == 2 and {"reward", "tracking_error", "samples_per_s"} <= set(hist[0])
+    assert not list(run.glob("*.tmp"))
+
+
+def test_interrupted_and_resumed_run_equals_uninterrupted(tmp_path):
+    _, full, lr_full = _train(tmp_path / "a", steps=4 * 16 * 8)
+    _train(tmp_path / "b", steps=2 * 16 * 8)  # "killed" after 2 iterations (checkpoint each)
+    t, resumed, lr_resumed = _train(tmp_path / "b", resume=True, steps=4 * 16 * 8)
+    assert t.iteration == 4
+    assert lr_resumed == lr_full
+    assert torch.equal(full, resumed)
+
+
+def test_resume_without_checkpoint_and_existing_run_are_refused(tmp_path):
+    with pytest.raises(UsageError, match="no checkpoint"):
+        Trainer(TrainConfig(**TINY), str(tmp_path / "x"), resume=True)
+    _train(tmp_path / "y")
+    with pytest.raises(UsageError, match="already holds a run"):
+        Trainer(TrainConfig(method="full", seed=3, **TINY), str(tmp_path / "y"))
+
+
+def test_symmetry_loss_zero_for_symmetric_policy_positive_otherwise(robot):
+    from hopftrack.env.mirror import MirrorMaps
+    from hopftrack.learn.ppo import symmetry_loss
+
+    maps = MirrorMaps(robot)
+    rng = np.random.default_rng(0)
+    s = torch.as_tensor(rng.standard_normal((64, 58)), dtype=torch.float32)
+    W = torch.as_tensor(rng.standard_normal((14, 58)), dtype=torch.float32)
+
+    def asym(o):
+        return torch.tanh(o @ W.T)
+
+    def sym(o):  # symmetric by construction: pi(o) = (f(o) + psi_a f(psi_o o)) / 2
+        return 0.5 * (asym(o) + maps.mirror_action(asym(maps.mirror_observation(o))))
+
+    for pi, expect_zero in ((sym, True), (asym, False)):
+        loss = symmetry_loss(pi(s), pi(maps.mirror_observation(s)), maps.mirror_action)
+        assert (loss.item() < 1e-4) if expect_zero else (loss.item() > 1.0)
+
+
+def test_adaptive_learning_rate_follows_kl(tmp_path):
+    """rsl_rl's adaptive schedule: lr / 1.5 when KL > 2 desired, x 1.5 when KL < desired / 2."""
+    t = Trainer(TrainConfig(**TINY), str(tmp_path / "r"), quiet=True)
+    try:
+        alg = t.alg
+        for target_kl, direction in ((1e-12, "down"), (1e3, "up")):
+            alg.learning_rate = 1e-3
+            for g in alg.optimizer.param_groups:
+                g["lr"] = 1e-3
+            alg.desired_kl = target_kl
+            # collect one rollout, then update
+            obs = t.venv.get_observations()
+            with torch.inference_mode():
+                for _ in range(t.cfg.num_steps_per_env):
+                    obs, r, d, ex = t.venv.step(alg.act(obs))
+                    alg.process_env_step(obs, r, d, ex)
+                alg.compute_returns(obs)
+            alg.update()
+            assert (alg.learning_rate > 1e-3) if direction == "up" else (alg.learning_rate < 1e-3)
+    finally:
+        t.close()
+
+
+def test_eval_on_tiny_budget_writes_json_with_protocol_keys(tmp_path):
+    _train(tmp_path / "run")
+    out = tmp_path / "eval.json"
+    md = tmp_path / "eval.md"
+    p = subprocess.run([sys.executable, "-m", "hopftrack.cli", "eval", "--policy", str(tmp_path / "run"),
+                        "--speeds", "0.2,1.2", "--seconds", "0.5", "--json", str(out), "--markdown", str(md)],
+                       capture_output=True, text=True)
+    assert p.returncode == 0, p.stderr
+    res = json.loads(out.read_text())
+    keys = {"target", "tracking_error", "mean_speed_error", "yaw_deviation", "max_roll", "max_pitch",
+            "max_yaw_deviation", "fell", "amplitude", "period", "v_ref"}
+    assert [r["target"] for r in res["speeds"]] == [0.2, 1.2]
+    assert all(keys <= set(r) for r in res["speeds"])
+    assert {"tracking_error", "yaw_deviation"} <= set(res)
+    assert res["tracking_error"] == pytest.approx(np.mean([r["tracking_error"] for r in res["speeds"]]))
+    assert "| 0.20 |" in md.read_text()
+
+
+def _cli(*args):
+    return subprocess.run([sys.executable, "-m", "hopftrack.cli", *args], capture_output=True, text=True)
+
+
+@pytest.fixture(scope="module")
+def bad_checkpoints(tmp_path_factory):
+    d = tmp_path_factory.mktemp("bad")
+    (d / "truncated.pt").write_bytes(b"PK\x03\x04garbage")
+    (d / "text.pt").write_text("not a checkpoint")
+    torch.save({"hello": torch.zeros(2)}, d / "foreign.pt")
+    torch.save(torch.nn.Linear(2, 2), d / "pickled_module.pt")  # needs code execution to load
+    return d
+
+
+@pytest.mark.parametrize("name", ["truncated.pt", "text.pt", "foreign.pt", "pickled_module.pt", "missing.pt"])
+def test_bad_checkpoint_is_one_line_exit_2(bad_checkpoints, name):
+    p = _cli("eval", "--policy", str(bad_checkpoints / name), "--seconds", "0.1")
+    assert p.returncode == 2, p.stderr
+    assert "Traceback" not in p.stderr and len(p.stderr.strip().splitlines()) == 1
+
+
+@pytest.mark.parametrize("args", [
+    ("train", "--method", "magic", "--out", "/tmp/hopftrack-never"),
+    ("train", "--steps", "-5", "--out", "/tmp/hopftrack-never"),
+    ("train", "--steps", "0", "--out", "/tmp/hopftrack-never"),
+    ("eval", "--speeds", "-0.4"),
+    ("eval", "--speeds", "2.0"),
+    ("eval", "--speeds", "fast"),
+])
+def test_bad_training_and_eval_input_is_one_line_exit_2(args):
+    p = _cli(*args)
+    assert p.returncode == 2, p.stderr
+    assert "Traceback" not in p.stderr and len(p.stderr.strip().splitlines()) == 1
+    assert not os.path.exists("/tmp/hopftrack-never")
