@@ -146,3 +146,19 @@ def test_cli_tg_bad_input_is_one_line_exit_2(args):
     assert "Traceback" not in out.stderr
     assert len(out.stderr.strip().splitlines()) == 1
     assert out.stdout == ""
+
+
+def test_base_velocity_is_the_velocimeter_at_the_end_of_the_step(robot):
+    """RobotState.base_linvel = R^T v_world equals MuJoCo's velocimeter recomputed on the state."""
+    ph = BatchedPhysics(robot, 3, nthread=1)
+    st = RobotState(ph)
+    ph.set_state(np.arange(3), np.tile(robot.home_qpos, (3, 1)), np.zeros((3, robot.model.nv)))
+    rng = np.random.default_rng(1)
+    for _ in range(120):
+        ph.step(robot.nominal + 0.3 * rng.uniform(-1, 1, (3, 12)))
+    d = mujoco.MjData(robot.model)
+    for k in range(3):
+        d.qpos[:], d.qvel[:] = ph.qpos[k], ph.qvel[k]
+        mujoco.mj_forward(robot.model, d)
+        np.testing.assert_allclose(st.base_linvel[k], d.sensordata[robot.sensor["base_linvel"]], atol=1e-12)
+    ph.close()

@@ -16,6 +16,13 @@ def quat_to_rpy(q: np.ndarray) -> np.ndarray:
     return np.stack([roll, pitch, yaw], axis=-1)
 
 
+def rotate_to_body(q: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """Expresses world vectors v (..., 3) in the frame of unit quaternions q (..., 4): R(q)^T v."""
+    w, u = q[..., :1], q[..., 1:]
+    t = 2.0 * np.cross(u, v)
+    return v - w * t + np.cross(u, t)
+
+
 def wrap_angle(a):
     return (a + np.pi) % (2 * np.pi) - np.pi
 
@@ -44,8 +51,10 @@ class RobotState:
 
     @property
     def base_linvel(self):
-        """Trunk linear velocity in the trunk frame (velocimeter)."""
-        return self.p.sensordata[:, self.robot.sensor["base_linvel"]]
+        """Trunk linear velocity in the trunk frame: the free joint's world-frame linear velocity
+        rotated into the trunk frame (state at the end of the step; MuJoCo's velocimeter sensor
+        would hold the value from the start of the last substep)."""
+        return rotate_to_body(self.base_quat, self.p.qvel[:, self.free_v : self.free_v + 3])
 
     @property
     def base_angvel(self):
