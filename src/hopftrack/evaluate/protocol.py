@@ -36,9 +36,10 @@ def check_speeds(speeds, speed_range=(0.2, 1.2)) -> np.ndarray:
 
 
 def run_policy(policy, targets: np.ndarray, seconds: float, env_cfg: EnvConfig | None = None,
-               schedule=None, seed: int = 0):
+               schedule=None, seed: int = 0, on_step=None):
     """Runs the policy on one env per row of ``targets``; ``schedule(t_seconds) -> speeds`` (optional)
-    changes the command during the run. Returns the time series (dict of (steps, N) arrays)."""
+    changes the command during the run; ``on_step(k, env)`` (optional) is called after each step
+    (e.g. to record ``env.physics.qpos`` for a video). Returns the time series (dict of (steps, N) arrays)."""
     n = len(targets)
     steps = int(round(seconds * 100))
     tc = policy.config
@@ -63,6 +64,8 @@ def run_policy(policy, targets: np.ndarray, seconds: float, env_cfg: EnvConfig |
             series[key][k] = info[key]
         series["foot_contact"][k] = info["foot_contact"]
         series["alive"][k] = alive
+        if on_step is not None:
+            on_step(k, env)
     env.close()
     return series
 
