@@ -113,6 +113,73 @@ def cmd_eval(args) -> int:
     return 0
 
 
+def cmd_ablate(args) -> int:
+    from hopftrack.experiments.ablation import collect, run_ablation
+    from hopftrack.experiments.report import write_report
+    from hopftrack.learn.config import TrainConfig
+
+    methods = [m.strip() for m in args.methods.split(",") if m.strip()]
+    base = TrainConfig(steps=args.steps).validate().to_dict()
+    for k in ("method", "seed"):
+        base.pop(k)
+    try:
+        extra = json.loads(args.config) if args.config else {}
+    except json.JSONDecodeError as exc:
+        raise UsageError(f"--config: not a JSON object ({exc.msg})") from None
+    if not isinstance(extra, dict):
+        raise UsageError("--config must be a JSON object of TrainConfig fields")
+    base |= extra
+    TrainConfig.from_dict(base).validate()
+    status = run_ablation(args.out, methods, args.seeds, base, eval_seconds=args.eval_seconds,
+                          address=args.address, cpus_per_trial=args.cpus_per_trial)
+    if status["skipped"]:
+        print(f"skipped finished trials: {', '.join(status['skipped'])}")
+    agg = collect(args.out, methods, args.seeds)
+    command = " ".join(["hopftrack", *sys.argv[2:]]) if sys.argv[1:2] == ["ablate"] else "hopftrack ablate"
+    table = write_report(agg, args.out, args.seeds, args.steps, command, args.results)
+    print(table, end="")
+    print(f"wrote {args.out}/summary.json, per_speed.png, learning_curves.png"
+          + (f" and {args.results}" if args.results else ""))
+    return 0
+
+
+def cmd_demo(args) -> int:
+    from hopftrack.evaluate.video import check_video_path, select_gl_backend
+
+    from hopftrack.evaluate import demo as _demo  # imports no mujoco yet: the GL backend comes first
+
+    _demo.check_seconds(args.seconds_per_step, args.eval_seconds)
+    _demo.check_out(args.out)
+    if args.video:
+        check_video_path(args.video)
+        select_gl_backend()  # before anything imports mujoco
+    profile = _demo.parse_profile(args.profile)
+    _demo.run_demo(args.policy, args.out, profile, args.seconds_per_step, args.eval_seconds, args.video)
+    return 0
+
+
+def cmd_play(args) -> int:
+    from hopftrack.evaluate.play import play
+
+    return play(args.policy, speed=args.speed)
+
+
+def cmd_export(args) -> int:
+    from hopftrack.evaluate.onnx_export import TOLERANCE, check_onnx_path, export_onnx, verify
+    from hopftrack.learn.policy import load_policy
+
+    check_onnx_path(args.onnx)
+    policy = load_policy(args.policy)
+    export_onnx(policy, args.onnx)
+    diff = verify(policy, args.onnx)
+    if not diff <= TOLERANCE:
+        raise UsageError(f"ONNX Runtime's actions differ from PyTorch's by {diff:.3g} (> {TOLERANCE:g}) "
+                         f"on recorded observations; {args.onnx} is not trustworthy")
+    print(f"exported {policy.source} to {args.onnx}; ONNX Runtime vs PyTorch on 200 recorded "
+          f"observations: max abs difference {diff:.3g} (tolerance {TOLERANCE:g})")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = _Parser(prog="hopftrack", description=__doc__)
     sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
@@ -145,6 +212,36 @@ def build_parser() -> argparse.ArgumentParser:
     ev.add_argument("--json", default=None, help="write the results as JSON here")
     ev.add_argument("--markdown", default=None, help="write the table as Markdown here")
     ev.set_defaults(func=cmd_eval)
+
+    ab = sub.add_parser("ablate", help="train and evaluate the four methods x seeds on Ray")
+    ab.add_argument("--seeds", type=int, default=3)
+    ab.add_argument("--steps", type=int, default=800_000, help="environment steps per trial")
+    ab.add_argument("--methods", default="original,shaping,symmetry,full")
+    ab.add_argument("--out", default="runs/ablation")
+    ab.add_argument("--eval-seconds", type=float, default=50.0)
+    ab.add_argument("--address", default=None, help="join an existing Ray cluster (e.g. auto)")
+    ab.add_argument("--cpus-per-trial", type=int, default=2)
+    ab.add_argument("--config", default=None, help="JSON object of TrainConfig overrides for every trial")
+    ab.add_argument("--results", default=None, help="also write the report into this Markdown file")
+    ab.set_defaults(func=cmd_ablate)
+    de = sub.add_parser("demo", help="a policy following a speed profile, the evaluation protocol, plots (and a video)")
+    de.add_argument("--policy", default=None, help="policy folder, run folder or checkpoint.pt (default: shipped)")
+    de.add_argument("--out", default="out/demo", help="folder for the plots, eval.json and eval.md")
+    de.add_argument("--profile", default="0.2,0.6,1.2,0.4", help="comma-separated target speeds (m/s), in turn")
+    de.add_argument("--seconds-per-step", type=float, default=5.0, help="seconds each profile speed is held")
+    de.add_argument("--eval-seconds", type=float, default=50.0, help="seconds per target in the evaluation (paper: 50)")
+    de.add_argument("--video", default=None, help="also render the profile run to this MP4 (offscreen, 640x360, 30 fps)")
+    de.set_defaults(func=cmd_demo)
+
+    pl = sub.add_parser("play", help="the policy in MuJoCo's interactive viewer; arrow keys set the speed")
+    pl.add_argument("--policy", default=None, help="policy folder, run folder or checkpoint.pt (default: shipped)")
+    pl.add_argument("--speed", type=float, default=0.6, help="initial target speed (m/s)")
+    pl.set_defaults(func=cmd_play)
+
+    ex = sub.add_parser("export", help="export the actor to ONNX and check it against PyTorch")
+    ex.add_argument("--policy", default=None, help="policy folder, run folder or checkpoint.pt (default: shipped)")
+    ex.add_argument("--onnx", required=True, help="output file (.onnx)")
+    ex.set_defaults(func=cmd_export)
     return p
 
 

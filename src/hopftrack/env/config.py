@@ -18,6 +18,7 @@ class EnvConfig:
     reward_mode: str = "shaping"  # "shaping" (paper's R_vel) or "original" (no shaping)
     weights: RewardWeights = RewardWeights()
     c_from: str = "robot"  # C = 1/(2|v_R|) ("robot", paper) or 1/(2|v_T|) ("target")
+    c_gain: float = 1.0  # multiplies C (1 = paper)
     scaling: str = "go1"  # TG parameter scaling preset: "go1" (ours) or "paper"
     tg: TGConfig = TGConfig(rk4_substeps=2)
     residual_scale: float = 0.1  # rad per unit of residual action
@@ -36,6 +37,8 @@ class EnvConfig:
             raise UsageError(f"reward_mode {self.reward_mode!r}: choose one of {', '.join(REWARD_MODES)}")
         if self.c_from not in C_FROM:
             raise UsageError(f"c_from {self.c_from!r}: choose one of {', '.join(C_FROM)}")
+        if not self.c_gain > 0:
+            raise UsageError(f"c_gain {self.c_gain}: must be > 0")
         if self.scaling not in SCALINGS:
             raise UsageError(f"scaling {self.scaling!r}: choose one of {', '.join(SCALINGS)}")
         lo, hi = self.speed_range

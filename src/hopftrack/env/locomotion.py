@@ -183,7 +183,7 @@ class LocomotionEnv:
         angvel = st.base_angvel
         v_ref = self.reference_speed()
         terms = {
-            "vel": velocity_reward(v_r, self.target_speed, v_ref, self._shaping, c_from=self.cfg.c_from),
+            "vel": velocity_reward(v_r, self.target_speed, v_ref, self._shaping, c_from=self.cfg.c_from, c_gain=self.cfg.c_gain),
             "ori": orientation_reward(angvel[:, 2], 0.0),
             "motion": motion_reward(self.tg.stance(), st.foot_contact),
             "smooth": smoothness_penalty(self.actions, self.prev_actions, self.prev_prev_actions),

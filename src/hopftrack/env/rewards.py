@@ -36,15 +36,15 @@ C_FROM = ("robot", "target")
 
 
 def velocity_reward(v_robot, v_target, v_ref=None, shaping: bool = True, floor: float = SPEED_FLOOR,
-                    c_from: str = "robot"):
+                    c_from: str = "robot", c_gain: float = 1.0):
     """Velocity term.
 
     shaping: ``R_vel = (1 - |v_ref - v_R|) exp(-C |v_R - v_T|)`` (the paper's shaping reward);
     original PMTG: ``R_vel = exp(-C |v_R - v_T|)``; ``C = 1 / (2 |v_R|)`` (paper, ``c_from="robot"``)
     or ``C = 1 / (2 |v_T|)`` (``c_from="target"``: running faster no longer flattens the
-    kernel, see docs/training.md).
+    kernel, see docs/training.md); ``c_gain`` multiplies C (1 = the paper's).
     """
-    c = speed_scale(v_robot if c_from == "robot" else v_target, floor)
+    c = c_gain * speed_scale(v_robot if c_from == "robot" else v_target, floor)
     tracking = np.exp(-c * np.abs(v_robot - v_target))
     if not shaping:
         return tracking

@@ -40,6 +40,7 @@ class TrainConfig:
     # environment
     residual_scale: float = 0.1
     c_from: str = "robot"  # C of R_vel from the robot's speed (paper) or the target's
+    c_gain: float = 1.0  # multiplies C of R_vel (1 = paper)
     scaling: str = "go1"
     command_resample_steps: int = 0
     nthread: int | None = None

@@ -35,6 +35,7 @@ def make_env(cfg: TrainConfig, seed: int | None = None, num_envs: int | None = N
         scaling=cfg.scaling,
         residual_scale=cfg.residual_scale,
         c_from=cfg.c_from,
+        c_gain=cfg.c_gain,
         command_resample_steps=cfg.command_resample_steps,
         nthread=cfg.nthread,
     )
@@ -138,6 +139,8 @@ class Trainer:
             self.cfg = cfg = dataclasses.replace(saved, steps=cfg.steps)
         torch.manual_seed(cfg.seed)
         np.random.seed(cfg.seed)
+        if cfg.nthread is not None:  # several trials on one machine: no oversubscription
+            torch.set_num_threads(cfg.nthread)
         self.env = make_env(cfg)
         self.venv = RslRlVecEnv(self.env)
         self.alg = build_algorithm(cfg, self.venv)

@@ -1,0 +1,112 @@
+"""The ablation's report: a JSON summary, plots and docs/RESULTS.md beside the paper's table."""
+
+from __future__ import annotations
+
+import json
+import os
+
+import numpy as np
+
+from hopftrack.experiments.ablation import LABELS, PAPER
+from hopftrack.learn.checkpoint import atomic_write_text
+
+ORDER = ("full", "shaping", "symmetry", "original")
+
+
+def _save(fig, path: str) -> None:
+    tmp = path + ".tmp.png"
+    fig.savefig(tmp, dpi=110)
+    os.replace(tmp, path)
+
+
+def plot_per_speed(agg: dict, path: str) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(7, 4))
+    methods = [m for m in ORDER if m in agg]
+    w = 0.8 / max(len(methods), 1)
+    for k, m in enumerate(methods):
+        a = agg[m]
+        x = np.arange(len(a["speeds"])) + (k - (len(methods) - 1) / 2) * w
+        ax.bar(x, a["per_speed_mean"], w, yerr=a["per_speed_std"], capsize=2, label=m)
+    ax.set_xticks(np.arange(len(agg[methods[0]]["speeds"])), [f"{v:.1f}" for v in agg[methods[0]]["speeds"]])
+    ax.set_xlabel("target speed [m/s]")
+    ax.set_ylabel("tracking error |v_x - v_T| [m/s]")
+    ax.set_title("tracking error per target speed (mean +- std over seeds)")
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    _save(fig, path)
+    plt.close(fig)
+
+
+def plot_curves(agg: dict, path: str) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(7, 4))
+    for m in [m for m in ORDER if m in agg]:
+        curves = [c for c in agg[m]["curves"] if c]
+        if not curves:
+            continue
+        n = min(len(c) for c in curves)
+        steps = np.array([p[0] for p in curves[0][:n]])
+        err = np.array([[p[1] for p in c[:n]] for c in curves])
+        k = max(1, n // 40)  # smooth over ~1/40 of the run
+        kernel = np.ones(k) / k
+        mean = np.convolve(err.mean(0), kernel, mode="valid")
+        std = np.convolve(err.std(0), kernel, mode="valid")
+        s = steps[k - 1:]
+        ax.plot(s, mean, label=m)
+        ax.fill_between(s, mean - std, mean + std, alpha=0.2)
+    ax.set_xlabel("environment steps")
+    ax.set_ylabel("training tracking error [m/s]")
+    ax.set_title("learning curves (mean +- std over seeds)")
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    _save(fig, path)
+    plt.close(fig)
+
+
+def results_table(agg: dict) -> str:
+    lines = ["| method | tracking error (m/s), ours | yaw deviation (rad), ours | falls | tracking error, paper | yaw deviation, paper |",
+             "|---|---|---|---|---|---|"]
+    for m in [m for m in ORDER if m in agg]:
+        a = agg[m]
+        p = PAPER[m]
+        lines.append(f"| {LABELS[m]} | {a['tracking_error_mean']:.3f} +- {a['tracking_error_std']:.3f} | "
+                     f"{a['yaw_deviation_mean']:.3f} +- {a['yaw_deviation_std']:.3f} | {a['falls']} | {p[0]:.3f} | {p[1]:.3f} |")
+    return "\n".join(lines) + "\n"
+
+
+BEGIN, END = "<!-- ablation:begin -->", "<!-- ablation:end -->"
+
+
+def write_report(agg: dict, out: str, seeds: int, steps: int, command: str, results_md: str | None) -> str:
+    """Writes summary.json and the plots into ``out``; in ``results_md`` replaces the part between
+    the ablation markers (the rest, e.g. the discussion, is kept) or writes a new file."""
+    summary = os.path.join(out, "summary.json")
+    atomic_write_text(summary, json.dumps({"seeds": seeds, "steps": steps, "methods": agg}, indent=1))
+    plot_per_speed(agg, os.path.join(out, "per_speed.png"))
+    plot_curves(agg, os.path.join(out, "learning_curves.png"))
+    table = results_table(agg)
+    if results_md:
+        rel = os.path.relpath(out, os.path.dirname(os.path.abspath(results_md)))
+        block = (
+            f"Measured on our Go1 in MuJoCo, {seeds} seeds per method, {steps:,} environment steps each, "
+            "evaluated with the paper's protocol (6 target speeds x 50 s, deterministic policy). "
+            "The paper's numbers are from RaiSim on its own robot.\n\n"
+            f"Reproduce: `{command}`\n\n" + table +
+            f"\n![per-speed tracking error]({rel}/per_speed.png)\n\n"
+            f"![learning curves]({rel}/learning_curves.png)\n")
+        old = open(results_md).read() if os.path.isfile(results_md) else ""
+        if BEGIN in old and END in old:
+            text = old[: old.index(BEGIN) + len(BEGIN)] + "\n" + block + old[old.index(END):]
+        else:
+            text = f"# Results: the four-method ablation\n\n{BEGIN}\n{block}{END}\n"
+        atomic_write_text(results_md, text)
+    return table

@@ -1,0 +1,60 @@
+"""The ablation on a local Ray cluster: two tiny trials run, a rerun skips them, bad input exits 2."""
+
+import json
+import os
+import subprocess
+import sys
+
+import pytest
+
+from hopftrack.errors import UsageError
+from hopftrack.experiments.ablation import collect, plan, run_ablation
+from hopftrack.experiments.report import write_report
+from hopftrack.learn.config import TrainConfig
+
+TINY = dict(steps=2 * 16 * 8, num_envs=16, num_steps_per_env=8, num_mini_batches=2,
+            num_learning_epochs=2, hidden_dims=(32, 32), save_every=1)
+
+
+def test_two_trials_on_local_ray_then_rerun_skips_them(tmp_path):
+    base = TrainConfig(**TINY).to_dict()
+    base.pop("method"), base.pop("seed")
+    out = str(tmp_path / "abl")
+    first = run_ablation(out, ["full", "original"], 1, base, eval_seconds=0.3, cpus_per_trial=1, progress=False)
+    assert sorted(first["ran"]) == ["full-0", "original-0"] and first["skipped"] == []
+    for name in ("full-0", "original-0"):
+        res = json.load(open(os.path.join(out, name, "eval.json")))
+        assert len(res["speeds"]) == 6 and res["method"] == name.split("-")[0]
+    stamp = os.path.getmtime(os.path.join(out, "full-0", "eval.json"))
+    again = run_ablation(out, ["full", "original"], 1, base, eval_seconds=0.3, progress=False)
+    assert again["ran"] == [] and sorted(again["skipped"]) == ["full-0", "original-0"]
+    assert os.path.getmtime(os.path.join(out, "full-0", "eval.json")) == stamp
+    agg = collect(out, ["full", "original"], 1)
+    md = tmp_path / "RESULTS.md"
+    md.write_text("# R\n<!-- ablation:begin -->\nold\n<!-- ablation:end -->\n\n## Discussion\nkept\n")
+    table = write_report(agg, out, 1, TINY["steps"], "hopftrack ablate ...", str(md))
+    text = md.read_text()
+    assert "0.041" in table and "original PMTG" in table and "kept" in text and "old" not in text
+    assert os.path.isfile(os.path.join(out, "per_speed.png")) and os.path.isfile(os.path.join(out, "learning_curves.png"))
+
+
+def test_plan_refuses_unknown_methods_and_zero_seeds():
+    with pytest.raises(UsageError):
+        plan(["full", "magic"], 1)
+    with pytest.raises(UsageError):
+        plan(["full"], 0)
+    assert len(plan(["original", "shaping", "symmetry", "full"], 3)) == 12
+
+
+@pytest.mark.parametrize("args", [
+    ("--methods", "full,magic"),
+    ("--seeds", "0"),
+    ("--out", "/proc/hopftrack-ablation"),
+    ("--steps", "-1"),
+    ("--config", "{not json"),
+])
+def test_ablate_bad_input_is_one_line_exit_2(args):
+    p = subprocess.run([sys.executable, "-m", "hopftrack.cli", "ablate", "--steps", "256", *args],
+                       capture_output=True, text=True)
+    assert p.returncode == 2, p.stderr
+    assert "Traceback" not in p.stderr and len(p.stderr.strip().splitlines()) == 1
