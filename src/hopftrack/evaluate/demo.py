@@ -1,0 +1,223 @@
+"""``hopftrack demo``: a trained policy following a speed profile, then the evaluation protocol.
+
+1. Profile run: one env, starting standing; the target speed steps through ``profile`` (m/s),
+   each value held ``seconds_per_step`` s (``protocol.run_policy``'s schedule). Per segment the
+   mean |v_x - v_T| is reported, skipping the first ``transient`` s of each segment (1 s, or half
+   the segment when segments are shorter than 2 s).
+2. Evaluation protocol (``protocol.evaluate``): the paper's six targets, ``eval_seconds`` each,
+   in one batch of six envs.
+3. Into ``out``: speed.png, attitude.png, gait.png (profile run), tg_params.png (evaluation),
+   eval.json, eval.md, profile.json; optionally an MP4 of the profile run (``video``).
+
+Imports of mujoco / torch happen inside the functions, so the CLI can choose the OpenGL backend
+(``video.select_gl_backend``) before mujoco is loaded.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import os
+
+import numpy as np
+
+from hopftrack.errors import UsageError
+
+DEFAULT_PROFILE = (0.2, 0.6, 1.2, 0.4)
+DEFAULT_SECONDS_PER_STEP = 5.0
+DEFAULT_EVAL_SECONDS = 50.0
+VIDEO_FPS = 30
+VIDEO_SIZE = (640, 360)
+
+
+@contextlib.contextmanager
+def torch_threads(n: int = 1):
+    """Inference on a handful of envs: one torch thread. With torch's default (one per core) a
+    batch-1 forward pass spins against the physics threads and any other job on the machine
+    (measured here: 8 s of profile 6.4 s with 2 threads vs 0.55 s with 1)."""
+    import torch
+
+    old = torch.get_num_threads()
+    torch.set_num_threads(n)
+    try:
+        yield
+    finally:
+        torch.set_num_threads(old)
+
+
+def parse_profile(text) -> np.ndarray:
+    from hopftrack.evaluate.protocol import check_speeds
+
+    if isinstance(text, str):
+        try:
+            values = [float(v) for v in text.split(",") if v.strip()]
+        except ValueError:
+            raise UsageError(f"--profile {text!r}: give comma-separated speeds in m/s, e.g. 0.2,0.6,1.2,0.4") from None
+    else:
+        values = list(text)
+    try:
+        return check_speeds(values)
+    except UsageError as exc:
+        raise UsageError(f"--profile: {exc}") from None
+
+
+def check_out(out: str) -> str:
+    """Creates the output folder; UsageError (one line) if it cannot be created or written."""
+    try:
+        os.makedirs(out, exist_ok=True)
+    except OSError as exc:
+        raise UsageError(f"--out {out!r}: cannot create the folder ({exc.strerror or exc})") from None
+    probe = os.path.join(out, ".hopftrack-write-test")
+    try:
+        with open(probe, "w") as f:
+            f.write("")
+        os.remove(probe)
+    except OSError as exc:
+        raise UsageError(f"--out {out!r}: the folder is not writable ({exc.strerror or exc})") from None
+    return out
+
+
+def check_seconds(seconds_per_step: float, eval_seconds: float) -> None:
+    if not (np.isfinite(seconds_per_step) and seconds_per_step > 0):
+        raise UsageError(f"--seconds-per-step {seconds_per_step}: must be > 0")
+    if not (np.isfinite(eval_seconds) and eval_seconds > 0):
+        raise UsageError(f"--eval-seconds {eval_seconds}: must be > 0")
+
+
+def profile_schedule(profile, seconds_per_step: float):
+    profile = np.asarray(profile, dtype=float)
+
+    def schedule(t: float) -> np.ndarray:
+        i = min(int(t / seconds_per_step + 1e-9), len(profile) - 1)
+        return np.array([profile[i]])
+
+    return schedule
+
+
+def run_profile(policy, profile, seconds_per_step: float, record_qpos: bool = False):
+    """Runs the profile on one env. Returns (series, qpos (steps, nq) of env 0 or None, model)."""
+    from hopftrack.evaluate.protocol import run_policy
+
+    profile = np.asarray(profile, dtype=float)
+    qpos, holder = [], {}
+
+    def on_step(k, env):
+        if k == 0:
+            holder["model"] = env.robot.model
+        qpos.append(env.physics.qpos[0].copy())
+
+    series = run_policy(policy, profile[:1], seconds_per_step * len(profile),
+                        schedule=profile_schedule(profile, seconds_per_step),
+                        on_step=on_step if record_qpos else None)
+    return series, (np.array(qpos) if record_qpos else None), holder.get("model")
+
+
+def transient_seconds(seconds_per_step: float, transient: float = 1.0) -> float:
+    return min(transient, 0.5 * seconds_per_step)
+
+
+def segment_errors(series: dict, profile, seconds_per_step: float, transient: float = 1.0,
+                   dt: float = 0.01) -> list[dict]:
+    """Mean |v_x - v_T| and mean v_x per profile segment, after the transient, while alive."""
+    steps_per = int(round(seconds_per_step / dt))
+    skip = int(round(transient_seconds(seconds_per_step, transient) / dt))
+    rows = []
+    for i, v in enumerate(profile):
+        sl = slice(i * steps_per + skip, (i + 1) * steps_per)
+        alive = series["alive"][sl, 0]
+        vx = series["v_robot"][sl, 0][alive]
+        rows.append({
+            "segment": i, "target": float(v),
+            "start_s": i * seconds_per_step, "scored_from_s": i * seconds_per_step + skip * dt,
+            "end_s": (i + 1) * seconds_per_step,
+            "tracking_error": float(np.mean(np.abs(vx - v))) if vx.size else float("nan"),
+            "mean_speed": float(np.mean(vx)) if vx.size else float("nan"),
+            "fell": bool(not alive.all()) if alive.size else bool(not series["alive"][-1, 0]),
+        })
+    return rows
+
+
+def segment_table(rows: list[dict]) -> str:
+    lines = ["| segment | target (m/s) | scored (s) | tracking error (m/s) | mean speed (m/s) | fell |",
+             "|---|---|---|---|---|---|"]
+    for r in rows:
+        lines.append(f"| {r['segment']} | {r['target']:.2f} | {r['scored_from_s']:.1f}-{r['end_s']:.1f} | "
+                     f"{r['tracking_error']:.3f} | {r['mean_speed']:.3f} | {'yes' if r['fell'] else 'no'} |")
+    errs = [r["tracking_error"] for r in rows if np.isfinite(r["tracking_error"])]
+    lines.append(f"| **mean** | | | **{np.mean(errs) if errs else float('nan'):.3f}** | | |")
+    return "\n".join(lines) + "\n"
+
+
+def _gait_window(profile, seconds_per_step: float):
+    """The last (up to) 2 s of the segment whose target is closest to 0.6 m/s (a mid-range trot)."""
+    i = int(np.argmin(np.abs(np.asarray(profile) - 0.6)))
+    window = min(2.0, seconds_per_step)
+    return (i + 1) * seconds_per_step - window, window, float(profile[i])
+
+
+def run_demo(policy_path: str | None, out: str, profile=DEFAULT_PROFILE,
+             seconds_per_step: float = DEFAULT_SECONDS_PER_STEP, eval_seconds: float = DEFAULT_EVAL_SECONDS,
+             video: str | None = None, echo=print) -> dict:
+    """The whole demo (inputs already validated by the caller or validated here)."""
+    with torch_threads(1):
+        return _run_demo(policy_path, out, profile, seconds_per_step, eval_seconds, video, echo)
+
+
+def _run_demo(policy_path, out, profile, seconds_per_step, eval_seconds, video, echo) -> dict:
+    import time
+
+    from hopftrack.evaluate import plots
+    from hopftrack.evaluate.protocol import PAPER_SPEEDS, evaluate, markdown_table
+    from hopftrack.learn.checkpoint import atomic_write_text
+    from hopftrack.learn.policy import load_policy
+
+    profile = parse_profile(profile)
+    check_seconds(seconds_per_step, eval_seconds)
+    check_out(out)
+    t0 = time.perf_counter()
+    policy = load_policy(policy_path)
+    echo(f"policy {policy.source} ({policy.config.method})")
+
+    series, qpos, model = run_profile(policy, profile, seconds_per_step, record_qpos=video is not None)
+    t_profile = time.perf_counter() - t0
+    rows = segment_errors(series, profile, seconds_per_step)
+    seg = segment_table(rows)
+    echo(f"\nspeed profile {', '.join(f'{v:g}' for v in profile)} m/s, {seconds_per_step:g} s each "
+         f"(first {transient_seconds(seconds_per_step):g} s of each segment skipped as transient):")
+    echo(seg, end="")
+
+    result = evaluate(policy, PAPER_SPEEDS, eval_seconds)
+    t_eval = time.perf_counter() - t0 - t_profile
+    table = markdown_table(result)
+    echo(f"\nevaluation protocol: {len(PAPER_SPEEDS)} targets x {eval_seconds:g} s (paper: 50 s), one batch:")
+    echo(table, end="")
+
+    start, window, v_gait = _gait_window(profile, seconds_per_step)
+    written = [
+        plots.plot_speed(series, os.path.join(out, "speed.png"),
+                         title=f"Speed profile, {seconds_per_step:g} s per step"),
+        plots.plot_attitude(series, os.path.join(out, "attitude.png")),
+        plots.plot_gait(series, os.path.join(out, "gait.png"), start=start, window=window,
+                        title=f"Gait diagram at {v_gait:g} m/s (grey: foot in contact)"),
+        plots.plot_tg_params(result, os.path.join(out, "tg_params.png")),
+    ]
+    summary = {"policy": policy.source, "profile": [float(v) for v in profile],
+               "seconds_per_step": seconds_per_step,
+               "transient_s": transient_seconds(seconds_per_step), "segments": rows}
+    for name, text in (("eval.json", json.dumps(result, indent=1)), ("eval.md", table),
+                       ("profile.json", json.dumps(summary, indent=1)), ("profile.md", seg)):
+        p = os.path.join(out, name)
+        atomic_write_text(p, text)
+        written.append(p)
+
+    frames = None
+    if video is not None:
+        from hopftrack.evaluate.video import render_video
+
+        frames = render_video(model, qpos, video, dt=0.01, fps=VIDEO_FPS,
+                              width=VIDEO_SIZE[0], height=VIDEO_SIZE[1])
+        written.append(video)
+    elapsed = time.perf_counter() - t0
+    echo(f"\nwrote {', '.join(written)}" + (f" ({frames} frames at {VIDEO_FPS} fps)" if frames else ""))
+    echo(f"time: profile {t_profile:.1f} s, evaluation {t_eval:.1f} s, total {elapsed:.1f} s")
+    return {"segments": rows, "eval": result, "files": written, "frames": frames, "seconds": elapsed}

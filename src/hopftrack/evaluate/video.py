@@ -1,0 +1,110 @@
+"""Offscreen video of a run: the recorded qpos of one env, rendered with ``mujoco.Renderer``.
+
+MuJoCo picks its OpenGL backend from ``MUJOCO_GL`` once, when ``mujoco`` is first imported.
+``select_gl_backend()`` must therefore run before anything imports mujoco: if ``MUJOCO_GL`` is
+unset it tries EGL (GPU or Mesa's software EGL) in a child process, then OSMesa, and sets
+``MUJOCO_GL`` (and ``PYOPENGL_PLATFORM``) to the first that can create a renderer. The CLI does
+this before its lazy imports. The MP4 (H.264, yuv420p) is written by imageio's ffmpeg to
+``<name>.tmp.mp4`` and moved into place with ``os.replace``.
+"""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+
+from hopftrack.errors import UsageError
+
+BACKENDS = ("egl", "osmesa")
+_PROBE = ("import mujoco; r = mujoco.Renderer(mujoco.MjModel.from_xml_string('<mujoco/>'), 16, 16); "
+          "r.render(); r.close()")
+
+
+def _probe(backend: str, timeout: float = 60.0) -> bool:
+    env = dict(os.environ, MUJOCO_GL=backend, PYOPENGL_PLATFORM=backend)
+    try:
+        r = subprocess.run([sys.executable, "-c", _PROBE], env=env, capture_output=True, timeout=timeout)
+    except (OSError, subprocess.TimeoutExpired):
+        return False
+    return r.returncode == 0
+
+
+def select_gl_backend() -> str:
+    """Returns the offscreen backend to use (and sets MUJOCO_GL); UsageError if none works."""
+    chosen = os.environ.get("MUJOCO_GL", "").strip().lower()
+    if chosen:
+        return chosen  # the user's (or the test harness's) choice
+    if "mujoco" in sys.modules:  # too late to choose: mujoco has picked its backend already
+        return "default"
+    for backend in BACKENDS:
+        if _probe(backend):
+            os.environ["MUJOCO_GL"] = backend
+            os.environ.setdefault("PYOPENGL_PLATFORM", backend)
+            return backend
+    raise UsageError("--video: no offscreen OpenGL backend works here (tried EGL and OSMesa); "
+                     "install libegl1 libgl1-mesa-dri libosmesa6 (scripts/setup.sh) or set MUJOCO_GL")
+
+
+def check_video_path(path: str) -> str:
+    if not path.lower().endswith(".mp4"):
+        raise UsageError(f"--video {path!r}: give a file name ending in .mp4")
+    folder = os.path.dirname(os.path.abspath(path))
+    if not os.path.isdir(folder):
+        try:
+            os.makedirs(folder, exist_ok=True)
+        except OSError as exc:
+            raise UsageError(f"--video {path!r}: cannot create its folder ({exc.strerror})") from None
+    if not os.access(folder, os.W_OK):
+        raise UsageError(f"--video {path!r}: folder {folder!r} is not writable")
+    return path
+
+
+def frame_count(seconds: float, fps: int) -> int:
+    """Frames of a video of a ``seconds`` long run at ``fps``."""
+    return max(1, int(round(seconds * fps)))
+
+
+def frame_steps(steps: int, dt: float, fps: int) -> list[int]:
+    """Control-step indices (0-based, state after that step) shown in each frame."""
+    n = frame_count(steps * dt, fps)
+    return [min(steps - 1, max(0, int(round((j + 1) / fps / dt)) - 1)) for j in range(n)]
+
+
+def render_video(model, qpos, path: str, dt: float, fps: int = 30, width: int = 640, height: int = 360,
+                 camera: str = "track", shadows: bool = False) -> int:
+    """Renders the (steps, nq) qpos trajectory (one row per control step of ``dt``) and writes
+    an MP4 at ``fps``. Returns the number of frames written. Shadows are off by default: with
+    Mesa's software renderer they make a frame ~2.5x slower (floor reflections stay on)."""
+    import imageio.v2 as imageio
+    import mujoco
+
+    try:
+        renderer = mujoco.Renderer(model, height=height, width=width)
+    except Exception as exc:  # no GL context: say so in one line
+        msg = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+        raise UsageError(f"--video: cannot create an offscreen renderer "
+                         f"(MUJOCO_GL={os.environ.get('MUJOCO_GL', '')!r}: {msg[:160]})") from None
+    data = mujoco.MjData(model)
+    root, ext = os.path.splitext(path)
+    tmp = f"{root}.tmp{ext}"
+    n = 0
+    try:
+        writer = imageio.get_writer(tmp, format="FFMPEG", fps=fps, codec="libx264", quality=7,
+                                    pixelformat="yuv420p", macro_block_size=8)
+        try:
+            for k in frame_steps(len(qpos), dt, fps):
+                data.qpos[:] = qpos[k]
+                mujoco.mj_forward(model, data)
+                renderer.update_scene(data, camera=camera)
+                renderer.scene.flags[mujoco.mjtRndFlag.mjRND_SHADOW] = shadows
+                writer.append_data(renderer.render())
+                n += 1
+        finally:
+            writer.close()
+        os.replace(tmp, path)
+    finally:
+        renderer.close()
+        if os.path.exists(tmp):
+            os.remove(tmp)
+    return n
