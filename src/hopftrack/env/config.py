@@ -19,6 +19,7 @@ class EnvConfig:
     weights: RewardWeights = RewardWeights()
     c_from: str = "robot"  # C = 1/(2|v_R|) ("robot", paper) or 1/(2|v_T|) ("target")
     c_gain: float = 1.0  # multiplies C (1 = paper)
+    heading_gain: float = 0.0  # yaw-rate command -k (yaw - yaw0) that holds the heading (0 = paper)
     scaling: str = "go1"  # TG parameter scaling preset: "go1" (ours) or "paper"
     tg: TGConfig = TGConfig(rk4_substeps=2)
     residual_scale: float = 0.1  # rad per unit of residual action

@@ -14,7 +14,9 @@ term        definition                                       weight
 ==========  ===============================================  ==========
 vel         (1 - |v_ref - v_R|) exp(-C |v_R - v_T|)          1
             (``original``: exp(-C |v_R - v_T|)), C=1/(2|v_R|)
-ori         exp(-24 |omega_z - 0|)                           0.5
+ori         exp(-24 |omega_z - omega_cmd_z|)                 0.5
+            omega_cmd_z = clip(-k (yaw - yaw0), -1, 1), k =
+            ``heading_gain`` (0: the paper's command 0)
 motion      exp(-sum |I_phase - I_contact|)                  0.2
 smooth      |a_{t-2} - 2 a_{t-1} + a_t|                      -0.001
 balance     |roll rate| + |pitch rate|                       -0.2
@@ -38,7 +40,7 @@ from hopftrack.env.mirror import MirrorMaps
 from hopftrack.env.observation import ACTION_DIM, OBS_DIM, obs_slices
 from hopftrack.env.physics import BatchedPhysics
 from hopftrack.env.rewards import (
-    balance_penalty, motion_reward, orientation_reward, smoothness_penalty, torque_penalty,
+    balance_penalty, heading_yaw_rate_command, motion_reward, orientation_reward, smoothness_penalty, torque_penalty,
     total_reward, velocity_reward,
 )
 from hopftrack.env.state import RobotState, wrap_angle
@@ -182,16 +184,17 @@ class LocomotionEnv:
         v_r = st.base_linvel[:, 0]
         angvel = st.base_angvel
         v_ref = self.reference_speed()
+        rpy = st.rpy
+        yaw_error = wrap_angle(rpy[:, 2] - self.yaw0)
         terms = {
             "vel": velocity_reward(v_r, self.target_speed, v_ref, self._shaping, c_from=self.cfg.c_from, c_gain=self.cfg.c_gain),
-            "ori": orientation_reward(angvel[:, 2], 0.0),
+            "ori": orientation_reward(angvel[:, 2], heading_yaw_rate_command(yaw_error, self.cfg.heading_gain)),
             "motion": motion_reward(self.tg.stance(), st.foot_contact),
             "smooth": smoothness_penalty(self.actions, self.prev_actions, self.prev_prev_actions),
             "balance": balance_penalty(angvel[:, 0], angvel[:, 1]),
             "torque": torque_penalty(st.torque),
         }
         reward = total_reward(terms, self.cfg.weights)
-        rpy = st.rpy
         fell = fallen(st.base_pos[:, 2], rpy, st.body_contact, self.cfg.fall) & ~broken
         terminated = fell | broken
         truncated = (self.episode_length >= self.cfg.episode_length) & ~terminated
@@ -204,7 +207,7 @@ class LocomotionEnv:
             "amplitude": self.amplitude.copy(),
             "period": self.period.copy(),
             "tracking_error": np.abs(v_r - self.target_speed),
-            "yaw": wrap_angle(rpy[:, 2] - self.yaw0),
+            "yaw": yaw_error,
             "roll": rpy[:, 0],
             "pitch": rpy[:, 1],
             "foot_contact": st.foot_contact,

@@ -56,6 +56,12 @@ def orientation_reward(yaw_rate, yaw_rate_command=0.0):
     return np.exp(-24.0 * np.abs(yaw_rate - yaw_rate_command))
 
 
+def heading_yaw_rate_command(yaw_error, gain: float, limit: float = 1.0):
+    """Yaw-rate command that holds the episode's initial heading:
+    ``omega_cmd_z = clip(-gain * (yaw - yaw0), -limit, limit)`` (gain 0: the paper's 0)."""
+    return np.clip(-gain * yaw_error, -limit, limit)
+
+
 def motion_reward(phase_stance, foot_contact):
     """``R_motion = exp(-sum_i |I_phase_i - I_contact_i|)`` over the four feet."""
     return np.exp(-np.sum(np.abs(phase_stance - foot_contact), axis=-1))

@@ -45,7 +45,8 @@ def run_policy(policy, targets: np.ndarray, seconds: float, env_cfg: EnvConfig |
     tc = policy.config
     base = env_cfg or EnvConfig(
         reward_mode="shaping" if tc.shaping else "original", scaling=tc.scaling,
-        residual_scale=tc.residual_scale, c_from=tc.c_from, c_gain=tc.c_gain)
+        residual_scale=tc.residual_scale, c_from=tc.c_from, c_gain=tc.c_gain,
+        heading_gain=tc.heading_gain)
     cfg = dataclasses.replace(base, num_envs=n, episode_length=steps + 1, init_joint_noise=0.0)
     env = LocomotionEnv(cfg, seed=seed)
     env.set_target_speed(targets)

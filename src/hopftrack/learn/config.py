@@ -41,6 +41,7 @@ class TrainConfig:
     residual_scale: float = 0.1
     c_from: str = "robot"  # C of R_vel from the robot's speed (paper) or the target's
     c_gain: float = 1.0  # multiplies C of R_vel (1 = paper)
+    heading_gain: float = 0.0  # heading-hold yaw-rate command gain (0 = paper's command 0)
     scaling: str = "go1"
     command_resample_steps: int = 0
     nthread: int | None = None

@@ -36,6 +36,7 @@ def make_env(cfg: TrainConfig, seed: int | None = None, num_envs: int | None = N
         residual_scale=cfg.residual_scale,
         c_from=cfg.c_from,
         c_gain=cfg.c_gain,
+        heading_gain=cfg.heading_gain,
         command_resample_steps=cfg.command_resample_steps,
         nthread=cfg.nthread,
     )
