@@ -69,6 +69,19 @@ def test_velocity_reward_shaping_and_original():
     np.testing.assert_allclose(out, [0.9 * np.exp(-0.2), 0.5])
 
 
+def test_velocity_kernel_options_by_hand():
+    # c_from="target": C = 1 / (2 |v_T|); c_gain multiplies C
+    v_r, v_t, v_ref = 1.4, 0.4, 1.3
+    assert R.velocity_reward(v_r, v_t, v_ref, True, c_from="target") == pytest.approx(
+        (1 - 0.1) * np.exp(-1.0 / 0.8))
+    assert R.velocity_reward(v_r, v_t, v_ref, False, c_from="target", c_gain=4.0) == pytest.approx(np.exp(-5.0))
+    # the paper's C = 1/(2|v_R|) rewards running fast more than c_from="target" does
+    assert R.velocity_reward(v_r, v_t, shaping=False) > R.velocity_reward(v_r, v_t, shaping=False, c_from="target")
+    # heading hold: the command turns back toward the initial heading, clipped to +-1 rad/s
+    np.testing.assert_allclose(R.heading_yaw_rate_command(np.array([0.2, -0.1, 3.0]), 2.0), [-0.4, 0.2, -1.0])
+    assert R.heading_yaw_rate_command(0.3, 0.0) == 0.0
+
+
 def test_other_terms_by_hand():
     assert R.orientation_reward(0.1) == pytest.approx(np.exp(-2.4))
     assert R.orientation_reward(-0.1) == pytest.approx(np.exp(-2.4))

@@ -69,11 +69,12 @@ def cmd_tg(args) -> int:
 
 
 def cmd_train(args) -> int:
-    from hopftrack.learn.config import TrainConfig
+    from hopftrack.learn.config import PAPER_REWARD, TrainConfig
     from hopftrack.learn.trainer import Trainer
 
+    extra = PAPER_REWARD if args.paper_reward else {}
     cfg = TrainConfig(method=args.method, seed=args.seed, steps=args.steps, num_envs=args.num_envs,
-                      save_every=args.save_every).validate()
+                      save_every=args.save_every, **extra).validate()
     out = args.out or f"runs/{args.method}-{args.seed}"
     trainer = Trainer(cfg, out, resume=args.resume)
     try:
@@ -203,6 +204,8 @@ def build_parser() -> argparse.ArgumentParser:
     tr.add_argument("--save-every", type=int, default=20, help="iterations between checkpoints")
     tr.add_argument("--out", default=None, help="run folder (default runs/METHOD-SEED)")
     tr.add_argument("--resume", action="store_true", help="continue the run in --out from its checkpoint")
+    tr.add_argument("--paper-reward", action="store_true",
+                    help="the paper's literal velocity kernel C = 1/(2|v_R|) and yaw-rate command 0")
     tr.set_defaults(func=cmd_train)
 
     ev = sub.add_parser("eval", help="evaluate a policy with the paper's protocol")

@@ -16,6 +16,10 @@ METHODS = {
 }
 
 
+#: TrainConfig overrides that give the paper's reward exactly.
+PAPER_REWARD = {"c_from": "robot", "c_gain": 1.0, "heading_gain": 0.0}
+
+
 @dataclasses.dataclass
 class TrainConfig:
     method: str = "full"
@@ -39,14 +43,17 @@ class TrainConfig:
     symmetry_alpha: float = 0.001  # alpha of L = L_PPO + alpha L_sym
     # environment
     residual_scale: float = 0.1
-    c_from: str = "robot"  # C of R_vel from the robot's speed (paper) or the target's
-    c_gain: float = 1.0  # multiplies C of R_vel (1 = paper)
-    heading_gain: float = 0.0  # heading-hold yaw-rate command gain (0 = paper's command 0)
+    # Velocity kernel and yaw command (docs/training.md). Ours by default; PAPER_REWARD restores
+    # the paper's literal C = 1/(2|v_R|) and yaw-rate command 0 (which learns to run at top speed).
+    c_from: str = "target"  # C of R_vel from the target's speed (ours) or the robot's ("robot", paper)
+    c_gain: float = 4.0  # multiplies C of R_vel (1 = paper)
+    heading_gain: float = 1.0  # heading-hold yaw-rate command gain (0 = paper's command 0)
     scaling: str = "go1"
     command_resample_steps: int = 0
     nthread: int | None = None
     # bookkeeping
     save_every: int = 20  # iterations between checkpoints
+    snapshot_every: int = 0  # > 0: also keep the policy every this many iterations (snapshots/)
     log_every: int = 1
 
     @property

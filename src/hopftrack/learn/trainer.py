@@ -260,6 +260,9 @@ class Trainer:
                             sps=f"{row['samples_per_s']:.0f}")
             if self.iteration % cfg.save_every == 0 or self.iteration == total:
                 self.save()
+            if cfg.snapshot_every and (self.iteration % cfg.snapshot_every == 0 or self.iteration == total):
+                save_policy(os.path.join(self.out_dir, "snapshots", f"{self.iteration * n:09d}"),
+                            self.alg.actor.state_dict(), self.policy_config())
         bar.close()
         writer.close()
         atomic_write_text(os.path.join(self.out_dir, "history.json"), json.dumps(self.history, indent=0))
