@@ -58,7 +58,7 @@ def _inertia(body):
 
 
 def test_mirror_index_maps_are_involutions(robot):
-    lm, jm, js = robot.leg_mirror, robot.joint_mirror, robot.joint_mirror_sign
+    lm, jm = robot.leg_mirror, robot.joint_mirror
     np.testing.assert_array_equal(lm[lm], np.arange(4))
     np.testing.assert_array_equal(jm[jm], np.arange(12))
     q = np.random.default_rng(0).standard_normal((5, 12))

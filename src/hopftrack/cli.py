@@ -74,7 +74,7 @@ def cmd_train(args) -> int:
 
     extra = PAPER_REWARD if args.paper_reward else {}
     cfg = TrainConfig(method=args.method, seed=args.seed, steps=args.steps, num_envs=args.num_envs,
-                      save_every=args.save_every, **extra).validate()
+                      save_every=args.save_every, snapshot_every=args.snapshot_every, **extra).validate()
     out = args.out or f"runs/{args.method}-{args.seed}"
     trainer = Trainer(cfg, out, resume=args.resume)
     try:
@@ -96,7 +96,7 @@ def _speeds(text: str):
 
 def cmd_eval(args) -> int:
     from hopftrack.evaluate.protocol import check_speeds, evaluate, markdown_table
-    from hopftrack.learn.checkpoint import atomic_write_text
+    from hopftrack.files import atomic_write_text
     from hopftrack.learn.policy import load_policy
 
     speeds = check_speeds(_speeds(args.speeds))
@@ -136,10 +136,10 @@ def cmd_ablate(args) -> int:
     if status["skipped"]:
         print(f"skipped finished trials: {', '.join(status['skipped'])}")
     agg = collect(args.out, methods, args.seeds)
-    command = " ".join(["hopftrack", *sys.argv[2:]]) if sys.argv[1:2] == ["ablate"] else "hopftrack ablate"
-    table = write_report(agg, args.out, args.seeds, args.steps, command, args.results)
+    command = " ".join(["hopftrack", *sys.argv[1:]]) if sys.argv[1:2] == ["ablate"] else "hopftrack ablate"
+    table = write_report(agg, args.report_dir or args.out, args.seeds, args.steps, command, args.results)
     print(table, end="")
-    print(f"wrote {args.out}/summary.json, per_speed.png, learning_curves.png"
+    print(f"wrote {args.report_dir or args.out}/summary.json, per_speed.png, learning_curves.png"
           + (f" and {args.results}" if args.results else ""))
     return 0
 
@@ -202,6 +202,8 @@ def build_parser() -> argparse.ArgumentParser:
     tr.add_argument("--steps", type=int, default=800_000, help="environment steps (paper: 800 x 1000)")
     tr.add_argument("--num-envs", type=int, default=64)
     tr.add_argument("--save-every", type=int, default=20, help="iterations between checkpoints")
+    tr.add_argument("--snapshot-every", type=int, default=0,
+                    help="also keep the policy every N iterations in OUT/snapshots (for bench/eval_curve.py)")
     tr.add_argument("--out", default=None, help="run folder (default runs/METHOD-SEED)")
     tr.add_argument("--resume", action="store_true", help="continue the run in --out from its checkpoint")
     tr.add_argument("--paper-reward", action="store_true",
@@ -226,6 +228,8 @@ def build_parser() -> argparse.ArgumentParser:
     ab.add_argument("--cpus-per-trial", type=int, default=2)
     ab.add_argument("--config", default=None, help="JSON object of TrainConfig overrides for every trial")
     ab.add_argument("--results", default=None, help="also write the report into this Markdown file")
+    ab.add_argument("--report-dir", default=None,
+                    help="folder for summary.json and the plots (default: --out); e.g. a folder you commit")
     ab.set_defaults(func=cmd_ablate)
     de = sub.add_parser("demo", help="a policy following a speed profile, the evaluation protocol, plots (and a video)")
     de.add_argument("--policy", default=None, help="policy folder, run folder or checkpoint.pt (default: shipped)")

@@ -67,7 +67,7 @@ import numpy as np
 from gymnasium import spaces
 from gymnasium.vector.utils import batch_space
 
-from hopftrack.env import ENV_ID
+
 from hopftrack.env.config import EnvConfig
 from hopftrack.env.locomotion import LocomotionEnv
 from hopftrack.env.observation import ACTION_DIM, OBS_DIM

@@ -22,6 +22,7 @@ import os
 import numpy as np
 
 from hopftrack.errors import UsageError
+from hopftrack.files import writable_dir
 
 DEFAULT_PROFILE = (0.2, 0.6, 1.2, 0.4)
 DEFAULT_SECONDS_PER_STEP = 5.0
@@ -63,18 +64,7 @@ def parse_profile(text) -> np.ndarray:
 
 def check_out(out: str) -> str:
     """Creates the output folder; UsageError (one line) if it cannot be created or written."""
-    try:
-        os.makedirs(out, exist_ok=True)
-    except OSError as exc:
-        raise UsageError(f"--out {out!r}: cannot create the folder ({exc.strerror or exc})") from None
-    probe = os.path.join(out, ".hopftrack-write-test")
-    try:
-        with open(probe, "w") as f:
-            f.write("")
-        os.remove(probe)
-    except OSError as exc:
-        raise UsageError(f"--out {out!r}: the folder is not writable ({exc.strerror or exc})") from None
-    return out
+    return writable_dir(out, "--out")
 
 
 def check_seconds(seconds_per_step: float, eval_seconds: float) -> None:
@@ -168,7 +158,7 @@ def _run_demo(policy_path, out, profile, seconds_per_step, eval_seconds, video, 
 
     from hopftrack.evaluate import plots
     from hopftrack.evaluate.protocol import PAPER_SPEEDS, evaluate, markdown_table
-    from hopftrack.learn.checkpoint import atomic_write_text
+    from hopftrack.files import atomic_write_text
     from hopftrack.learn.policy import load_policy
 
     profile = parse_profile(profile)

@@ -20,23 +20,14 @@ import warnings
 
 import numpy as np
 
-from hopftrack.errors import UsageError
+from hopftrack.files import writable_file
 
 TOLERANCE = 1e-5
 OPSET = 18
 
 
 def check_onnx_path(path: str) -> str:
-    if not path.lower().endswith(".onnx"):
-        raise UsageError(f"--onnx {path!r}: give a file name ending in .onnx")
-    folder = os.path.dirname(os.path.abspath(path))
-    try:
-        os.makedirs(folder, exist_ok=True)
-    except OSError as exc:
-        raise UsageError(f"--onnx {path!r}: cannot create its folder ({exc.strerror or exc})") from None
-    if not os.access(folder, os.W_OK):
-        raise UsageError(f"--onnx {path!r}: folder {folder!r} is not writable")
-    return path
+    return writable_file(path, "--onnx", ".onnx")
 
 
 def onnx_module(policy):

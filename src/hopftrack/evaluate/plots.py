@@ -15,20 +15,17 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+from hopftrack.files import atomic_savefig  # noqa: E402
 from hopftrack.robot import CONTROL_DT  # noqa: E402
 
 LEGS = ("FR", "FL", "RR", "RL")
 
 
 def _save(fig, path: str) -> str:
-    tmp = f"{path}.tmp.png"
     try:
-        fig.savefig(tmp, dpi=110)
-        os.replace(tmp, path)
+        atomic_savefig(fig, path)
     finally:
         plt.close(fig)
-        if os.path.exists(tmp):
-            os.remove(tmp)
     return path
 
 

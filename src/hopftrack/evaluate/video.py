@@ -15,6 +15,7 @@ import subprocess
 import sys
 
 from hopftrack.errors import UsageError
+from hopftrack.files import writable_file
 
 BACKENDS = ("egl", "osmesa")
 _PROBE = ("import mujoco; r = mujoco.Renderer(mujoco.MjModel.from_xml_string('<mujoco/>'), 16, 16); "
@@ -47,17 +48,7 @@ def select_gl_backend() -> str:
 
 
 def check_video_path(path: str) -> str:
-    if not path.lower().endswith(".mp4"):
-        raise UsageError(f"--video {path!r}: give a file name ending in .mp4")
-    folder = os.path.dirname(os.path.abspath(path))
-    if not os.path.isdir(folder):
-        try:
-            os.makedirs(folder, exist_ok=True)
-        except OSError as exc:
-            raise UsageError(f"--video {path!r}: cannot create its folder ({exc.strerror})") from None
-    if not os.access(folder, os.W_OK):
-        raise UsageError(f"--video {path!r}: folder {folder!r} is not writable")
-    return path
+    return writable_file(path, "--video", ".mp4")
 
 
 def frame_count(seconds: float, fps: int) -> int:

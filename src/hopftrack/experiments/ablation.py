@@ -17,6 +17,7 @@ import time
 import numpy as np
 
 from hopftrack.errors import UsageError
+from hopftrack.files import writable_dir
 from hopftrack.learn.config import METHODS, TrainConfig
 
 #: The paper's table (RaiSim, its robot): method -> (tracking error m/s, yaw deviation rad).
@@ -55,7 +56,7 @@ def is_finished(out: str, t: Trial) -> bool:
 def run_trial(out: str, trial: Trial, base: dict, eval_seconds: float) -> dict:
     """Trains (or resumes) one trial and evaluates it; returns its eval result."""
     from hopftrack.evaluate.protocol import evaluate
-    from hopftrack.learn.checkpoint import atomic_write_text
+    from hopftrack.files import atomic_write_text
     from hopftrack.learn.policy import load_policy
     from hopftrack.learn.trainer import CHECKPOINT, Trainer
 
@@ -86,12 +87,7 @@ def plan(methods, seeds: int) -> list[Trial]:
 def run_ablation(out: str, methods, seeds: int, base: dict, eval_seconds: float = 50.0,
                  address: str | None = None, cpus_per_trial: int = 2, progress: bool = True) -> dict:
     trials = plan(methods, seeds)
-    try:
-        os.makedirs(out, exist_ok=True)
-    except OSError as exc:
-        raise UsageError(f"cannot create output folder {out!r} ({exc.strerror})") from None
-    if not os.access(out, os.W_OK):
-        raise UsageError(f"output folder {out!r} is not writable")
+    writable_dir(out, "--out")
     todo = [t for t in trials if not is_finished(out, t)]
     skipped = [t.name for t in trials if t not in todo]
     if todo:

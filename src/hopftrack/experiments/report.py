@@ -8,15 +8,9 @@ import os
 import numpy as np
 
 from hopftrack.experiments.ablation import LABELS, PAPER
-from hopftrack.learn.checkpoint import atomic_write_text
+from hopftrack.files import atomic_savefig, atomic_write_text
 
 ORDER = ("full", "shaping", "symmetry", "original")
-
-
-def _save(fig, path: str) -> None:
-    tmp = path + ".tmp.png"
-    fig.savefig(tmp, dpi=110)
-    os.replace(tmp, path)
 
 
 def plot_per_speed(agg: dict, path: str) -> None:
@@ -38,7 +32,7 @@ def plot_per_speed(agg: dict, path: str) -> None:
     ax.set_title("tracking error per target speed (mean +- std over seeds)")
     ax.legend(fontsize=8)
     fig.tight_layout()
-    _save(fig, path)
+    atomic_savefig(fig, path)
     plt.close(fig)
 
 
@@ -68,7 +62,7 @@ def plot_curves(agg: dict, path: str) -> None:
     ax.set_title("learning curves (mean +- std over seeds)")
     ax.legend(fontsize=8)
     fig.tight_layout()
-    _save(fig, path)
+    atomic_savefig(fig, path)
     plt.close(fig)
 
 
@@ -89,6 +83,7 @@ BEGIN, END = "<!-- ablation:begin -->", "<!-- ablation:end -->"
 def write_report(agg: dict, out: str, seeds: int, steps: int, command: str, results_md: str | None) -> str:
     """Writes summary.json and the plots into ``out``; in ``results_md`` replaces the part between
     the ablation markers (the rest, e.g. the discussion, is kept) or writes a new file."""
+    os.makedirs(out, exist_ok=True)
     summary = os.path.join(out, "summary.json")
     atomic_write_text(summary, json.dumps({"seeds": seeds, "steps": steps, "methods": agg}, indent=1))
     plot_per_speed(agg, os.path.join(out, "per_speed.png"))

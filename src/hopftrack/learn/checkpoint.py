@@ -16,21 +16,9 @@ import zipfile
 import torch
 
 from hopftrack.errors import UsageError
+from hopftrack.files import atomic_write_text
 
 FORMAT = "hopftrack-checkpoint-v1"
-
-
-def atomic_write_bytes(path: str, data: bytes) -> None:
-    tmp = f"{path}.tmp"
-    with open(tmp, "wb") as f:
-        f.write(data)
-        f.flush()
-        os.fsync(f.fileno())
-    os.replace(tmp, path)
-
-
-def atomic_write_text(path: str, text: str) -> None:
-    atomic_write_bytes(path, text.encode())
 
 
 def save_checkpoint(path: str, payload: dict) -> None:

@@ -54,7 +54,7 @@ class TrainConfig:
     # bookkeeping
     save_every: int = 20  # iterations between checkpoints
     snapshot_every: int = 0  # > 0: also keep the policy every this many iterations (snapshots/)
-    log_every: int = 1
+    log_every: int = 1  # iterations between TensorBoard writes
 
     @property
     def shaping(self) -> bool:
@@ -83,8 +83,8 @@ class TrainConfig:
             raise UsageError("num_envs * num_steps_per_env must be divisible by num_mini_batches")
         if not (0 < self.learning_rate < 1) or not (0 < self.gamma <= 1) or not (0 <= self.lam <= 1):
             raise UsageError("learning_rate must lie in (0, 1), gamma in (0, 1], lambda in [0, 1]")
-        if self.symmetry_alpha < 0 or self.init_std <= 0 or self.save_every < 1:
-            raise UsageError("symmetry_alpha must be >= 0, init_std > 0, save_every >= 1")
+        if self.symmetry_alpha < 0 or self.init_std <= 0 or self.save_every < 1 or self.snapshot_every < 0:
+            raise UsageError("symmetry_alpha must be >= 0, init_std > 0, save_every >= 1, snapshot_every >= 0")
         return self
 
     def to_dict(self) -> dict:

@@ -21,7 +21,8 @@ import torch
 from hopftrack.env.config import EnvConfig
 from hopftrack.env.locomotion import LocomotionEnv
 from hopftrack.errors import UsageError
-from hopftrack.learn.checkpoint import atomic_write_text, load_checkpoint, save_checkpoint, save_policy
+from hopftrack.files import atomic_write_text, writable_dir
+from hopftrack.learn.checkpoint import load_checkpoint, save_checkpoint, save_policy
 from hopftrack.learn.config import TrainConfig
 from hopftrack.learn.vecenv import RslRlVecEnv, mirror_augmentation
 
@@ -83,7 +84,8 @@ def build_algorithm(cfg: TrainConfig, venv: RslRlVecEnv):
 class EpisodeStats:
     """Per-iteration means of what the env reports, for the progress bar and TensorBoard."""
 
-    KEYS = ("tracking_error", "v_ref", "amplitude", "period", "v_robot")
+    KEYS = {"tracking_error": "track/tracking_error", "v_robot": "track/v_robot",
+            "v_ref": "tg/v_ref", "amplitude": "tg/amplitude", "period": "tg/period"}
 
     def __init__(self):
         self.sums: dict[str, float] = {}
@@ -92,15 +94,16 @@ class EpisodeStats:
         self.episodes = 0
         self.nan_resets = 0
 
+    def _add(self, key: str, value) -> None:
+        self.sums[key] = self.sums.get(key, 0.0) + float(np.mean(value))
+
     def add(self, reward: np.ndarray, info: dict) -> None:
         self.n += 1
         for k, v in info["reward_terms"].items():
-            self.sums[f"reward/{k}"] = self.sums.get(f"reward/{k}", 0.0) + float(np.mean(v))
-        self.sums["reward/total"] = self.sums.get("reward/total", 0.0) + float(np.mean(reward))
-        for k in self.KEYS:
-            self.sums[f"tg/{k}" if k in ("v_ref", "amplitude", "period") else f"track/{k}"] = (
-                self.sums.get(f"tg/{k}" if k in ("v_ref", "amplitude", "period") else f"track/{k}", 0.0)
-                + float(np.mean(info[k])))
+            self._add(f"reward/{k}", v)
+        self._add("reward/total", reward)
+        for k, tag in self.KEYS.items():
+            self._add(tag, info[k])
         self.falls += int(np.sum(info["fell"]))
         self.episodes += int(np.sum(info["fell"]) + np.sum(info["time_outs"]))
         self.nan_resets += info["nan_resets"]
@@ -121,13 +124,7 @@ class Trainer:
         ckpt_path = os.path.join(out_dir, CHECKPOINT)
         if os.path.exists(ckpt_path) and not resume:
             raise UsageError(f"{out_dir!r} already holds a run; pass --resume to continue it or choose another --out")
-        try:
-            os.makedirs(out_dir, exist_ok=True)
-            probe = os.path.join(out_dir, ".write_test")
-            open(probe, "w").close()
-            os.remove(probe)
-        except OSError as exc:
-            raise UsageError(f"cannot write to output folder {out_dir!r} ({exc.strerror})") from None
+        writable_dir(out_dir, "--out")
         ckpt = None
         if resume:
             if not os.path.exists(ckpt_path):
@@ -190,6 +187,7 @@ class Trainer:
             "history": json.dumps(self.history),
         })
         save_policy(os.path.join(self.out_dir, "policy"), self.alg.actor.state_dict(), self.policy_config())
+        atomic_write_text(os.path.join(self.out_dir, "history.json"), json.dumps(self.history, indent=0))
 
     def _restore(self, ck: dict) -> None:
         try:
@@ -211,6 +209,16 @@ class Trainer:
                 "iteration": self.iteration, "env_steps": self.iteration * self.cfg.samples_per_iteration}
 
     # ------------------------------------------------------------------ the loop
+    def _log(self, writer, step: int, means: dict, losses: dict, row: dict) -> None:
+        for k, v in means.items():
+            writer.add_scalar(k, v, step)
+        for k, v in losses.items():
+            writer.add_scalar(f"loss/{k}", v, step)
+        writer.add_scalar("train/learning_rate", self.alg.learning_rate, step)
+        writer.add_scalar("train/action_std", float(self.alg.get_policy().output_std.detach().mean()), step)
+        for k in ("samples_per_s", "collect_s", "update_s"):
+            writer.add_scalar(f"perf/{k}", row[k], step)
+
     def train(self) -> dict:
         from torch.utils.tensorboard import SummaryWriter
         from tqdm import tqdm
@@ -245,15 +253,8 @@ class Trainer:
                    "samples_per_s": n / (t2 - t0)}
             self.history.append(row)
             step = self.iteration * n
-            for k, v in m.items():
-                writer.add_scalar(k, v, step)
-            for k, v in losses.items():
-                writer.add_scalar(f"loss/{k}", v, step)
-            writer.add_scalar("train/learning_rate", alg.learning_rate, step)
-            writer.add_scalar("train/action_std", float(alg.get_policy().output_std.detach().mean()), step)
-            writer.add_scalar("perf/samples_per_s", row["samples_per_s"], step)
-            writer.add_scalar("perf/collect_s", row["collect_s"], step)
-            writer.add_scalar("perf/update_s", row["update_s"], step)
+            if self.iteration % cfg.log_every == 0:
+                self._log(writer, step, m, losses, row)
             bar.update(n)
             bar.set_postfix(R=f"{m['reward/total']:.3f}", err=f"{m['track/tracking_error']:.3f}",
                             falls=m["episode/falls"], lr=f"{alg.learning_rate:.1e}",
@@ -265,7 +266,6 @@ class Trainer:
                             self.alg.actor.state_dict(), self.policy_config())
         bar.close()
         writer.close()
-        atomic_write_text(os.path.join(self.out_dir, "history.json"), json.dumps(self.history, indent=0))
         return self.history[-1] if self.history else {}
 
     def close(self) -> None:
