@@ -22,10 +22,12 @@ if [ ! -x .venv/bin/python ]; then
   python3 -m venv .venv
 fi
 py=.venv/bin/python
+# pip's notes about this machine's local package mirrors are noise; real errors still show
+quiet() { grep -v -e '^WARNING: Location' -e 'BuildBackendWarning' -e "^    return '" || true; }
 if ! $py -c "import torch, sys; sys.exit(torch.__version__.split('+')[0] != '2.13.0')" 2>/dev/null; then
-  $py -m pip install -q --upgrade pip
-  $py -m pip install -q torch==2.13.0
+  $py -m pip install -q --upgrade pip 2>&1 | quiet
+  $py -m pip install -q torch==2.13.0 2>&1 | quiet
 fi
-$py -m pip install -q -e ".[dev]" 2>&1 | grep -v -e '^WARNING: Location' -e 'BuildBackendWarning' || true
+$py -m pip install -q -e ".[dev]" 2>&1 | quiet
 $py -c "import hopftrack, mujoco, torch, rsl_rl" || { echo "setup: the install is incomplete"; exit 1; }
 echo "setup: ok ($($py -c 'import mujoco, torch; print("mujoco", mujoco.__version__, "torch", torch.__version__)'))"

@@ -36,7 +36,15 @@ def test_tiny_training_runs_logs_and_checkpoints(tmp_path):
     run = tmp_path / "run"
     assert (run / "checkpoint.pt").is_file()
     assert (run / "policy" / "policy.safetensors").is_file()
-    assert any(f.startswith("events") for f in os.listdir(run / "tb"))
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    ea = EventAccumulator(str(run / "tb"))
+    ea.Reload()
+    tags = set(ea.Tags()["scalars"])
+    wanted = {f"reward/{k}" for k in ("vel", "ori", "motion", "smooth", "balance", "torque", "total")}
+    wanted |= {"tg/amplitude", "tg/period", "tg/v_ref", "track/tracking_error", "train/learning_rate",
+               "loss/kl", "loss/value", "loss/symmetry", "loss/surrogate"}
+    assert wanted <= tags, wanted - tags
     hist = json.loads((run / "history.json").read_text())
     assert len(hist) == 2 and {"reward", "tracking_error", "samples_per_s"} <= set(hist[0])
     assert not list(run.glob("*.tmp"))

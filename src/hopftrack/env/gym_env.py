@@ -6,50 +6,9 @@
 Both keep the numbers of ``LocomotionEnv`` bit for bit: observations are float64, exactly the
 rows ``LocomotionEnv.observation()`` returns. Full documentation: ``docs/env.md``.
 
-Observation, ``Box(-inf, inf, (58,), float64)``:
-
-======  ====  =====================================================  =========================
-index   size  quantity                                               under left/right mirror
-======  ====  =====================================================  =========================
-0-2     3     base linear velocity, trunk frame (vx, vy, vz) [m/s]   vy negated
-3       1     target speed v_T [m/s]                                 kept
-4       1     reference speed v_ref of the TG [m/s]                  kept
-5-8     4     cos of each leg's TG phase (FR, FL, RR, RL)            legs swapped
-9-12    4     sin of each leg's TG phase                             legs swapped
-13      1     base height [m]                                        kept
-14-16   3     roll, pitch, yaw - yaw at episode start [rad]          roll, yaw negated
-17-19   3     base angular velocity, trunk frame [rad/s]             x and z negated
-20-31   12    joint positions - nominal pose [rad]                   legs swapped, ab/ad negated
-32-43   12    joint velocities [rad/s]                               legs swapped, ab/ad negated
-44-57   14    previous action                                        see action layout
-======  ====  =====================================================  =========================
-
-Action, ``Box(-1, 1, (14,), float32)`` (values outside are clipped):
-
-======  ====  ==================================================  ==========================
-index   size  meaning                                             under left/right mirror
-======  ====  ==================================================  ==========================
-0-11    12    joint residuals, canonical joint order (FR, FL,     legs swapped, ab/ad negated
-              RR, RL x ab/ad, thigh, knee), x ``residual_scale``
-              rad (0.1)
-12      1     TG amplitude action: ``A_h' = a0 + a1 |a12|``       kept
-13      1     TG period action: ``T' = t0 + t1 |a13|``            kept
-======  ====  ==================================================  ==========================
-
-Reward (per term in ``info["reward_terms"]``), ``R = sum weight * term``:
-
-==========  ===============================================  ==========
-term        definition                                       weight
-==========  ===============================================  ==========
-vel         (1 - |v_ref - v_R|) exp(-C |v_R - v_T|)          1
-            (``original``: exp(-C |v_R - v_T|)),
-            C = 1 / (2 max(|v_R|, 0.1))
-ori         exp(-24 |omega_z - 0|)                           0.5
-motion      exp(-sum |I_phase - I_contact|)                  0.2
-smooth      |a_{t-2} - 2 a_{t-1} + a_t|                      -0.001
-balance     |roll rate| + |pitch rate|                       -0.2
-torque      |tau|                                            -0.00002
-==========  ===============================================  ==========
+Observation ``Box(-inf, inf, (58,), float64)``, action ``Box(-1, 1, (14,), float32)`` (values
+outside are clipped) and reward: the tables below are appended from their one source,
+``hopftrack.env.observation`` and ``hopftrack.env.locomotion``.
 
 Episodes: v_T drawn uniformly from ``speed_range`` (0.2-1.2 m/s) at reset unless
 ``reset(options={"target_speed": v})`` fixes it; ``terminated`` on a fall or a broken (NaN /
@@ -70,6 +29,11 @@ from gymnasium.vector.utils import batch_space
 
 from hopftrack.env.config import EnvConfig
 from hopftrack.env.locomotion import LocomotionEnv
+from hopftrack.env import locomotion as _locomotion
+from hopftrack.env import observation as _observation
+
+__doc__ = (__doc__ + "\n" + _observation.__doc__.split("\n", 2)[2]
+           + "\n" + _locomotion.__doc__[_locomotion.__doc__.index("Reward"):])
 from hopftrack.env.observation import ACTION_DIM, OBS_DIM
 from hopftrack.errors import UsageError
 

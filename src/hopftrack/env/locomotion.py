@@ -13,7 +13,9 @@ Reward (``hopftrack.env.rewards``), reported per term in ``info["reward_terms"]`
 term        definition                                       weight
 ==========  ===============================================  ==========
 vel         (1 - |v_ref - v_R|) exp(-C |v_R - v_T|)          1
-            (``original``: exp(-C |v_R - v_T|)), C=1/(2|v_R|)
+            (``original``: exp(-C |v_R - v_T|)),
+            C = c_gain / (2 max(|v|, 0.1)), v = v_R
+            (``c_from="robot"``, paper) or v_T
 ori         exp(-24 |omega_z - omega_cmd_z|)                 0.5
             omega_cmd_z = clip(-k (yaw - yaw0), -1, 1), k =
             ``heading_gain`` (0: the paper's command 0)

@@ -32,9 +32,28 @@ class PaperSymmetry(Symmetry):
 
 
 class PMTGPPO(PPO):
-    """PPO whose symmetry extension computes the paper's L1-sum mirror loss."""
+    """PPO whose symmetry extension computes the paper's L1-sum mirror loss, and whose update
+    also reports the mean KL divergence it adapted the learning rate to (``losses["kl"]``)."""
 
     def __init__(self, *args, symmetry_cfg: dict | None = None, **kwargs):
         super().__init__(*args, symmetry_cfg=symmetry_cfg, **kwargs)
         if symmetry_cfg:
             self.symmetry = PaperSymmetry(**symmetry_cfg)
+
+    def update(self) -> dict:
+        kls: list[float] = []
+        kl_divergence = self.actor.get_kl_divergence
+
+        def recorded(old, new):
+            kl = kl_divergence(old, new)
+            kls.append(float(kl.mean()))
+            return kl
+
+        self.actor.get_kl_divergence = recorded  # rsl_rl computes KL once per mini-batch
+        try:
+            losses = super().update()
+        finally:
+            del self.actor.get_kl_divergence
+        if kls:
+            losses["kl"] = sum(kls) / len(kls)
+        return losses
