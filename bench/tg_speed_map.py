@@ -1,7 +1,8 @@
 """Speed map of the TG alone (no policy) on our Go1: measured speed vs the computable v_ref.
 
 Sweeps (A_h', T') over our robot's box and the paper's, runs every setting open-loop for 10 s
-(scored on 2-10 s, see hopftrack.env.openloop), and a physics-timestep study on a sub-grid.
+(scored on 2-10 s, see hopftrack.env.openloop), a physics-timestep study on a sub-grid, and a
+study of servo gains and knee lift over our box.
 Writes bench/results/tg_speed_map.json and bench/results/tg_speed_map.png.
 
     .venv/bin/python bench/tg_speed_map.py
@@ -75,6 +76,17 @@ def timestep_study(cfg):
     return rows
 
 
+def gain_study():
+    """Mean measured/v_ref over our box for other servo gains and knee lifts (A_k)."""
+    rows = []
+    for kp, kd, ak in ((40, 1.0, 0.4), (60, 1.5, 0.4), (80, 2.0, 0.4), (100, 2.5, 0.4),
+                       (100, 2.5, 0.3), (100, 2.5, 0.5)):
+        r = sweep(load_robot(kp=kp, kd=kd), GO1_SCALING, TGConfig(knee_amplitude=ak))
+        rows.append({"kp": kp, "kd": kd, "knee_amplitude": ak, "ratio_mean": r["ratio_mean"],
+                     "fraction_at_least_80pct": r["fraction_at_least_80pct"], "falls": r["falls"]})
+    return rows
+
+
 def plot(results, path):
     import matplotlib
 
@@ -118,6 +130,7 @@ def main() -> int:
         "go1": sweep(robot, GO1_SCALING, cfg) | {"scaling": GO1_SCALING.__dict__},
         "paper": sweep(robot, PAPER_SCALING, cfg) | {"scaling": PAPER_SCALING.__dict__},
         "timestep_study": timestep_study(cfg),
+        "gain_study": gain_study(),
     }
     for name in ("go1", "paper"):
         r = results[name]
@@ -128,6 +141,10 @@ def main() -> int:
         print(f"dt {r['timestep']:.4f} x{r['substeps']}: max |dv| vs dt 0.002 = "
               f"{r['max_speed_diff_vs_0.002']:.3f} m/s, falls {r['falls']}, "
               f"{r['env_steps_per_s_1thread']:.0f} env steps/s (1 thread)")
+    for r in results["gain_study"]:
+        ratio = "n/a" if r["ratio_mean"] is None else f"{r['ratio_mean']:.2f}"
+        print(f"kp {r['kp']:>5.1f} kd {r['kd']:.1f} A_k {r['knee_amplitude']:.1f}: mean measured/v_ref {ratio}, "
+              f">= 80 %: {100 * r['fraction_at_least_80pct']:.0f} % of settings, falls {r['falls']}")
     path = os.path.join(OUT, "tg_speed_map.json")
     with open(path + ".tmp", "w") as f:
         json.dump(results, f, indent=1)

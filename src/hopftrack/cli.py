@@ -68,13 +68,33 @@ def cmd_tg(args) -> int:
     return 0
 
 
+def _config_overrides(text: str | None) -> dict:
+    if not text:
+        return {}
+    try:
+        extra = json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise UsageError(f"--config: not a JSON object ({exc.msg})") from None
+    if not isinstance(extra, dict):
+        raise UsageError("--config must be a JSON object of TrainConfig fields")
+    return extra
+
+
 def cmd_train(args) -> int:
     from hopftrack.learn.config import PAPER_REWARD, TrainConfig
     from hopftrack.learn.trainer import Trainer
 
-    extra = PAPER_REWARD if args.paper_reward else {}
-    cfg = TrainConfig(method=args.method, seed=args.seed, steps=args.steps, num_envs=args.num_envs,
-                      save_every=args.save_every, snapshot_every=args.snapshot_every, **extra).validate()
+    extra = dict(PAPER_REWARD) if args.paper_reward else {}
+    extra |= _config_overrides(args.config)
+    fixed = {"method", "seed", "steps", "num_envs", "save_every", "snapshot_every"} & set(extra)
+    if fixed:
+        raise UsageError(f"--config: set {sorted(fixed)} with their own flags")
+    try:
+        cfg = TrainConfig.from_dict(dict(method=args.method, seed=args.seed, steps=args.steps,
+                                         num_envs=args.num_envs, save_every=args.save_every,
+                                         snapshot_every=args.snapshot_every) | extra).validate()
+    except TypeError as exc:
+        raise UsageError(f"--config: {exc}") from None
     out = args.out or f"runs/{args.method}-{args.seed}"
     trainer = Trainer(cfg, out, resume=args.resume)
     try:
@@ -123,13 +143,7 @@ def cmd_ablate(args) -> int:
     base = TrainConfig(steps=args.steps).validate().to_dict()
     for k in ("method", "seed"):
         base.pop(k)
-    try:
-        extra = json.loads(args.config) if args.config else {}
-    except json.JSONDecodeError as exc:
-        raise UsageError(f"--config: not a JSON object ({exc.msg})") from None
-    if not isinstance(extra, dict):
-        raise UsageError("--config must be a JSON object of TrainConfig fields")
-    base |= extra
+    base |= _config_overrides(args.config)
     TrainConfig.from_dict(base).validate()
     status = run_ablation(args.out, methods, args.seeds, base, eval_seconds=args.eval_seconds,
                           address=args.address, cpus_per_trial=args.cpus_per_trial)
@@ -206,6 +220,8 @@ def build_parser() -> argparse.ArgumentParser:
                     help="also keep the policy every N iterations in OUT/snapshots (for bench/eval_curve.py)")
     tr.add_argument("--out", default=None, help="run folder (default runs/METHOD-SEED)")
     tr.add_argument("--resume", action="store_true", help="continue the run in --out from its checkpoint")
+    tr.add_argument("--config", default=None,
+                    help='JSON object of other TrainConfig fields, e.g. \'{"c_gain": 1, "init_std": 0.2}\'')
     tr.add_argument("--paper-reward", action="store_true",
                     help="the paper's literal velocity kernel C = 1/(2|v_R|) and yaw-rate command 0")
     tr.set_defaults(func=cmd_train)

@@ -83,6 +83,13 @@ class TrainConfig:
             raise UsageError("num_envs * num_steps_per_env must be divisible by num_mini_batches")
         if not (0 < self.learning_rate < 1) or not (0 < self.gamma <= 1) or not (0 <= self.lam <= 1):
             raise UsageError("learning_rate must lie in (0, 1), gamma in (0, 1], lambda in [0, 1]")
+        from hopftrack.env.rewards import C_FROM
+        from hopftrack.tg import SCALINGS
+
+        if self.c_from not in C_FROM or not self.c_gain > 0 or self.heading_gain < 0:
+            raise UsageError(f"c_from must be one of {', '.join(C_FROM)}, c_gain > 0, heading_gain >= 0")
+        if self.scaling not in SCALINGS or self.residual_scale < 0:
+            raise UsageError(f"scaling must be one of {', '.join(SCALINGS)} and residual_scale >= 0")
         if self.symmetry_alpha < 0 or self.init_std <= 0 or self.save_every < 1 or self.snapshot_every < 0:
             raise UsageError("symmetry_alpha must be >= 0, init_std > 0, save_every >= 1, snapshot_every >= 0")
         return self
