@@ -107,19 +107,12 @@ def cmd_train(args) -> int:
     return 0
 
 
-def _speeds(text: str):
-    try:
-        return [float(v) for v in text.split(",") if v.strip()]
-    except ValueError:
-        raise UsageError(f"--speeds {text!r}: give comma-separated speeds in m/s, e.g. 0.2,0.6,1.2") from None
-
-
 def cmd_eval(args) -> int:
-    from hopftrack.evaluate.protocol import check_speeds, evaluate, markdown_table
+    from hopftrack.evaluate.protocol import evaluate, markdown_table, parse_speeds
     from hopftrack.files import atomic_write_text
     from hopftrack.learn.policy import load_policy
 
-    speeds = check_speeds(_speeds(args.speeds))
+    speeds = parse_speeds(args.speeds)
     if not args.seconds > 0:
         raise UsageError(f"--seconds {args.seconds}: must be > 0")
     policy = load_policy(args.policy)

@@ -47,19 +47,9 @@ def torch_threads(n: int = 1):
 
 
 def parse_profile(text) -> np.ndarray:
-    from hopftrack.evaluate.protocol import check_speeds
+    from hopftrack.evaluate.protocol import parse_speeds
 
-    if isinstance(text, str):
-        try:
-            values = [float(v) for v in text.split(",") if v.strip()]
-        except ValueError:
-            raise UsageError(f"--profile {text!r}: give comma-separated speeds in m/s, e.g. 0.2,0.6,1.2,0.4") from None
-    else:
-        values = list(text)
-    try:
-        return check_speeds(values)
-    except UsageError as exc:
-        raise UsageError(f"--profile: {exc}") from None
+    return parse_speeds(text, "--profile")
 
 
 def check_out(out: str) -> str:

@@ -35,6 +35,19 @@ def check_speeds(speeds, speed_range=(0.2, 1.2)) -> np.ndarray:
     return speeds
 
 
+def parse_speeds(text, flag: str = "--speeds") -> np.ndarray:
+    """Comma-separated target speeds (or a sequence) -> checked array; UsageError naming ``flag``."""
+    if isinstance(text, str):
+        try:
+            text = [float(v) for v in text.split(",") if v.strip()]
+        except ValueError:
+            raise UsageError(f"{flag} {text!r}: give comma-separated speeds in m/s, e.g. 0.2,0.6,1.2") from None
+    try:
+        return check_speeds(text)
+    except UsageError as exc:
+        raise UsageError(f"{flag}: {exc}") from None
+
+
 def run_policy(policy, targets: np.ndarray, seconds: float, env_cfg: EnvConfig | None = None,
                schedule=None, seed: int = 0, on_step=None):
     """Runs the policy on one env per row of ``targets``; ``schedule(t_seconds) -> speeds`` (optional)
