@@ -1,9 +1,16 @@
-"""The ``hopftrack`` command line. Every subcommand answers bad input with one line, exit 2."""
+"""The ``hopftrack`` command line. Every subcommand answers bad input with one line, exit 2.
+
+The configuration flags of ``train``, ``ablate`` and ``tg`` are generated from the configuration
+tree (``hopftrack.config``): one ``--path.to.field VALUE`` per field, with its help and default
+(``--env.tg.beta 0.6``; dashes and underscores are the same), on top of ``--config FILE|JSON``.
+Exit codes: 0 done, 2 bad input (one line), 1 an environment failure (one line), 130 interrupted.
+"""
 
 from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 
 from hopftrack.errors import UsageError
@@ -15,41 +22,80 @@ class _Parser(argparse.ArgumentParser):
         sys.exit(2)
 
 
+CFG = "cfg:"  # argparse dest prefix of the generated configuration flags
+
+
+def add_config_flags(p: argparse.ArgumentParser, cls, prefix: str = "", skip=(), aliases=None) -> None:
+    """One flag per leaf field of the section ``cls`` (``--<prefix><path>``), help and default
+    from the field; unset flags stay absent, so explicit values are known."""
+    from hopftrack.config import default_of, leaf_fields, type_name
+
+    aliases = aliases or {}
+    g = p.add_argument_group("configuration (every field of the tree; also --config FILE|JSON)")
+    for path, field in leaf_fields(cls):
+        full = prefix + path
+        if full in skip:
+            continue
+        flags = [f"--{full}", *aliases.get(full, ())]
+        g.add_argument(*flags, dest=CFG + full, default=argparse.SUPPRESS, metavar=type_name(field.annotation),
+                       help=f"{field.description or ''} (default: {json.dumps(default_of(field))})".replace("%", "%%"))
+
+
+def config_overrides(args) -> dict:
+    """{dotted path: parsed value} of the configuration flags given on the command line."""
+    from hopftrack.config import parse_cli_value
+
+    return {k[len(CFG):]: parse_cli_value(v) for k, v in vars(args).items() if k.startswith(CFG)}
+
+
+def _normalise(argv: list[str]) -> list[str]:
+    """``--env.tg.knee-amplitude`` -> ``--env.tg.knee_amplitude`` (dotted flags only)."""
+    out = []
+    for tok in argv:
+        if tok.startswith("--") and "." in tok.split("=", 1)[0]:
+            name, eq, val = tok.partition("=")
+            tok = "--" + name[2:].replace("-", "_") + eq + val
+        out.append(tok)
+    return out
+
+
 def _robot_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--robot", default=None, help="path of a 12-joint quadruped MJCF (default: our Go1)")
     p.add_argument("--joint-map", default=None,
                    help="JSON object (or file) mapping FR_hip..RL_calf to the file's joint names")
 
 
-def load_robot_from_args(args):
+def load_robot_from_args(args, physics=None):
+    from hopftrack.config import load_config_text
     from hopftrack.robot import load_robot
 
-    joint_map = None
-    if args.joint_map:
-        text = args.joint_map
-        try:
-            if not text.lstrip().startswith("{"):
-                with open(text) as f:
-                    text = f.read()
-            joint_map = json.loads(text)
-        except (OSError, json.JSONDecodeError) as exc:
-            raise UsageError(f"--joint-map: cannot read a JSON object ({exc})") from None
-        if not isinstance(joint_map, dict):
-            raise UsageError("--joint-map must be a JSON object {canonical: file joint name}")
-    return load_robot(args.robot, joint_map)
+    joint_map = load_config_text(args.joint_map, "--joint-map") if args.joint_map else None
+    kw = {} if physics is None else {"kp": physics.kp, "kd": physics.kd, "timestep": physics.timestep}
+    if joint_map is not None and not all(isinstance(v, str) for v in joint_map.values()):
+        raise UsageError("--joint-map must map canonical joint names to the file's joint names (strings)")
+    return load_robot(args.robot, joint_map, **kw)
 
 
+def _finite(value: float, flag: str, lo: float, hi: float) -> float:
+    import math
+
+    if not (math.isfinite(value) and lo <= value <= hi):
+        raise UsageError(f"{flag} {value:g}: must be a finite number in [{lo:g}, {hi:g}]")
+    return value
+
+
+# ------------------------------------------------------------------------------------ tg
 def cmd_tg(args) -> int:
-    from hopftrack.env.openloop import run_open_loop
-    from hopftrack.tg import TGConfig
+    from hopftrack.env.config import EnvConfig
+    from hopftrack.evaluate.openloop import check_tg_setting, run_tg_alone
 
-    if args.seconds <= 2.0:
-        raise UsageError(f"--seconds {args.seconds}: must be > 2 (speed is scored from 2 s on)")
-    robot = load_robot_from_args(args)
-    cfg = TGConfig(beta=args.beta, knee_amplitude=args.knee_amplitude, gait=args.gait).validate()
-    res = run_open_loop(robot, args.amplitude, args.period, cfg, seconds=args.seconds)
-    out = {k: (v[0].item() if hasattr(v[0], "item") else v[0]) for k, v in res.items()}
-    out = {"amplitude": args.amplitude, "period": args.period, "beta": args.beta, "gait": args.gait,
+    _finite(args.seconds, "--seconds", 2.01, 3600.0)
+    cfg = EnvConfig.build({}, config_overrides(args))
+    check_tg_setting(cfg.tg, args.amplitude, args.period)
+    robot = load_robot_from_args(args, cfg.physics)
+    res = run_tg_alone(cfg, args.amplitude, args.period, seconds=args.seconds, robot=robot)
+    out = {k: v[0].item() for k, v in res.items()}
+    out = {"amplitude": args.amplitude, "period": args.period, "beta": cfg.tg.beta, "gait": cfg.tg.gait,
            **{k: out[k] for k in ("v_ref", "v_measured", "v_displacement", "fell", "fall_time",
                                   "yaw_drift", "mean_abs_roll", "mean_abs_pitch")}}
     out["fell"] = bool(out["fell"])
@@ -58,8 +104,8 @@ def cmd_tg(args) -> int:
     if args.json:
         print(json.dumps(out))
     else:
-        print(f"TG alone: gait {args.gait}, A_h' {args.amplitude:.3f} rad, T' {args.period:.3f} s, "
-              f"beta {args.beta:.2f}, {args.seconds:g} s (scored from 2 s)")
+        print(f"TG alone: gait {cfg.tg.gait}, A_h' {args.amplitude:.3f} rad, T' {args.period:.3f} s, "
+              f"beta {cfg.tg.beta:.2f}, {args.seconds:g} s (scored from 2 s)")
         print(f"  v_ref       {out['v_ref']:.3f} m/s")
         print(f"  v_measured  {out['v_measured']:.3f} m/s  ({100 * out['ratio']:.0f} % of v_ref)")
         print(f"  fell        {'yes at %.2f s' % out['fall_time'] if out['fell'] else 'no'}")
@@ -68,57 +114,71 @@ def cmd_tg(args) -> int:
     return 0
 
 
-def _config_overrides(text: str | None) -> dict:
-    if not text:
-        return {}
-    try:
-        extra = json.loads(text)
-    except json.JSONDecodeError as exc:
-        raise UsageError(f"--config: not a JSON object ({exc.msg})") from None
-    if not isinstance(extra, dict):
-        raise UsageError("--config must be a JSON object of TrainConfig fields")
-    return extra
+# ------------------------------------------------------------------------------------ train
+def train_config(args):
+    """The TrainConfig of ``train``: a new run's from the defaults, ``--config`` and the flags;
+    a resumed run's from its checkpoint, changed only where a flag says so (and reported)."""
+    from hopftrack.config import deep_merge, load_config_text
+    from hopftrack.env.rewards import PAPER_REWARD
+    from hopftrack.learn.checkpoint import load_run_checkpoint
+    from hopftrack.learn.config import TrainConfig, from_saved
+    from hopftrack.learn.trainer import CHECKPOINT, changed_fields
+
+    extra = load_config_text(args.config)
+    if args.paper_reward:
+        extra = deep_merge(extra, {"env": {"reward": dict(PAPER_REWARD)}})
+    flags = config_overrides(args)
+    if args.resume:
+        ckpt, _ = load_run_checkpoint(os.path.join(args.out, CHECKPOINT))
+        saved = from_saved(ckpt["config"], f"checkpoint in {args.out!r}")
+        cfg = TrainConfig.build(deep_merge(saved.to_dict(), extra), flags)
+        changes = changed_fields(saved, cfg)
+        if changes:
+            print("resume: changed " + ", ".join(f"{p} {a!r} -> {b!r}" for p, a, b in changes), file=sys.stderr)
+        return cfg
+    return TrainConfig.build(extra, flags)
 
 
 def cmd_train(args) -> int:
-    from hopftrack.learn.config import PAPER_REWARD, TrainConfig
+    from hopftrack.files import check_out_dir
     from hopftrack.learn.trainer import Trainer
 
-    extra = dict(PAPER_REWARD) if args.paper_reward else {}
-    extra |= _config_overrides(args.config)
-    fixed = {"method", "seed", "steps", "num_envs", "save_every", "snapshot_every"} & set(extra)
-    if fixed:
-        raise UsageError(f"--config: set {sorted(fixed)} with their own flags")
-    try:
-        cfg = TrainConfig.from_dict(dict(method=args.method, seed=args.seed, steps=args.steps,
-                                         num_envs=args.num_envs, save_every=args.save_every,
-                                         snapshot_every=args.snapshot_every) | extra).validate()
-    except TypeError as exc:
-        raise UsageError(f"--config: {exc}") from None
-    out = args.out or f"runs/{args.method}-{args.seed}"
-    trainer = Trainer(cfg, out, resume=args.resume)
+    if args.out is None:
+        from hopftrack.learn.config import TrainConfig
+
+        given = {k: v for k, v in config_overrides(args).items() if k in ("method", "seed")}
+        probe = TrainConfig.build({}, given)
+        args.out = f"runs/{probe.method}-{probe.seed}"
+    check_out_dir(args.out)
+    cfg = train_config(args)
+    trainer = Trainer(cfg, args.out, resume=args.resume)
+    for note in trainer.notes:
+        print(f"resume: {note}", file=sys.stderr)
     try:
         last = trainer.train()
     finally:
         trainer.close()
     print(f"trained {cfg.method} seed {cfg.seed}: {last.get('env_steps', 0)} env steps, "
           f"last iteration reward {last.get('reward', float('nan')):.3f}, "
-          f"tracking error {last.get('tracking_error', float('nan')):.3f} m/s; policy in {out}/policy")
+          f"tracking error {last.get('tracking_error', float('nan')):.3f} m/s; policy in {args.out}/policy")
     return 0
 
 
+# ------------------------------------------------------------------------------------ eval
 def cmd_eval(args) -> int:
-    from hopftrack.evaluate.protocol import evaluate, markdown_table, parse_speeds
-    from hopftrack.files import atomic_write_text
+    from hopftrack.evaluate.protocol import check_seconds, evaluate, markdown_table, parse_speeds
+    from hopftrack.files import atomic_write_text, writable_file
     from hopftrack.learn.policy import load_policy
 
     speeds = parse_speeds(args.speeds)
-    if not args.seconds > 0:
-        raise UsageError(f"--seconds {args.seconds}: must be > 0")
+    seconds = check_seconds(args.seconds)
+    for flag in ("json", "markdown"):
+        if getattr(args, flag):
+            writable_file(getattr(args, flag), f"--{flag}")
     policy = load_policy(args.policy)
-    result = evaluate(policy, speeds, args.seconds)
+    result = evaluate(policy, speeds, seconds)
     table = markdown_table(result)
-    print(f"policy {policy.source} ({policy.config.method}), {args.seconds:g} s per target")
+    print(f"policy {policy.source} ({policy.config.method}), {seconds:g} s per target")
     print(table, end="")
     if args.json:
         atomic_write_text(args.json, json.dumps(result, indent=1))
@@ -127,41 +187,51 @@ def cmd_eval(args) -> int:
     return 0
 
 
+# ------------------------------------------------------------------------------------ ablate
 def cmd_ablate(args) -> int:
-    from hopftrack.experiments.ablation import collect, run_ablation
+    from hopftrack.config import load_config_text
+    from hopftrack.evaluate.protocol import check_seconds
+    from hopftrack.experiments.ablation import collect, parse_methods, plan, run_ablation
     from hopftrack.experiments.report import write_report
+    from hopftrack.files import check_out_dir, writable_file
     from hopftrack.learn.config import TrainConfig
 
-    methods = [m.strip() for m in args.methods.split(",") if m.strip()]
-    base = TrainConfig(steps=args.steps).validate().to_dict()
-    for k in ("method", "seed"):
-        base.pop(k)
-    base |= _config_overrides(args.config)
-    TrainConfig.from_dict(base).validate()
-    status = run_ablation(args.out, methods, args.seeds, base, eval_seconds=args.eval_seconds,
-                          address=args.address, cpus_per_trial=args.cpus_per_trial)
+    methods = parse_methods(args.methods)
+    trials = plan(methods, args.seeds)
+    check_seconds(args.eval_seconds, "--eval-seconds")
+    if not 1 <= args.cpus_per_trial <= 1024:
+        raise UsageError(f"--cpus-per-trial {args.cpus_per_trial}: must be in 1..1024")
+    check_out_dir(args.out)
+    if args.report_dir:
+        check_out_dir(args.report_dir, "--report-dir")
+    if args.results:
+        writable_file(args.results, "--results", ".md")
+    base = TrainConfig.build(load_config_text(args.config), config_overrides(args) | {"method": "full"})
+    status = run_ablation(args.out, trials, base, eval_seconds=args.eval_seconds, address=args.address,
+                          cpus_per_trial=args.cpus_per_trial, rerun_changed=args.rerun_changed)
     if status["skipped"]:
         print(f"skipped finished trials: {', '.join(status['skipped'])}")
     agg = collect(args.out, methods, args.seeds)
     command = " ".join(["hopftrack", *sys.argv[1:]]) if sys.argv[1:2] == ["ablate"] else "hopftrack ablate"
-    table = write_report(agg, args.report_dir or args.out, args.seeds, args.steps, command, args.results)
+    table = write_report(agg, args.report_dir or args.out, args.seeds, base.steps, command, args.results)
     print(table, end="")
     print(f"wrote {args.report_dir or args.out}/summary.json, per_speed.png, learning_curves.png"
           + (f" and {args.results}" if args.results else ""))
     return 0
 
 
+# ------------------------------------------------------------------------------------ demo, play, export
 def cmd_demo(args) -> int:
     from hopftrack.evaluate.video import check_video_path, select_gl_backend
 
     from hopftrack.evaluate import demo as _demo  # imports no mujoco yet: the GL backend comes first
 
     _demo.check_seconds(args.seconds_per_step, args.eval_seconds)
+    profile = _demo.parse_profile(args.profile)
     _demo.check_out(args.out)
     if args.video:
         check_video_path(args.video)
         select_gl_backend()  # before anything imports mujoco
-    profile = _demo.parse_profile(args.profile)
     _demo.run_demo(args.policy, args.out, profile, args.seconds_per_step, args.eval_seconds, args.video)
     return 0
 
@@ -169,6 +239,7 @@ def cmd_demo(args) -> int:
 def cmd_play(args) -> int:
     from hopftrack.evaluate.play import play
 
+    _finite(args.speed, "--speed", -1e9, 1e9)
     return play(args.policy, speed=args.speed)
 
 
@@ -188,39 +259,50 @@ def cmd_export(args) -> int:
     return 0
 
 
+# ------------------------------------------------------------------------------------ parser
+def _version() -> str:
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        return version("hopftrack")
+    except PackageNotFoundError:  # pragma: no cover - running from a source tree
+        return "unknown"
+
+
 def build_parser() -> argparse.ArgumentParser:
-    p = _Parser(prog="hopftrack", description=__doc__)
+    from hopftrack.env.config import EnvConfig
+    from hopftrack.learn.config import TrainConfig
+
+    p = _Parser(prog="hopftrack", description=__doc__.split("\n\n")[0])
+    p.add_argument("--version", action="version", version=f"hopftrack {_version()}")
     sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
+    policy_help = "policy folder, run folder or checkpoint.pt (default: shipped)"
 
     tg = sub.add_parser("tg", help="run the Hopf TG alone (no policy) on the robot and measure its speed")
     tg.add_argument("--amplitude", type=float, required=True, help="A_h' (rad), physical thigh amplitude")
     tg.add_argument("--period", type=float, required=True, help="T' (s), gait period")
-    tg.add_argument("--beta", type=float, default=0.5, help="duty factor (stance fraction), in (0, 1)")
-    tg.add_argument("--gait", default="trot", help="trot, pace, bound or walk")
-    tg.add_argument("--knee-amplitude", type=float, default=0.4, help="A_k (rad): knee flexion in swing")
-    tg.add_argument("--seconds", type=float, default=10.0)
+    tg.add_argument("--seconds", type=float, default=10.0, help="run length (s), > 2 (scored from 2 s)")
     tg.add_argument("--json", action="store_true", help="print one JSON object")
     _robot_args(tg)
+    add_config_flags(tg, EnvConfig, "env.", skip=("env.num_envs",),
+                     aliases={"env.tg.beta": ["--beta"], "env.tg.gait": ["--gait"],
+                              "env.tg.knee_amplitude": ["--knee-amplitude"]})
     tg.set_defaults(func=cmd_tg)
 
     tr = sub.add_parser("train", help="train a PMTG policy with PPO")
-    tr.add_argument("--method", default="full", help="original, shaping, symmetry or full")
-    tr.add_argument("--seed", type=int, default=0)
-    tr.add_argument("--steps", type=int, default=800_000, help="environment steps (paper: 800 x 1000)")
-    tr.add_argument("--num-envs", type=int, default=64)
-    tr.add_argument("--save-every", type=int, default=20, help="iterations between checkpoints")
-    tr.add_argument("--snapshot-every", type=int, default=0,
-                    help="also keep the policy every N iterations in OUT/snapshots (for bench/eval_curve.py)")
     tr.add_argument("--out", default=None, help="run folder (default runs/METHOD-SEED)")
-    tr.add_argument("--resume", action="store_true", help="continue the run in --out from its checkpoint")
-    tr.add_argument("--config", default=None,
-                    help='JSON object of other TrainConfig fields, e.g. \'{"c_gain": 1, "init_std": 0.2}\'')
+    tr.add_argument("--resume", action="store_true",
+                    help="continue the run in --out from its checkpoint, with its own settings "
+                         "(a flag given changes that field, and is reported)")
+    tr.add_argument("--config", default=None, help="JSON object (inline or a file) of config fields, nested "
+                                                    'like config.json: \'{"env": {"reward": {"c_gain": 1}}}\'')
     tr.add_argument("--paper-reward", action="store_true",
                     help="the paper's literal velocity kernel C = 1/(2|v_R|) and yaw-rate command 0")
+    add_config_flags(tr, TrainConfig, aliases={"env.num_envs": ["--num-envs"]})
     tr.set_defaults(func=cmd_train)
 
     ev = sub.add_parser("eval", help="evaluate a policy with the paper's protocol")
-    ev.add_argument("--policy", default=None, help="policy folder, run folder or checkpoint.pt (default: shipped)")
+    ev.add_argument("--policy", default=None, help=policy_help)
     ev.add_argument("--speeds", default="0.2,0.4,0.6,0.8,1.0,1.2", help="comma-separated target speeds (m/s)")
     ev.add_argument("--seconds", type=float, default=50.0, help="seconds per target (paper: 50)")
     ev.add_argument("--json", default=None, help="write the results as JSON here")
@@ -229,19 +311,22 @@ def build_parser() -> argparse.ArgumentParser:
 
     ab = sub.add_parser("ablate", help="train and evaluate the four methods x seeds on Ray")
     ab.add_argument("--seeds", type=int, default=3)
-    ab.add_argument("--steps", type=int, default=800_000, help="environment steps per trial")
     ab.add_argument("--methods", default="original,shaping,symmetry,full")
     ab.add_argument("--out", default="runs/ablation")
     ab.add_argument("--eval-seconds", type=float, default=50.0)
     ab.add_argument("--address", default=None, help="join an existing Ray cluster (e.g. auto)")
     ab.add_argument("--cpus-per-trial", type=int, default=2)
-    ab.add_argument("--config", default=None, help="JSON object of TrainConfig overrides for every trial")
+    ab.add_argument("--config", default=None, help="JSON object (inline or a file) of config fields for every trial")
+    ab.add_argument("--rerun-changed", action="store_true",
+                    help="retrain trials whose stored config differs from the one asked for (default: refuse)")
     ab.add_argument("--results", default=None, help="also write the report into this Markdown file")
     ab.add_argument("--report-dir", default=None,
                     help="folder for summary.json and the plots (default: --out); e.g. a folder you commit")
+    add_config_flags(ab, TrainConfig, skip=("method", "seed"))
     ab.set_defaults(func=cmd_ablate)
+
     de = sub.add_parser("demo", help="a policy following a speed profile, the evaluation protocol, plots (and a video)")
-    de.add_argument("--policy", default=None, help="policy folder, run folder or checkpoint.pt (default: shipped)")
+    de.add_argument("--policy", default=None, help=policy_help)
     de.add_argument("--out", default="out/demo", help="folder for the plots, eval.json and eval.md")
     de.add_argument("--profile", default="0.2,0.6,1.2,0.4", help="comma-separated target speeds (m/s), in turn")
     de.add_argument("--seconds-per-step", type=float, default=5.0, help="seconds each profile speed is held")
@@ -250,19 +335,23 @@ def build_parser() -> argparse.ArgumentParser:
     de.set_defaults(func=cmd_demo)
 
     pl = sub.add_parser("play", help="the policy in MuJoCo's interactive viewer; arrow keys set the speed")
-    pl.add_argument("--policy", default=None, help="policy folder, run folder or checkpoint.pt (default: shipped)")
+    pl.add_argument("--policy", default=None, help=policy_help)
     pl.add_argument("--speed", type=float, default=0.6, help="initial target speed (m/s)")
     pl.set_defaults(func=cmd_play)
 
     ex = sub.add_parser("export", help="export the actor to ONNX and check it against PyTorch")
-    ex.add_argument("--policy", default=None, help="policy folder, run folder or checkpoint.pt (default: shipped)")
+    ex.add_argument("--policy", default=None, help=policy_help)
     ex.add_argument("--onnx", required=True, help="output file (.onnx)")
     ex.set_defaults(func=cmd_export)
     return p
 
 
 def main(argv=None) -> int:
-    args = build_parser().parse_args(argv)
+    argv = list(sys.argv[1:] if argv is None else argv)
+    try:
+        args = build_parser().parse_args(_normalise(argv))
+    except SystemExit as exc:  # --help, --version (0) or a parse error (2, one line already)
+        return exc.code if isinstance(exc.code, int) else 2
     try:
         return args.func(args)
     except UsageError as exc:
@@ -271,6 +360,9 @@ def main(argv=None) -> int:
     except KeyboardInterrupt:
         sys.stderr.write("hopftrack: interrupted\n")
         return 130
+    except (OSError, MemoryError) as exc:  # the machine, not the input: exit 1, one line
+        sys.stderr.write(f"hopftrack {args.command}: error: {type(exc).__name__}: {exc}\n")
+        return 1
 
 
 if __name__ == "__main__":

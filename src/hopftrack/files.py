@@ -7,6 +7,7 @@ up front, so a bad ``--out`` is one line (UsageError, exit 2) before anything is
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 
@@ -29,21 +30,78 @@ def writable_dir(folder: str, what: str = "output folder") -> str:
     return folder
 
 
+def check_out_dir(folder: str, what: str = "--out") -> str:
+    """Checks, creating nothing, that ``folder`` is (or can be created as) a writable folder."""
+    if os.path.exists(folder) and not os.path.isdir(folder):
+        raise UsageError(f"{what} {folder!r} is a file, not a folder")
+    probe = os.path.abspath(folder)
+    while not os.path.exists(probe):
+        probe = os.path.dirname(probe)
+    if not os.path.isdir(probe):
+        raise UsageError(f"{what} {folder!r}: {probe!r} is a file, so the folder cannot be created")
+    if not os.access(probe, os.W_OK | os.X_OK):
+        raise UsageError(f"{what} {folder!r}: {probe!r} is not writable")
+    return folder
+
+
 def writable_file(path: str, what: str, suffix: str | None = None) -> str:
-    """Checks a file name (optional suffix) and that its folder can be written."""
+    """Checks, creating nothing, that ``path`` can be written: a file name (with ``suffix`` if
+    given) in an existing, writable folder, and not an existing folder."""
+    if not isinstance(path, str) or not path or path.endswith(("/", os.sep)):
+        raise UsageError(f"{what} {path!r}: give a file name")
     if suffix and not path.lower().endswith(suffix):
         raise UsageError(f"{what} {path!r}: give a file name ending in {suffix}")
-    writable_dir(os.path.dirname(os.path.abspath(path)), f"{what} {path!r}: folder")
+    if os.path.isdir(path):
+        raise UsageError(f"{what} {path!r} is a folder; give a file name")
+    folder = os.path.dirname(os.path.abspath(path))
+    if not os.path.isdir(folder):
+        raise UsageError(f"{what} {path!r}: the folder {os.path.dirname(path) or '.'!r} does not exist "
+                         f"(or is a file); create it first")
+    if not os.access(folder, os.W_OK | os.X_OK):
+        raise UsageError(f"{what} {path!r}: the folder is not writable")
+    if os.path.exists(path) and not os.access(path, os.W_OK):
+        raise UsageError(f"{what} {path!r} exists and is not writable")
     return path
 
 
+class WriteError(UsageError):
+    """An OS error while writing (disk full, permissions): one line naming the path."""
+
+
+@contextlib.contextmanager
+def atomic_writer(path: str, mode: str = "w"):
+    """Yields a file object for ``<path>.tmp-<pid>``; on success it replaces ``path``.
+
+    The temporary file gets the usual permissions (0666 minus the umask, as ``open`` would);
+    on any error it is removed, and an ``OSError`` (e.g. no space left) becomes a
+    :class:`WriteError` naming ``path``. An existing ``path`` is never touched until the
+    new content is complete."""
+    tmp = f"{path}.tmp-{os.getpid()}"
+    try:
+        fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o666)
+        with os.fdopen(fd, mode) as f:
+            yield f
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except OSError as exc:
+        _remove_quietly(tmp)
+        raise WriteError(f"cannot write {path!r}: {exc.strerror or exc}") from None
+    except BaseException:
+        _remove_quietly(tmp)
+        raise
+
+
+def _remove_quietly(path: str) -> None:
+    try:
+        os.remove(path)
+    except OSError:
+        pass
+
+
 def atomic_write_bytes(path: str, data: bytes) -> None:
-    tmp = f"{path}.tmp"
-    with open(tmp, "wb") as f:
+    with atomic_writer(path, "wb") as f:
         f.write(data)
-        f.flush()
-        os.fsync(f.fileno())
-    os.replace(tmp, path)
 
 
 def atomic_write_text(path: str, text: str) -> None:
@@ -56,6 +114,5 @@ def atomic_write_json(path: str, obj, indent: int = 1) -> None:
 
 def atomic_savefig(fig, path: str, dpi: int = 110) -> None:
     """Saves a matplotlib figure as PNG atomically."""
-    tmp = f"{path}.tmp.png"
-    fig.savefig(tmp, dpi=dpi)
-    os.replace(tmp, path)
+    with atomic_writer(path, "wb") as f:
+        fig.savefig(f, dpi=dpi, format="png")

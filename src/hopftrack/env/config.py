@@ -1,51 +1,92 @@
-"""Plain configuration of the locomotion environment."""
+"""The environment's configuration: one section per stage of the data flow.
+
+``EnvConfig`` = ``physics`` (robot servos, timestep, threads) -> ``tg`` (the trajectory
+generator, ``hopftrack.tg``) -> ``action`` (residuals) -> ``command`` (target speeds) ->
+``reward`` (``hopftrack.env.rewards``) -> ``episode`` (length, resets, falls). Every field's
+default, bounds and help are written once, here or in the section's own module; docs/env.md's
+table of them is generated (``python -m hopftrack.docs``). A randomisation section goes beside
+these when the env gets one.
+"""
 
 from __future__ import annotations
 
-import dataclasses
+from pydantic import Field, model_validator
 
-from hopftrack.env.rewards import C_FROM, RewardWeights
+from hopftrack.config import Section
+from hopftrack.env.rewards import RewardConfig
 from hopftrack.env.termination import FallCriteria
-from hopftrack.errors import UsageError
-from hopftrack.tg import SCALINGS, TGConfig
+from hopftrack.robot.model import DEFAULT_KD, DEFAULT_KP, DEFAULT_TIMESTEP
+from hopftrack.tg import TGConfig
 
-REWARD_MODES = ("shaping", "original")
+#: Control rate of the policy and the TG (Hz): the one place it is written.
+CONTROL_HZ = 100
+#: Target speeds the shipped tooling supports (m/s): the one place the range is written.
+SPEED_RANGE = (0.2, 1.2)
 
 
-@dataclasses.dataclass(frozen=True)
-class EnvConfig:
-    num_envs: int = 64
-    reward_mode: str = "shaping"  # "shaping" (paper's R_vel) or "original" (no shaping)
-    weights: RewardWeights = RewardWeights()
-    c_from: str = "robot"  # C = 1/(2|v_R|) ("robot", paper) or 1/(2|v_T|) ("target")
-    c_gain: float = 1.0  # multiplies C (1 = paper)
-    heading_gain: float = 0.0  # yaw-rate command -k (yaw - yaw0) that holds the heading (0 = paper)
-    scaling: str = "go1"  # TG parameter scaling preset: "go1" (ours) or "paper"
-    tg: TGConfig = TGConfig(rk4_substeps=2)
-    residual_scale: float = 0.1  # rad per unit of residual action
-    episode_length: int = 1000  # control steps (10 s)
-    speed_range: tuple[float, float] = (0.2, 1.2)  # target speed v_T (m/s)
-    command_resample_steps: int = 0  # > 0: draw a new v_T every this many steps mid-episode
-    init_joint_noise: float = 0.02  # rad, uniform, on the nominal pose at reset
-    fall: FallCriteria = FallCriteria()
-    max_qvel: float = 200.0  # |qvel| above this (or NaN) = a broken simulation: reset that env
-    nthread: int | None = None  # physics threads (default: min(2, cpu count))
+class PhysicsConfig(Section):
+    """The simulated robot: position servos, MuJoCo timestep, threads, the broken-state guard."""
 
-    def validate(self) -> "EnvConfig":
-        if self.num_envs < 1:
-            raise UsageError(f"num_envs={self.num_envs}: need at least 1 environment")
-        if self.reward_mode not in REWARD_MODES:
-            raise UsageError(f"reward_mode {self.reward_mode!r}: choose one of {', '.join(REWARD_MODES)}")
-        if self.c_from not in C_FROM:
-            raise UsageError(f"c_from {self.c_from!r}: choose one of {', '.join(C_FROM)}")
-        if not self.c_gain > 0:
-            raise UsageError(f"c_gain {self.c_gain}: must be > 0")
-        if self.scaling not in SCALINGS:
-            raise UsageError(f"scaling {self.scaling!r}: choose one of {', '.join(SCALINGS)}")
-        lo, hi = self.speed_range
-        if not 0.0 < lo <= hi:
-            raise UsageError(f"speed_range {self.speed_range}: need 0 < low <= high (m/s)")
-        if self.episode_length < 1 or self.residual_scale < 0 or self.command_resample_steps < 0:
-            raise UsageError("episode_length must be >= 1, residual_scale and command_resample_steps >= 0")
-        self.tg.validate()
+    kp: float = Field(DEFAULT_KP, gt=0.0, le=1e4)
+    """servo stiffness (N m / rad)"""
+    kd: float = Field(DEFAULT_KD, ge=0.0, le=1e3)
+    """servo damping (N m s / rad)"""
+    timestep: float = Field(DEFAULT_TIMESTEP, gt=0.0, le=0.01)
+    """MuJoCo timestep (s); must divide the 10 ms control step"""
+    nthread: int | None = Field(None, ge=1, le=256)
+    """physics threads (null: min(2, cpu count))"""
+    max_qvel: float = Field(200.0, gt=0.0, le=1e6)
+    """|qvel| above this (or NaN) is a broken simulation: that env is reset"""
+
+    @model_validator(mode="after")
+    def _divides_control_step(self):
+        ratio = (1.0 / CONTROL_HZ) / self.timestep
+        if abs(ratio - round(ratio)) > 1e-6:
+            raise ValueError(f"timestep {self.timestep} must divide the control step {1.0 / CONTROL_HZ} s")
         return self
+
+
+class ActionConfig(Section):
+    """How the policy's joint residuals enter the joint targets."""
+
+    residual_scale: float = Field(0.1, ge=0.0, le=1.0)
+    """rad per unit of residual action"""
+
+
+class CommandConfig(Section):
+    """Target speeds v_T: drawn per episode, optionally redrawn mid-episode."""
+
+    speed_range: tuple[float, float] = SPEED_RANGE
+    """range v_T is drawn from, uniformly (m/s)"""
+    resample_steps: int = Field(0, ge=0, le=10 ** 9)
+    """> 0: draw a new v_T every this many control steps mid-episode"""
+
+    @model_validator(mode="after")
+    def _ordered(self):
+        lo, hi = self.speed_range
+        if not SPEED_RANGE[0] - 1e-9 <= lo <= hi <= SPEED_RANGE[1] + 1e-9:
+            raise ValueError(f"need {SPEED_RANGE[0]:g} <= low <= high <= {SPEED_RANGE[1]:g} m/s")
+        return self
+
+
+class EpisodeConfig(Section):
+    """Episodes: length, the reset pose, falls."""
+
+    length: int = Field(1000, ge=1, le=10 ** 9)
+    """control steps before truncation (1000 = 10 s)"""
+    init_joint_noise: float = Field(0.02, ge=0.0, le=0.5)
+    """rad, uniform, added to the nominal pose at reset"""
+    fall: FallCriteria = FallCriteria()
+
+
+class EnvConfig(Section):
+    """The locomotion environment (``hopftrack.env.make_env``)."""
+
+    num_envs: int = Field(64, ge=1, le=65536)
+    """environments stepped together"""
+    physics: PhysicsConfig = PhysicsConfig()
+    tg: TGConfig = TGConfig()
+    action: ActionConfig = ActionConfig()
+    command: CommandConfig = CommandConfig()
+    reward: RewardConfig = RewardConfig()
+    episode: EpisodeConfig = EpisodeConfig()

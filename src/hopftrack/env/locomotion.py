@@ -1,74 +1,83 @@
 """LocomotionEnv: N Go1s tracking target speeds with the PMTG architecture, stepped together.
 
-Control at 100 Hz; each control step runs ``robot.substeps`` MuJoCo steps for all envs in
-MuJoCo's threads (``BatchedPhysics``). Everything else is vectorised NumPy over envs.
+Control at ``CONTROL_HZ`` (100 Hz); each control step runs ``robot.substeps`` MuJoCo steps for
+all envs in MuJoCo's threads (``BatchedPhysics``). Everything else is vectorised NumPy over envs.
 
-Observation (58) and action (14): see the table in ``hopftrack.env.observation``.
-Joint target = nominal pose + TG offsets(A_h', T') + residual_scale * a[0:12], with
-``A_h' = a0 + a1 |a[12]|`` and ``T' = t0 + t1 |a[13]|`` (``EnvConfig.scaling``).
+* Observation and action: the layout tables in ``hopftrack.env.observation``.
+* Joint targets: :func:`joint_targets` (nominal pose + TG offsets + scaled residuals, clipped to
+  the joint range); ``A_h' = a0 + a1 |a_amp|``, ``T' = t0 + t1 |a_per|`` (``cfg.tg.scaling``).
+* Reward: the registry ``hopftrack.env.rewards.REWARD_TERMS``, each term in
+  ``info["reward_terms"]``; the table is generated into docs/env.md.
+* Metrics: ``hopftrack.env.metrics``.
 
-Reward (``hopftrack.env.rewards``), reported per term in ``info["reward_terms"]``:
-
-==========  ===============================================  ==========
-term        definition                                       weight
-==========  ===============================================  ==========
-vel         (1 - |v_ref - v_R|) exp(-C |v_R - v_T|)          1
-            (``original``: exp(-C |v_R - v_T|)),
-            C = c_gain / (2 max(|v|, 0.1)), v = v_R
-            (``c_from="robot"``, paper) or v_T
-ori         exp(-24 |omega_z - omega_cmd_z|)                 0.5
-            omega_cmd_z = clip(-k (yaw - yaw0), -1, 1), k =
-            ``heading_gain`` (0: the paper's command 0)
-motion      exp(-sum |I_phase - I_contact|)                  0.2
-smooth      |a_{t-2} - 2 a_{t-1} + a_t|                      -0.001
-balance     |roll rate| + |pitch rate|                       -0.2
-torque      |tau|                                            -0.00002
-==========  ===============================================  ==========
-
-v_R is the trunk-frame forward speed. Episodes: v_T drawn uniformly from ``speed_range`` at reset
-(optionally redrawn every ``command_resample_steps``); 1000 steps; a fall (trunk below 0.15 m,
-|roll| or |pitch| > 0.8 rad, trunk / hip / thigh on the floor) terminates, the step limit
-truncates (``info["time_outs"]``). Envs that end are reset in the same step; the observation
-returned is the new episode's first, ``info["final_obs"]`` holds the last one.
-A NaN or exploding state resets that env only (``info["nan_resets"]``).
+Episodes: v_T drawn uniformly from ``cfg.command.speed_range`` at reset (optionally redrawn every
+``cfg.command.resample_steps``); ``cfg.episode.length`` steps; a fall (``cfg.episode.fall``:
+trunk too low, roll or pitch too large, trunk / hip / thigh on the floor) terminates, the step
+limit truncates (``info["time_outs"]``). Envs that end are reset in the same step; the
+observation returned is the new episode's first, ``info["final_obs"]`` holds the last one.
+A NaN or exploding state resets that env only (``info["nan_resets"]``). The base velocity is the
+trunk-frame velocity of the end-of-step state.
 """
 
 from __future__ import annotations
 
+import json
+
 import numpy as np
 
-from hopftrack.env.config import EnvConfig
+from hopftrack.env.config import CONTROL_HZ, EnvConfig
+from hopftrack.env.metrics import tracking_error
 from hopftrack.env.mirror import MirrorMaps
-from hopftrack.env.observation import ACTION_DIM, OBS_DIM, obs_slices
+from hopftrack.env.observation import ACTION, ACTION_DIM, OBS_DIM, obs_slices
 from hopftrack.env.physics import BatchedPhysics
-from hopftrack.env.rewards import (
-    balance_penalty, heading_yaw_rate_command, motion_reward, orientation_reward, smoothness_penalty, torque_penalty,
-    total_reward, velocity_reward,
-)
+from hopftrack.env.rewards import RewardInputs, reward_terms, total_reward
 from hopftrack.env.state import RobotState, wrap_angle
 from hopftrack.env.termination import fallen
 from hopftrack.errors import UsageError
-from hopftrack.robot import CONTROL_DT, Robot, load_robot
-from hopftrack.tg import SCALINGS, HopfTG, reference_speed
+from hopftrack.robot import Robot, load_robot
+from hopftrack.tg import HopfTG, reference_speed
+
+
+def robot_for(cfg: EnvConfig) -> Robot:
+    """Our Go1 with the config's servo gains and timestep."""
+    p = cfg.physics
+    return load_robot(kp=p.kp, kd=p.kd, timestep=p.timestep)
+
+
+def joint_targets(robot: Robot, tg_offsets: np.ndarray, residual: np.ndarray, residual_scale: float,
+                  joint_range: tuple[np.ndarray, np.ndarray]) -> np.ndarray:
+    """``q* = clip(q_nominal + TG offsets + residual_scale * residual, joint range)`` (N, 12)."""
+    return np.clip(robot.nominal + tg_offsets + residual_scale * residual, *joint_range)
+
+
+def check_target_speeds(speed, speed_range) -> np.ndarray:
+    """Target speeds (m/s) as an array, or a UsageError naming the supported range."""
+    speed = np.asarray(speed, dtype=float)
+    lo, hi = speed_range
+    if np.any(~np.isfinite(speed)) or np.any(speed < lo - 1e-9) or np.any(speed > hi + 1e-9):
+        raise UsageError(f"target speed {speed.tolist()} m/s is outside the supported range {lo:g}-{hi:g} m/s")
+    return speed
 
 
 class LocomotionEnv:
     obs_dim = OBS_DIM
     action_dim = ACTION_DIM
+    #: per-env episode arrays that, with the physics and TG state and the generator, are the state
+    STATE_ARRAYS = ("episode_length", "target_speed", "yaw0", "amplitude", "period", "actions",
+                    "prev_actions", "prev_prev_actions")
 
     def __init__(self, config: EnvConfig = EnvConfig(), robot: Robot | None = None, seed: int = 0):
-        self.cfg = config.validate()
-        self.robot = robot or load_robot()
-        self.num_envs = n = self.cfg.num_envs
-        self.scaling = SCALINGS[self.cfg.scaling]
-        self.physics = BatchedPhysics(self.robot, n, self.cfg.nthread)
+        self.cfg = config
+        self.robot = robot or robot_for(config)
+        self.num_envs = n = config.num_envs
+        self.scaling = config.tg.box
+        self.physics = BatchedPhysics(self.robot, n, config.physics.nthread)
         self.state = RobotState(self.physics)
-        self.tg = HopfTG(n, self.cfg.tg)
+        self.tg = HopfTG(n, config.tg)
         self.mirror = MirrorMaps(self.robot)
-        self.dt = CONTROL_DT
+        self.dt = 1.0 / CONTROL_HZ
         self._slices = obs_slices()
-        self._lo, self._hi = self.robot.nominal_joint_range()
-        self._shaping = self.cfg.reward_mode == "shaping"
+        self._joint_range = self.robot.nominal_joint_range()
         self.rng = np.random.default_rng(seed)
         # per-env episode state
         self.episode_length = np.zeros(n, dtype=np.int64)
@@ -92,11 +101,7 @@ class LocomotionEnv:
 
     def set_target_speed(self, speed, envs=None) -> None:
         """Commands a target speed (m/s) for the given envs (default all), now and at resets."""
-        speed = np.asarray(speed, dtype=float)
-        lo, hi = self.cfg.speed_range
-        if np.any(~np.isfinite(speed)) or np.any(speed < lo - 1e-9) or np.any(speed > hi + 1e-9):
-            raise UsageError(f"target speed {speed.tolist()} m/s is outside the supported range "
-                             f"{lo:g}-{hi:g} m/s")
+        speed = check_target_speeds(speed, self.cfg.command.speed_range)
         envs = np.arange(self.num_envs) if envs is None else np.asarray(envs)
         if self._target_override is None:
             self._target_override = np.full(self.num_envs, np.nan)
@@ -104,7 +109,7 @@ class LocomotionEnv:
         self.target_speed[envs] = speed
 
     def _draw_targets(self, envs: np.ndarray) -> np.ndarray:
-        lo, hi = self.cfg.speed_range
+        lo, hi = self.cfg.command.speed_range
         v = self.rng.uniform(lo, hi, size=envs.size)
         if self._target_override is not None:
             fixed = self._target_override[envs]
@@ -116,7 +121,7 @@ class LocomotionEnv:
             return
         r = self.robot
         qpos = np.tile(r.home_qpos, (envs.size, 1))
-        qpos[:, r.qpos_adr] += self.rng.uniform(-1, 1, (envs.size, 12)) * self.cfg.init_joint_noise
+        qpos[:, r.qpos_adr] += self.rng.uniform(-1, 1, (envs.size, 12)) * self.cfg.episode.init_joint_noise
         self.physics.set_state(envs, qpos, np.zeros((envs.size, r.model.nv)))
         self.target_speed[envs] = self._draw_targets(envs)
         self.episode_length[envs] = 0
@@ -129,6 +134,26 @@ class LocomotionEnv:
         mask = np.zeros(self.num_envs, bool)
         mask[envs] = True
         self.tg.reset(self.amplitude, mask)
+
+    # ---------------------------------------------------------------------------- state
+    def get_state(self) -> dict[str, np.ndarray | str]:
+        """Everything that determines the future of the env (for checkpoints): physics rows,
+        sensors, TG, the per-env episode arrays and the generator (JSON)."""
+        out: dict = {"physics_state": self.physics.state.copy(), "sensordata": self.physics.sensordata.copy(),
+                     "tg": self.tg.get_state()}
+        out |= {k: getattr(self, k).copy() for k in self.STATE_ARRAYS}
+        out["rng"] = json.dumps(self.rng.bit_generator.state)
+        return out
+
+    def set_state(self, s: dict) -> None:
+        """Restores :meth:`get_state`'s dict (arrays or tensors); the next step continues exactly."""
+        a = lambda v: np.asarray(v.numpy() if hasattr(v, "numpy") else v)  # noqa: E731
+        self.physics.state[:] = a(s["physics_state"])
+        self.physics.sensordata[:] = a(s["sensordata"])
+        self.tg.set_state(a(s["tg"]))
+        for k in self.STATE_ARRAYS:
+            getattr(self, k)[:] = a(s[k])
+        self.rng.bit_generator.state = json.loads(s["rng"])
 
     # ---------------------------------------------------------------------------- observation
     def reference_speed(self) -> np.ndarray:
@@ -154,53 +179,74 @@ class LocomotionEnv:
         obs[:, s["prev_action"]] = self.actions
         return obs
 
-    # ---------------------------------------------------------------------------- step
-    def step(self, action: np.ndarray):
-        """Advances every env one control step. Returns obs, reward, terminated, truncated, info."""
+    # ---------------------------------------------------------------------------- step stages
+    def _apply_action(self, action: np.ndarray) -> np.ndarray:
+        """Clips the action, steps the TG with its parameters; returns the joint targets."""
         a = np.clip(np.nan_to_num(np.asarray(action, dtype=float).reshape(self.num_envs, ACTION_DIM)), -1.0, 1.0)
         self.prev_prev_actions[:] = self.prev_actions
         self.prev_actions[:] = self.actions
         self.actions[:] = a
-        self.amplitude[:] = self.scaling.amplitude(a[:, 12])
-        self.period[:] = self.scaling.period(a[:, 13])
+        self.amplitude[:] = self.scaling.amplitude(a[:, ACTION["tg_amplitude"]][:, 0])
+        self.period[:] = self.scaling.period(a[:, ACTION["tg_period"]][:, 0])
         self.tg.step(self.amplitude, self.period, self.dt)
-        r = self.robot
-        targets = r.nominal + self.tg.joint_offsets(r.thigh_sign, r.knee_sign) + self.cfg.residual_scale * a[:, :12]
-        t_before = self.physics.time.copy()
-        self.physics.step(np.clip(targets, self._lo, self._hi))
-        self.episode_length += 1
+        offsets = self.tg.joint_offsets(self.robot.thigh_sign, self.robot.knee_sign)
+        return joint_targets(self.robot, offsets, a[:, ACTION["residual"]], self.cfg.action.residual_scale,
+                             self._joint_range)
 
+    def _simulate(self, targets: np.ndarray) -> np.ndarray:
+        """Runs the physics one control step; returns the envs whose simulation broke."""
+        t_before = self.physics.time.copy()
+        self.physics.step(targets)
+        self.episode_length += 1
         # MuJoCo itself resets an MjData whose qpos/qvel/qacc went bad (mj_resetData: time back
         # to 0, state finite again), so a broken env is also one whose clock went backwards.
         broken = (
             (self.physics.time < t_before + 0.5 * self.dt)
             | ~np.all(np.isfinite(self.physics.state), axis=1)
-            | (np.abs(self.physics.qvel).max(axis=1) > self.cfg.max_qvel)
+            | (np.abs(self.physics.qvel).max(axis=1) > self.cfg.physics.max_qvel)
         )
         if broken.any():  # make the rows readable before computing anything from them
             self.physics.state[broken] = 0.0
-            self.physics.qpos[broken] = r.home_qpos
+            self.physics.qpos[broken] = self.robot.home_qpos
             self.physics.sensordata[broken] = 0.0
+        return broken
 
+    def _rewards(self, v_r, v_ref, yaw_error, broken) -> tuple[dict, np.ndarray]:
+        st = self.state
+        inputs = RewardInputs(
+            v_robot=v_r, v_target=self.target_speed, v_ref=v_ref, yaw_error=yaw_error, angvel=st.base_angvel,
+            phase_stance=self.tg.stance(), foot_contact=st.foot_contact, action=self.actions,
+            prev_action=self.prev_actions, prev_prev_action=self.prev_prev_actions, torque=st.torque)
+        terms = reward_terms(inputs, self.cfg.reward)
+        reward = total_reward(terms, self.cfg.reward.weights)
+        return terms, np.where(broken, 0.0, reward)
+
+    def _update_commands(self, ended: np.ndarray) -> None:
+        k = self.cfg.command.resample_steps
+        if k > 0:
+            idx = np.flatnonzero((self.episode_length % k == 0) & ~ended)
+            if idx.size:
+                self.target_speed[idx] = self._draw_targets(idx)
+
+    def _auto_reset(self, ended: np.ndarray, info: dict) -> None:
+        done = np.flatnonzero(ended)
+        if done.size:
+            info["final_obs"] = self.observation()[done]
+            info["final_envs"] = done
+            self._reset(done)
+
+    def step(self, action: np.ndarray):
+        """Advances every env one control step. Returns obs, reward, terminated, truncated, info."""
+        broken = self._simulate(self._apply_action(action))
         st = self.state
         v_r = st.base_linvel[:, 0]
-        angvel = st.base_angvel
         v_ref = self.reference_speed()
         rpy = st.rpy
         yaw_error = wrap_angle(rpy[:, 2] - self.yaw0)
-        terms = {
-            "vel": velocity_reward(v_r, self.target_speed, v_ref, self._shaping, c_from=self.cfg.c_from, c_gain=self.cfg.c_gain),
-            "ori": orientation_reward(angvel[:, 2], heading_yaw_rate_command(yaw_error, self.cfg.heading_gain)),
-            "motion": motion_reward(self.tg.stance(), st.foot_contact),
-            "smooth": smoothness_penalty(self.actions, self.prev_actions, self.prev_prev_actions),
-            "balance": balance_penalty(angvel[:, 0], angvel[:, 1]),
-            "torque": torque_penalty(st.torque),
-        }
-        reward = total_reward(terms, self.cfg.weights)
-        fell = fallen(st.base_pos[:, 2], rpy, st.body_contact, self.cfg.fall) & ~broken
+        terms, reward = self._rewards(v_r, v_ref, yaw_error, broken)
+        fell = fallen(st.base_pos[:, 2], rpy, st.body_contact, self.cfg.episode.fall) & ~broken
         terminated = fell | broken
-        truncated = (self.episode_length >= self.cfg.episode_length) & ~terminated
-        reward = np.where(broken, 0.0, reward)
+        truncated = (self.episode_length >= self.cfg.episode.length) & ~terminated
         info = {
             "reward_terms": terms,
             "v_robot": v_r.copy(),
@@ -208,7 +254,7 @@ class LocomotionEnv:
             "v_ref": v_ref,
             "amplitude": self.amplitude.copy(),
             "period": self.period.copy(),
-            "tracking_error": np.abs(v_r - self.target_speed),
+            "tracking_error": tracking_error(v_r, self.target_speed),
             "yaw": yaw_error,
             "roll": rpy[:, 0],
             "pitch": rpy[:, 1],
@@ -218,18 +264,14 @@ class LocomotionEnv:
             "nan_resets": int(broken.sum()),
         }
         self.nan_resets += int(broken.sum())
-        k = self.cfg.command_resample_steps
-        if k > 0:
-            redraw = (self.episode_length % k == 0) & ~(terminated | truncated)
-            idx = np.flatnonzero(redraw)
-            if idx.size:
-                self.target_speed[idx] = self._draw_targets(idx)
-        done = np.flatnonzero(terminated | truncated)
-        if done.size:
-            info["final_obs"] = self.observation()[done]
-            info["final_envs"] = done
-            self._reset(done)
+        self._update_commands(terminated | truncated)
+        self._auto_reset(terminated | truncated, info)
         return self.observation(), reward, terminated, truncated, info
 
     def close(self) -> None:
         self.physics.close()
+
+
+def make_env(cfg: EnvConfig, seed: int = 0, robot: Robot | None = None) -> LocomotionEnv:
+    """The one way to build the environment from its config (training, evaluation, demo, play)."""
+    return LocomotionEnv(cfg, robot=robot, seed=seed)

@@ -1,4 +1,4 @@
-"""The observation layout, defined once; its mirror map is derived from it.
+"""The observation and action layouts, defined once; their mirror maps are derived from them.
 
 ======  ====  =====================================================  =========================
 index   size  quantity                                               under left/right mirror
@@ -16,9 +16,13 @@ index   size  quantity                                               under left/
 44-57   14    previous action                                        see action layout
 ======  ====  =====================================================  =========================
 
-Action (14, each in [-1, 1], clipped): 0-11 joint residuals (canonical joint order, scaled by
-``residual_scale`` rad), 12 TG amplitude action, 13 TG period action. Mirror: residuals legs
-swapped and ab/ad negated; the TG actions kept.
+======  ====  =====================================================  =========================
+action  size  quantity (each in [-1, 1], clipped)                    under left/right mirror
+======  ====  =====================================================  =========================
+0-11    12    joint residuals, canonical joint order, x residual_scale  legs swapped, ab/ad negated
+12      1     TG amplitude action: A_h' = a0 + a1 |a|                 kept
+13      1     TG period action: T' = t0 + t1 |a|                      kept
+======  ====  =====================================================  =========================
 """
 
 from __future__ import annotations
@@ -40,22 +44,38 @@ OBS_LAYOUT = (
     ("joint_vel", 12),
     ("prev_action", 14),
 )
+ACTION_LAYOUT = (
+    ("residual", 12),
+    ("tg_amplitude", 1),
+    ("tg_period", 1),
+)
 OBS_DIM = sum(n for _, n in OBS_LAYOUT)
-ACTION_DIM = 14
+ACTION_DIM = sum(n for _, n in ACTION_LAYOUT)
 
 
-def obs_slices() -> dict[str, slice]:
+def layout_slices(layout) -> dict[str, slice]:
     out, i = {}, 0
-    for name, n in OBS_LAYOUT:
+    for name, n in layout:
         out[name] = slice(i, i + n)
         i += n
     return out
 
 
+def obs_slices() -> dict[str, slice]:
+    return layout_slices(OBS_LAYOUT)
+
+
+#: Slices of the action vector by name (``a[:, ACTION["tg_amplitude"]]``).
+ACTION = layout_slices(ACTION_LAYOUT)
+
+
 def action_mirror_map(robot: Robot) -> tuple[np.ndarray, np.ndarray]:
     """(perm, sign) with ``psi_a(a) = a[perm] * sign``."""
-    perm = np.r_[robot.joint_mirror, 12, 13]
-    sign = np.r_[robot.joint_mirror_sign, 1.0, 1.0]
+    perm = np.arange(ACTION_DIM)
+    sign = np.ones(ACTION_DIM)
+    res = ACTION["residual"]
+    perm[res] = res.start + robot.joint_mirror
+    sign[res] = robot.joint_mirror_sign
     return perm, sign
 
 

@@ -1,29 +1,64 @@
-"""The paper's reward (SPEC section 5): each term a pure, vectorised function.
+"""The paper's reward: each term a pure, vectorised function, and the registry that sums them.
 
-``R = w_vel R_vel + w_ori R_ori + w_motion R_motion + R_aux`` with
-``R_aux = -(w_smooth R_smooth + w_balance R_balance + w_torque R_torque)``;
-the paper's weights are the defaults of :class:`RewardWeights`.
-Vectors are reduced with the L1 norm (sum of absolute values).
+``R = sum_k w_k r_k`` over the registry :data:`REWARD_TERMS` (name, formula, function), with
+the signed weights of :class:`RewardWeights` (penalties negative); the defaults are the paper's:
+``R = R_vel + 0.5 R_ori + 0.2 R_motion - 0.001 R_smooth - 0.2 R_balance - 0.00002 R_torque``.
+Vectors are reduced with the L1 norm (sum of absolute values). The reward table of the docs
+and docstrings is generated from the registry (:func:`reward_table`).
 """
 
 from __future__ import annotations
 
 import dataclasses
+from typing import Callable, Literal
 
 import numpy as np
+from pydantic import Field
 
-#: Floor on |v_R| in C = 1 / (2 |v_R|) (m/s): keeps C <= 5 when the robot stands still.
+from hopftrack.config import Section
+
+#: Floor on |v| in C = 1 / (2 |v|) (m/s): keeps C <= 5 when the robot stands still.
 SPEED_FLOOR = 0.1
 
 
-@dataclasses.dataclass(frozen=True)
-class RewardWeights:
-    vel: float = 1.0
-    ori: float = 0.5
-    motion: float = 0.2
-    smooth: float = 0.001
-    balance: float = 0.2
-    torque: float = 0.00002
+class RewardWeights(Section):
+    """Signed weight of each reward term (the paper's; penalties negative)."""
+
+    vel: float = Field(1.0, ge=-1e3, le=1e3)
+    """weight of R_vel (velocity tracking, shaped)"""
+    ori: float = Field(0.5, ge=-1e3, le=1e3)
+    """weight of R_ori (yaw rate)"""
+    motion: float = Field(0.2, ge=-1e3, le=1e3)
+    """weight of R_motion (feet contacts follow the TG phase)"""
+    smooth: float = Field(-0.001, ge=-1e3, le=1e3)
+    """weight of R_smooth (action second difference)"""
+    balance: float = Field(-0.2, ge=-1e3, le=1e3)
+    """weight of R_balance (roll and pitch rates)"""
+    torque: float = Field(-0.00002, ge=-1e3, le=1e3)
+    """weight of R_torque (joint torques)"""
+
+
+#: Which speed sets C: "robot" is the paper's C = 1 / (2 |v_R|); "target" uses C = 1 / (2 |v_T|).
+C_FROM = ("robot", "target")
+
+
+class RewardConfig(Section):
+    """The reward: the shaping switch (set by the training method), the velocity kernel, the
+    yaw command, and the weights."""
+
+    shaping: bool = True
+    """R_vel with the paper's shaping factor (1 - |v_ref - v_R|); false: the original PMTG's"""
+    c_from: Literal["robot", "target"] = "target"
+    """speed that sets C in R_vel: target (ours, C = 1/(2|v_T|)) or robot (paper, C = 1/(2|v_R|))"""
+    c_gain: float = Field(4.0, gt=0.0, le=1e3)
+    """multiplies C of R_vel (1 = paper)"""
+    heading_gain: float = Field(1.0, ge=0.0, le=1e3)
+    """yaw-rate command -k (yaw - yaw0) that holds the heading in R_ori (0 = paper's command 0)"""
+    weights: RewardWeights = RewardWeights()
+
+
+#: The paper's literal velocity kernel and yaw command (``train --paper-reward``).
+PAPER_REWARD = {"c_from": "robot", "c_gain": 1.0, "heading_gain": 0.0}
 
 
 def speed_scale(v_robot, floor: float = SPEED_FLOOR):
@@ -82,8 +117,59 @@ def torque_penalty(torque):
     return np.sum(np.abs(torque), axis=-1)
 
 
-def total_reward(terms: dict, w: RewardWeights = RewardWeights()):
-    """``R = R_vel + 0.5 R_ori + 0.2 R_motion + R_aux``,
-    ``R_aux = -0.001 R_smooth - 0.2 R_balance - 0.00002 R_torque`` (paper's weights)."""
-    aux = -(w.smooth * terms["smooth"] + w.balance * terms["balance"] + w.torque * terms["torque"])
-    return w.vel * terms["vel"] + w.ori * terms["ori"] + w.motion * terms["motion"] + aux
+@dataclasses.dataclass(frozen=True)
+class RewardInputs:
+    """What the reward terms read after a control step (arrays over envs)."""
+
+    v_robot: np.ndarray  # trunk-frame forward speed v_R (m/s)
+    v_target: np.ndarray  # v_T (m/s)
+    v_ref: np.ndarray  # the TG's reference speed (m/s)
+    yaw_error: np.ndarray  # yaw - yaw0 (rad)
+    angvel: np.ndarray  # (N, 3) trunk-frame angular velocity (rad/s)
+    phase_stance: np.ndarray  # (N, 4) TG stance indicator
+    foot_contact: np.ndarray  # (N, 4)
+    action: np.ndarray  # (N, 14) a_t, a_{t-1}, a_{t-2}
+    prev_action: np.ndarray
+    prev_prev_action: np.ndarray
+    torque: np.ndarray  # (N, 12) joint torques (N m)
+
+
+@dataclasses.dataclass(frozen=True)
+class RewardTerm:
+    name: str  # also the RewardWeights field
+    formula: str  # for the generated docs
+    compute: Callable[[RewardInputs, RewardConfig], np.ndarray]
+
+
+REWARD_TERMS: tuple[RewardTerm, ...] = (
+    RewardTerm("vel", "(1 - abs(v_ref - v_R)) exp(-C abs(v_R - v_T)); original PMTG: exp(-C abs(v_R - v_T)); "
+               "C = c_gain / (2 max(abs(v), 0.1)), v = v_T (c_from target) or v_R (robot, paper)",
+               lambda i, c: velocity_reward(i.v_robot, i.v_target, i.v_ref, c.shaping, c_from=c.c_from, c_gain=c.c_gain)),
+    RewardTerm("ori", "exp(-24 abs(omega_z - omega_cmd)), omega_cmd = clip(-heading_gain (yaw - yaw0), -1, 1)",
+               lambda i, c: orientation_reward(i.angvel[:, 2], heading_yaw_rate_command(i.yaw_error, c.heading_gain))),
+    RewardTerm("motion", "exp(-sum_legs abs(I_phase - I_contact))",
+               lambda i, c: motion_reward(i.phase_stance, i.foot_contact)),
+    RewardTerm("smooth", "sum abs(a_{t-2} - 2 a_{t-1} + a_t)",
+               lambda i, c: smoothness_penalty(i.action, i.prev_action, i.prev_prev_action)),
+    RewardTerm("balance", "abs(roll rate) + abs(pitch rate)",
+               lambda i, c: balance_penalty(i.angvel[:, 0], i.angvel[:, 1])),
+    RewardTerm("torque", "sum abs(tau)", lambda i, c: torque_penalty(i.torque)),
+)
+
+
+def reward_terms(inputs: RewardInputs, cfg: RewardConfig) -> dict[str, np.ndarray]:
+    """Every registered term, unweighted (``info["reward_terms"]``)."""
+    return {t.name: t.compute(inputs, cfg) for t in REWARD_TERMS}
+
+
+def total_reward(terms: dict, weights: RewardWeights = RewardWeights()):
+    """``R = sum_k w_k r_k`` over the registry (signed weights)."""
+    return sum(getattr(weights, t.name) * terms[t.name] for t in REWARD_TERMS)
+
+
+def reward_table() -> str:
+    """The reward as a Markdown table (term, definition, default weight), from the registry."""
+    w = RewardWeights()
+    rows = ["| term | definition | weight |", "|---|---|---|"]
+    rows += [f"| {t.name} | {t.formula.replace('|', '&#124;')} | {getattr(w, t.name):g} |" for t in REWARD_TERMS]
+    return "\n".join(rows) + "\n"

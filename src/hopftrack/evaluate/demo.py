@@ -99,6 +99,8 @@ def transient_seconds(seconds_per_step: float, transient: float = 1.0) -> float:
 def segment_errors(series: dict, profile, seconds_per_step: float, transient: float = 1.0,
                    dt: float = 0.01) -> list[dict]:
     """Mean |v_x - v_T| and mean v_x per profile segment, after the transient, while alive."""
+    from hopftrack.env.metrics import tracking_error
+
     steps_per = int(round(seconds_per_step / dt))
     skip = int(round(transient_seconds(seconds_per_step, transient) / dt))
     rows = []
@@ -110,7 +112,7 @@ def segment_errors(series: dict, profile, seconds_per_step: float, transient: fl
             "segment": i, "target": float(v),
             "start_s": i * seconds_per_step, "scored_from_s": i * seconds_per_step + skip * dt,
             "end_s": (i + 1) * seconds_per_step,
-            "tracking_error": float(np.mean(np.abs(vx - v))) if vx.size else float("nan"),
+            "tracking_error": float(np.mean(tracking_error(vx, v))) if vx.size else float("nan"),
             "mean_speed": float(np.mean(vx)) if vx.size else float("nan"),
             "fell": bool(not alive.all()) if alive.size else bool(not series["alive"][-1, 0]),
         })

@@ -1,30 +1,42 @@
-"""The evaluation protocol (SPEC section 7).
+"""The paper's evaluation protocol.
 
 For each target speed: start standing (no joint noise), run ``seconds`` x 100 control steps with
-the deterministic policy, all targets in one batch. Per target:
-
-* ``tracking_error``: mean over the steps of |v_x - v_T| (v_x: trunk-frame forward speed);
-* ``mean_speed_error``: |mean v_x - v_T|;
-* ``yaw_deviation``: mean |yaw(t) - yaw(0)| (rad); ``max_roll``, ``max_pitch``, ``max_yaw_deviation``;
-* ``fell`` (metrics stop at a fall), and the TG parameters the policy chose: ``amplitude``
-  (A_h', rad), ``period`` (T', s), ``v_ref`` (m/s), averaged over the run.
-Top level: the averages of ``tracking_error`` and ``yaw_deviation`` over the targets.
+the deterministic policy in the env it was trained in (rebuilt from the policy's config), all
+targets in one batch. Per target, the metrics of ``hopftrack.env.metrics`` (tracking error, mean
+speed error, yaw deviation, max roll / pitch / yaw deviation; they stop at a fall), ``fell``,
+and the TG parameters the policy chose: ``amplitude`` (A_h', rad), ``period`` (T', s),
+``v_ref`` (m/s), averaged over the run. Top level: the averages of ``tracking_error`` and
+``yaw_deviation`` over the targets.
 """
 
 from __future__ import annotations
 
-import dataclasses
-
 import numpy as np
 
-from hopftrack.env.config import EnvConfig
-from hopftrack.env.locomotion import LocomotionEnv
+from hopftrack.env.config import CONTROL_HZ, SPEED_RANGE, EnvConfig
+from hopftrack.env.locomotion import make_env
+from hopftrack.env.metrics import run_metrics
 from hopftrack.errors import UsageError
 
 PAPER_SPEEDS = (0.2, 0.4, 0.6, 0.8, 1.0, 1.2)
+#: Longest run the protocol accepts per target (s): 1 hour of simulated time.
+MAX_SECONDS = 3600.0
+#: Shortest (s): one control step.
+MIN_SECONDS = 1.0 / CONTROL_HZ
 
 
-def check_speeds(speeds, speed_range=(0.2, 1.2)) -> np.ndarray:
+def check_seconds(seconds, flag: str = "--seconds") -> float:
+    """A run duration (s): finite, at least one control step, at most MAX_SECONDS."""
+    try:
+        seconds = float(seconds)
+    except (TypeError, ValueError):
+        raise UsageError(f"{flag} {seconds!r}: give a number of seconds") from None
+    if not (np.isfinite(seconds) and MIN_SECONDS <= seconds <= MAX_SECONDS):
+        raise UsageError(f"{flag} {seconds:g}: must be between {MIN_SECONDS:g} and {MAX_SECONDS:g} s")
+    return seconds
+
+
+def check_speeds(speeds, speed_range=SPEED_RANGE) -> np.ndarray:
     speeds = np.asarray(speeds, dtype=float).ravel()
     lo, hi = speed_range
     if speeds.size == 0:
@@ -39,7 +51,7 @@ def parse_speeds(text, flag: str = "--speeds") -> np.ndarray:
     """Comma-separated target speeds (or a sequence) -> checked array; UsageError naming ``flag``."""
     if isinstance(text, str):
         try:
-            text = [float(v) for v in text.split(",") if v.strip()]
+            text = [float(v) for v in text.split(",")]
         except ValueError:
             raise UsageError(f"{flag} {text!r}: give comma-separated speeds in m/s, e.g. 0.2,0.6,1.2") from None
     try:
@@ -54,14 +66,10 @@ def run_policy(policy, targets: np.ndarray, seconds: float, env_cfg: EnvConfig |
     changes the command during the run; ``on_step(k, env)`` (optional) is called after each step
     (e.g. to record ``env.physics.qpos`` for a video). Returns the time series (dict of (steps, N) arrays)."""
     n = len(targets)
-    steps = int(round(seconds * 100))
-    tc = policy.config
-    base = env_cfg or EnvConfig(
-        reward_mode="shaping" if tc.shaping else "original", scaling=tc.scaling,
-        residual_scale=tc.residual_scale, c_from=tc.c_from, c_gain=tc.c_gain,
-        heading_gain=tc.heading_gain)
-    cfg = dataclasses.replace(base, num_envs=n, episode_length=steps + 1, init_joint_noise=0.0)
-    env = LocomotionEnv(cfg, seed=seed)
+    steps = int(round(seconds * CONTROL_HZ))
+    base = env_cfg or policy.config.env
+    cfg = base.replace(**{"num_envs": n, "episode.length": steps + 1, "episode.init_joint_noise": 0.0})
+    env = make_env(cfg, seed=seed)
     env.set_target_speed(targets)
     obs = env.reset_all()
     keys = ("v_robot", "v_target", "v_ref", "amplitude", "period", "yaw", "roll", "pitch", "tracking_error")
@@ -85,25 +93,16 @@ def run_policy(policy, targets: np.ndarray, seconds: float, env_cfg: EnvConfig |
 
 
 def evaluate(policy, speeds=PAPER_SPEEDS, seconds: float = 50.0) -> dict:
-    speeds = check_speeds(speeds)
-    if not seconds > 0:
-        raise UsageError(f"--seconds {seconds}: must be > 0")
+    speeds = check_speeds(speeds, policy.config.env.command.speed_range)
+    seconds = check_seconds(seconds)
     s = run_policy(policy, speeds, seconds)
     rows = []
     for i, v in enumerate(speeds):
         a = s["alive"][:, i]
         a = a if a.any() else np.ones_like(a)
-        vx = s["v_robot"][a, i]
-        yaw = s["yaw"][a, i]
         rows.append({
             "target": float(v),
-            "tracking_error": float(np.mean(np.abs(vx - v))),
-            "mean_speed_error": float(abs(np.mean(vx) - v)),
-            "mean_speed": float(np.mean(vx)),
-            "yaw_deviation": float(np.mean(np.abs(yaw))),
-            "max_roll": float(np.max(np.abs(s["roll"][a, i]))),
-            "max_pitch": float(np.max(np.abs(s["pitch"][a, i]))),
-            "max_yaw_deviation": float(np.max(np.abs(yaw))),
+            **run_metrics(s["v_robot"][a, i], v, s["yaw"][a, i], s["roll"][a, i], s["pitch"][a, i]),
             "fell": bool(not s["alive"][-1, i]),
             "amplitude": float(np.mean(s["amplitude"][a, i])),
             "period": float(np.mean(s["period"][a, i])),
@@ -113,7 +112,7 @@ def evaluate(policy, speeds=PAPER_SPEEDS, seconds: float = 50.0) -> dict:
         "policy": policy.source,
         "method": policy.config.method,
         "seconds": seconds,
-        "steps": int(round(seconds * 100)),
+        "steps": int(round(seconds * CONTROL_HZ)),
         "speeds": rows,
         "tracking_error": float(np.mean([r["tracking_error"] for r in rows])),
         "yaw_deviation": float(np.mean([r["yaw_deviation"] for r in rows])),

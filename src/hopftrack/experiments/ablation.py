@@ -2,22 +2,30 @@
 
 Each trial trains one (method, seed) into ``<out>/<method>-<seed>/`` (resumable: a trial
 interrupted mid-training continues from its checkpoint) and then evaluates it with the paper's
-protocol into ``eval.json``. A trial whose ``eval.json`` exists is finished and not run again.
-``ray.init(address=None)`` starts a local cluster; ``address="auto"`` or ``"ray://host:port"``
-joins an existing one, so the same command scales past one machine.
+protocol into ``eval.json``. A trial is finished when its ``eval.json`` exists *and* was made
+with the configuration asked for (:func:`config_hash` of the tree, without the thread and
+bookkeeping fields that do not change results); a trial stored with another configuration is
+refused (or, with ``rerun_changed``, retrained from scratch). ``ray.init(address=None)`` starts a
+local cluster, which is shut down however the driver exits (also on SIGTERM / SIGINT);
+``address="auto"`` or ``"ray://host:port"`` joins an existing one, so the same command scales
+past one machine.
 """
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
+import hashlib
 import json
 import os
+import shutil
+import signal
 import time
 
 import numpy as np
 
 from hopftrack.errors import UsageError
-from hopftrack.files import writable_dir
+from hopftrack.files import atomic_write_json, writable_dir
 from hopftrack.learn.config import METHODS, TrainConfig
 
 #: The paper's table (RaiSim, its robot): method -> (tracking error m/s, yaw deviation rad).
@@ -49,19 +57,52 @@ def trial_dir(out: str, t: Trial) -> str:
     return os.path.join(out, t.name)
 
 
-def is_finished(out: str, t: Trial) -> bool:
-    return os.path.isfile(os.path.join(trial_dir(out, t), "eval.json"))
+def trial_config(base: TrainConfig, trial: Trial) -> TrainConfig:
+    """``base`` with the trial's method (which sets env.reward.shaping) and seed."""
+    tree = base.to_dict()
+    tree["env"]["reward"].pop("shaping", None)
+    return TrainConfig.build(tree | {"method": trial.method, "seed": trial.seed})
 
 
-def run_trial(out: str, trial: Trial, base: dict, eval_seconds: float) -> dict:
+def config_hash(cfg: TrainConfig) -> str:
+    """Hash of what determines a trial's result: the tree without runner.* and physics threads."""
+    tree = cfg.to_dict()
+    tree.pop("runner", None)
+    tree["env"]["physics"].pop("nthread", None)
+    return hashlib.sha256(json.dumps(tree, sort_keys=True).encode()).hexdigest()[:16]
+
+
+def stored_hash(out: str, t: Trial) -> str | None:
+    """The config hash a trial folder was made with (None: an empty or absent folder)."""
+    d = trial_dir(out, t)
+    for name, key in (("eval.json", "config_hash"), ("config.json", None)):
+        path = os.path.join(d, name)
+        if os.path.isfile(path):
+            try:
+                with open(path) as f:
+                    data = json.load(f)
+                if key:
+                    return data.get(key, "unknown")
+                from hopftrack.learn.config import from_saved
+
+                return config_hash(from_saved(data, path))
+            except (OSError, ValueError, UsageError):
+                return "unreadable"
+    return None
+
+
+def is_finished(out: str, t: Trial, cfg: TrainConfig | None = None) -> bool:
+    done = os.path.isfile(os.path.join(trial_dir(out, t), "eval.json"))
+    return done and (cfg is None or stored_hash(out, t) == config_hash(cfg))
+
+
+def run_trial(out: str, trial: Trial, cfg: TrainConfig, eval_seconds: float) -> dict:
     """Trains (or resumes) one trial and evaluates it; returns its eval result."""
     from hopftrack.evaluate.protocol import evaluate
-    from hopftrack.files import atomic_write_text
     from hopftrack.learn.policy import load_policy
     from hopftrack.learn.trainer import CHECKPOINT, Trainer
 
     d = trial_dir(out, trial)
-    cfg = TrainConfig.from_dict(base | {"method": trial.method, "seed": trial.seed})
     t0 = time.time()
     trainer = Trainer(cfg, d, resume=os.path.isfile(os.path.join(d, CHECKPOINT)), quiet=True)
     try:
@@ -70,25 +111,62 @@ def run_trial(out: str, trial: Trial, base: dict, eval_seconds: float) -> dict:
         trainer.close()
     train_s = time.time() - t0
     result = evaluate(load_policy(d), seconds=eval_seconds)
-    result |= {"trial": trial.name, "train_wall_s": train_s, "env_steps": cfg.iterations * cfg.samples_per_iteration}
-    atomic_write_text(os.path.join(d, "eval.json"), json.dumps(result, indent=1))
+    result |= {"trial": trial.name, "train_wall_s": train_s, "env_steps": cfg.iterations * cfg.samples_per_iteration,
+               "config_hash": config_hash(cfg)}
+    atomic_write_json(os.path.join(d, "eval.json"), result)
     return result
+
+
+def parse_methods(text: str) -> list[str]:
+    methods = [m.strip() for m in str(text).split(",")]
+    if not methods or any(not m for m in methods):
+        raise UsageError(f"--methods {text!r}: give comma-separated methods from {', '.join(METHODS)}")
+    return methods
 
 
 def plan(methods, seeds: int) -> list[Trial]:
     unknown = [m for m in methods if m not in METHODS]
     if unknown:
         raise UsageError(f"unknown method {unknown[0]!r}; choose from {', '.join(METHODS)}")
-    if seeds < 1:
-        raise UsageError(f"--seeds {seeds}: need at least one seed")
-    return [Trial(m, s) for m in methods for s in range(seeds)]
+    if not methods:
+        raise UsageError(f"no methods given; choose from {', '.join(METHODS)}")
+    if not 1 <= seeds <= 1000:
+        raise UsageError(f"--seeds {seeds}: need 1..1000 seeds")
+    return [Trial(m, s) for m in dict.fromkeys(methods) for s in range(seeds)]
 
 
-def run_ablation(out: str, methods, seeds: int, base: dict, eval_seconds: float = 50.0,
-                 address: str | None = None, cpus_per_trial: int = 2, progress: bool = True) -> dict:
-    trials = plan(methods, seeds)
+@contextlib.contextmanager
+def _interrupts_raise():
+    """SIGTERM (and SIGINT) raise KeyboardInterrupt, so ``finally`` blocks shut Ray down."""
+    def handler(signum, frame):
+        raise KeyboardInterrupt
+
+    old = {}
+    for sig in (signal.SIGTERM, signal.SIGINT):
+        try:
+            old[sig] = signal.signal(sig, handler)
+        except ValueError:  # not the main thread: leave the handlers alone
+            pass
+    try:
+        yield
+    finally:
+        for sig, h in old.items():
+            signal.signal(sig, h)
+
+
+def run_ablation(out: str, trials: list[Trial], base: TrainConfig, eval_seconds: float = 50.0,
+                 address: str | None = None, cpus_per_trial: int = 2, progress: bool = True,
+                 rerun_changed: bool = False) -> dict:
+    configs = {t: trial_config(base, t) for t in trials}
+    changed = [t for t in trials if stored_hash(out, t) not in (None, config_hash(configs[t]))]
+    if changed and not rerun_changed:
+        raise UsageError(f"trial {changed[0].name} in {out!r} was run with another configuration "
+                         f"(config hash {stored_hash(out, changed[0])}, asked {config_hash(configs[changed[0]])}); "
+                         "pass --rerun-changed to retrain such trials or choose another --out")
     writable_dir(out, "--out")
-    todo = [t for t in trials if not is_finished(out, t)]
+    for t in changed:
+        shutil.rmtree(trial_dir(out, t))
+    todo = [t for t in trials if not is_finished(out, t, configs[t])]
     skipped = [t.name for t in trials if t not in todo]
     if todo:
         import ray
@@ -96,24 +174,26 @@ def run_ablation(out: str, methods, seeds: int, base: dict, eval_seconds: float 
 
         ncpu = os.cpu_count() or 1
         cpus = max(1, min(cpus_per_trial, ncpu))
-        base = base | {"nthread": cpus}
-        ray.init(address=address, num_cpus=None if address else ncpu, include_dashboard=False,
-                 log_to_driver=False, ignore_reinit_error=True,
-                 runtime_env={"env_vars": {"PYTHONWARNINGS": "ignore"}})
-        try:
-            task = ray.remote(num_cpus=cpus, max_retries=1)(run_trial)
-            refs = {task.remote(os.path.abspath(out), t, base, eval_seconds): t for t in todo}
-            bar = tqdm(total=len(trials), initial=len(skipped), unit="trial", disable=not progress,
-                       desc="ablation")
-            pending = list(refs)
-            while pending:
-                done, pending = ray.wait(pending, num_returns=1)
-                r = ray.get(done[0])
-                bar.update(1)
-                bar.set_postfix(last=r["trial"], err=f"{r['tracking_error']:.3f}")
-            bar.close()
-        finally:
-            ray.shutdown()
+        threads = {"env.physics.nthread": cpus, "runner.torch_threads": cpus}
+        with _interrupts_raise():
+            ray.init(address=address, num_cpus=None if address else ncpu, include_dashboard=False,
+                     log_to_driver=False, ignore_reinit_error=True,
+                     runtime_env={"env_vars": {"PYTHONWARNINGS": "ignore"}})
+            try:
+                task = ray.remote(num_cpus=cpus, max_retries=1)(run_trial)
+                refs = {task.remote(os.path.abspath(out), t, configs[t].replace(**threads), eval_seconds): t
+                        for t in todo}
+                bar = tqdm(total=len(trials), initial=len(skipped), unit="trial", disable=not progress,
+                           desc="ablation")
+                pending = list(refs)
+                while pending:
+                    done, pending = ray.wait(pending, num_returns=1)
+                    r = ray.get(done[0])
+                    bar.update(1)
+                    bar.set_postfix(last=r["trial"], err=f"{r['tracking_error']:.3f}")
+                bar.close()
+            finally:
+                ray.shutdown()
     return {"trials": [t.name for t in trials], "ran": [t.name for t in todo], "skipped": skipped}
 
 

@@ -1,11 +1,21 @@
-"""Training configuration: the paper's PPO hyperparameters as defaults, and the four methods."""
+"""Training configuration: the root of the configuration tree.
+
+``TrainConfig`` = ``method``, ``seed``, ``steps`` + ``env`` (:class:`~hopftrack.env.config.EnvConfig`,
+the environment the policy is trained in and carries with it) + ``ppo`` (the paper's PPO
+hyperparameters as defaults) + ``policy`` (the network) + ``runner`` (checkpoints, logging).
+The method sets ``env.reward.shaping`` and the mirror loss; a policy's ``config.json`` holds the
+whole tree, so evaluation rebuilds exactly the training env. Old (flat, v1) configs load through
+:func:`from_saved`.
+"""
 
 from __future__ import annotations
 
-import dataclasses
-import json
+from typing import Any, Literal
 
-from hopftrack.errors import UsageError
+from pydantic import Field, model_validator
+
+from hopftrack.config import ConfigError, Section, deep_merge
+from hopftrack.env.config import EnvConfig
 
 #: method -> (shaping reward, mirror-symmetry loss)
 METHODS = {
@@ -16,45 +26,108 @@ METHODS = {
 }
 
 
-#: TrainConfig overrides that give the paper's reward exactly.
-PAPER_REWARD = {"c_from": "robot", "c_gain": 1.0, "heading_gain": 0.0}
+class PPOConfig(Section):
+    """PPO (rsl_rl): the paper's lr 5e-4 with an adaptive-KL schedule, gamma 0.996, lambda 0.95."""
+
+    num_steps_per_env: int = Field(32, ge=1, le=100_000)
+    """rollout length per iteration (control steps per env)"""
+    learning_rate: float = Field(5e-4, gt=0.0, lt=1.0)
+    """initial learning rate (adapted by the KL schedule)"""
+    schedule: Literal["adaptive", "fixed"] = "adaptive"
+    """learning-rate schedule: adaptive (to desired_kl) or fixed"""
+    desired_kl: float = Field(0.01, gt=0.0, le=10.0)
+    """target KL divergence of the adaptive schedule"""
+    gamma: float = Field(0.996, gt=0.0, le=1.0)
+    """discount factor"""
+    lam: float = Field(0.95, ge=0.0, le=1.0)
+    """GAE lambda"""
+    clip_param: float = Field(0.2, gt=0.0, le=10.0)
+    """PPO ratio clip"""
+    num_learning_epochs: int = Field(5, ge=1, le=1000)
+    """epochs over each rollout"""
+    num_mini_batches: int = Field(4, ge=1, le=100_000)
+    """mini-batches per epoch (must divide num_envs x num_steps_per_env)"""
+    entropy_coef: float = Field(0.0, ge=0.0, le=10.0)
+    """entropy bonus coefficient"""
+    value_loss_coef: float = Field(1.0, ge=0.0, le=100.0)
+    """value loss coefficient"""
+    max_grad_norm: float = Field(1.0, gt=0.0, le=1e6)
+    """gradient-norm clip"""
+    symmetry_alpha: float = Field(0.001, ge=0.0, le=100.0)
+    """alpha of L = L_PPO + alpha L_sym (methods symmetry and full)"""
 
 
-@dataclasses.dataclass
-class TrainConfig:
-    method: str = "full"
-    seed: int = 0
-    steps: int = 800_000  # environment steps (paper: 800 episodes x 1000 steps)
-    num_envs: int = 64
-    num_steps_per_env: int = 32  # rollout length per iteration
-    # PPO (paper: lr 5e-4 with adaptive KL, gamma 0.996, lambda 0.95, clip 0.2)
-    learning_rate: float = 5e-4
-    desired_kl: float = 0.01
-    gamma: float = 0.996
-    lam: float = 0.95
-    clip_param: float = 0.2
-    num_learning_epochs: int = 5
-    num_mini_batches: int = 4
-    entropy_coef: float = 0.0
-    value_loss_coef: float = 1.0
-    max_grad_norm: float = 1.0
-    init_std: float = 0.5
-    hidden_dims: tuple[int, ...] = (128, 128)
-    symmetry_alpha: float = 0.001  # alpha of L = L_PPO + alpha L_sym
-    # environment
-    residual_scale: float = 0.1
-    # Velocity kernel and yaw command (docs/training.md). Ours by default; PAPER_REWARD restores
-    # the paper's literal C = 1/(2|v_R|) and yaw-rate command 0 (which learns to run at top speed).
-    c_from: str = "target"  # C of R_vel from the target's speed (ours) or the robot's ("robot", paper)
-    c_gain: float = 4.0  # multiplies C of R_vel (1 = paper)
-    heading_gain: float = 1.0  # heading-hold yaw-rate command gain (0 = paper's command 0)
-    scaling: str = "go1"
-    command_resample_steps: int = 0
-    nthread: int | None = None
-    # bookkeeping
-    save_every: int = 20  # iterations between checkpoints
-    snapshot_every: int = 0  # > 0: also keep the policy every this many iterations (snapshots/)
-    log_every: int = 1  # iterations between TensorBoard writes
+class PolicyNetConfig(Section):
+    """Actor and critic MLPs (rsl_rl MLPModel, ELU, observation normalisation)."""
+
+    hidden_dims: tuple[int, ...] = Field((128, 128), min_length=1, max_length=16)
+    """hidden layer widths"""
+    init_std: float = Field(0.5, gt=0.0, le=10.0)
+    """initial action standard deviation"""
+
+    @model_validator(mode="after")
+    def _positive_widths(self):
+        if any(not 1 <= h <= 65536 for h in self.hidden_dims):
+            raise ValueError(f"hidden_dims {list(self.hidden_dims)}: every width must be in 1..65536")
+        return self
+
+
+class RunnerConfig(Section):
+    """Checkpoints, snapshots, logging and threads of a training run."""
+
+    save_every: int = Field(20, ge=1, le=10 ** 9)
+    """iterations between checkpoints"""
+    snapshot_every: int = Field(0, ge=0, le=10 ** 9)
+    """> 0: also keep the policy every this many iterations (OUT/snapshots)"""
+    log_every: int = Field(1, ge=1, le=10 ** 9)
+    """iterations between TensorBoard writes"""
+    torch_threads: int | None = Field(None, ge=1, le=256)
+    """torch intra-op threads (null: torch's default)"""
+
+
+class TrainConfig(Section):
+    """One training run: method, seed, budget, and the whole tree it trains with."""
+
+    method: Literal["original", "shaping", "symmetry", "full"] = "full"
+    """original, shaping (shaping reward), symmetry (mirror loss) or full (both)"""
+    seed: int = Field(0, ge=0, le=2 ** 31 - 1)
+    """seed of torch, NumPy and the env"""
+    steps: int = Field(800_000, ge=1, le=10 ** 12)
+    """environment steps (paper: 800 episodes x 1000 steps)"""
+    env: EnvConfig = EnvConfig()
+    ppo: PPOConfig = PPOConfig()
+    policy: PolicyNetConfig = PolicyNetConfig()
+    runner: RunnerConfig = RunnerConfig()
+
+    @model_validator(mode="before")
+    @classmethod
+    def _shaping_from_method(cls, data: Any) -> Any:
+        """The method sets ``env.reward.shaping``; an explicit, contradicting value is refused."""
+        if not isinstance(data, dict) or data.get("method", "full") not in METHODS:
+            return data
+        shaping = METHODS[data.get("method", "full")][0]
+        env = data.get("env", {})
+        if isinstance(env, EnvConfig):
+            given = env.reward.shaping if "shaping" in env.reward.model_fields_set else None
+            if given is None or given == shaping:
+                return data | {"env": env.replace(**{"reward.shaping": shaping})}
+        elif isinstance(env, dict):
+            reward = env.get("reward", {})
+            given = reward.get("shaping") if isinstance(reward, dict) else None
+            if given is None or given == shaping:
+                return data | {"env": deep_merge(env, {"reward": {"shaping": shaping}})}
+        else:
+            return data
+        raise ValueError(f"env.reward.shaping={given} contradicts method={data.get('method', 'full')!r}, "
+                         "which sets it; drop env.reward.shaping or choose the method")
+
+    @model_validator(mode="after")
+    def _batches_divide(self):
+        n = self.samples_per_iteration
+        if n % self.ppo.num_mini_batches:
+            raise ValueError(f"ppo.num_mini_batches={self.ppo.num_mini_batches} must divide env.num_envs x "
+                             f"ppo.num_steps_per_env = {n}")
+        return self
 
     @property
     def shaping(self) -> bool:
@@ -66,49 +139,47 @@ class TrainConfig:
 
     @property
     def samples_per_iteration(self) -> int:
-        return self.num_envs * self.num_steps_per_env
+        return self.env.num_envs * self.ppo.num_steps_per_env
 
     @property
     def iterations(self) -> int:
         return max(1, -(-self.steps // self.samples_per_iteration))
 
-    def validate(self) -> "TrainConfig":
-        if self.method not in METHODS:
-            raise UsageError(f"unknown method {self.method!r}; choose one of {', '.join(METHODS)}")
-        if self.steps <= 0:
-            raise UsageError(f"--steps {self.steps}: the step budget must be a positive number of env steps")
-        if self.num_envs < 1 or self.num_steps_per_env < 1:
-            raise UsageError("num_envs and num_steps_per_env must be >= 1")
-        if self.samples_per_iteration % self.num_mini_batches:
-            raise UsageError("num_envs * num_steps_per_env must be divisible by num_mini_batches")
-        if not (0 < self.learning_rate < 1) or not (0 < self.gamma <= 1) or not (0 <= self.lam <= 1):
-            raise UsageError("learning_rate must lie in (0, 1), gamma in (0, 1], lambda in [0, 1]")
-        from hopftrack.env.rewards import C_FROM
-        from hopftrack.tg import SCALINGS
 
-        if self.c_from not in C_FROM or not self.c_gain > 0 or self.heading_gain < 0:
-            raise UsageError(f"c_from must be one of {', '.join(C_FROM)}, c_gain > 0, heading_gain >= 0")
-        if self.scaling not in SCALINGS or self.residual_scale < 0:
-            raise UsageError(f"scaling must be one of {', '.join(SCALINGS)} and residual_scale >= 0")
-        if self.symmetry_alpha < 0 or self.init_std <= 0 or self.save_every < 1 or self.snapshot_every < 0:
-            raise UsageError("symmetry_alpha must be >= 0, init_std > 0, save_every >= 1, snapshot_every >= 0")
-        return self
+#: Where each field of the flat v1 TrainConfig went in the tree (v1 configs are the policies and
+#: checkpoints saved before the tree; their env was EnvConfig's defaults, which the tree keeps,
+#: plus these fields).
+V1_PATHS = {
+    "method": "method", "seed": "seed", "steps": "steps", "num_envs": "env.num_envs",
+    "num_steps_per_env": "ppo.num_steps_per_env", "learning_rate": "ppo.learning_rate",
+    "desired_kl": "ppo.desired_kl", "gamma": "ppo.gamma", "lam": "ppo.lam", "clip_param": "ppo.clip_param",
+    "num_learning_epochs": "ppo.num_learning_epochs", "num_mini_batches": "ppo.num_mini_batches",
+    "entropy_coef": "ppo.entropy_coef", "value_loss_coef": "ppo.value_loss_coef",
+    "max_grad_norm": "ppo.max_grad_norm", "init_std": "policy.init_std", "hidden_dims": "policy.hidden_dims",
+    "symmetry_alpha": "ppo.symmetry_alpha", "residual_scale": "env.action.residual_scale",
+    "c_from": "env.reward.c_from", "c_gain": "env.reward.c_gain", "heading_gain": "env.reward.heading_gain",
+    "scaling": "env.tg.scaling", "command_resample_steps": "env.command.resample_steps",
+    "nthread": "env.physics.nthread", "save_every": "runner.save_every",
+    "snapshot_every": "runner.snapshot_every", "log_every": "runner.log_every",
+}
+def from_v1(flat: dict) -> dict:
+    """A flat v1 TrainConfig dict -> a tree dict (unknown v1 keys are refused by validation)."""
+    from hopftrack.config import set_path
 
-    def to_dict(self) -> dict:
-        d = dataclasses.asdict(self)
-        d["hidden_dims"] = list(self.hidden_dims)
-        return d
+    tree: dict = {}
+    for k, v in flat.items():
+        set_path(tree, V1_PATHS.get(k, k), v)
+    if flat.get("nthread") is not None:
+        set_path(tree, "runner.torch_threads", flat["nthread"])
+    return tree
 
-    @classmethod
-    def from_dict(cls, d: dict) -> "TrainConfig":
-        known = {f.name for f in dataclasses.fields(cls)}
-        unknown = set(d) - known
-        if unknown:
-            raise UsageError(f"unknown config keys {sorted(unknown)}")
-        d = dict(d)
-        if "hidden_dims" in d:
-            d["hidden_dims"] = tuple(d["hidden_dims"])
-        return cls(**d)
 
-    def to_json(self) -> str:
-        return json.dumps(self.to_dict(), indent=1)
+def from_saved(data: Any, what: str) -> TrainConfig:
+    """The TrainConfig stored in a policy or checkpoint (tree, or flat v1), or one clear line."""
+    if not isinstance(data, dict):
+        raise ConfigError(f"{what}: the stored config is not a JSON object")
+    tree = data if "env" in data or "ppo" in data else from_v1(data)
+    try:
+        return TrainConfig.build(tree)
+    except ConfigError as exc:
+        raise ConfigError(f"{what}: {exc}") from None

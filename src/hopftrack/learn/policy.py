@@ -1,19 +1,17 @@
-"""A trained actor, loaded for inference from a policy folder or a training checkpoint."""
+"""A trained actor, loaded for inference from a policy folder or a training checkpoint, with the
+environment it was trained in (the policy's config carries the whole tree)."""
 
 from __future__ import annotations
 
-import contextlib
-import io
-import json
 import os
 
 import numpy as np
 import torch
-from tensordict import TensorDict
 
 from hopftrack.errors import UsageError
 from hopftrack.learn.checkpoint import load_checkpoint, load_policy_files
-from hopftrack.learn.config import TrainConfig
+from hopftrack.learn.config import TrainConfig, from_saved
+from hopftrack.learn.network import build_actor, observation_td
 
 POLICIES_DIR = os.path.join(os.path.dirname(os.path.dirname(__file__)), "policies")
 DEFAULT_POLICY = os.path.join(POLICIES_DIR, "go1_full")
@@ -29,21 +27,23 @@ class Policy:
 
     def __call__(self, obs: np.ndarray) -> np.ndarray:
         with torch.inference_mode():
-            t = torch.as_tensor(obs, dtype=torch.float32)
-            td = TensorDict({"policy": t, "critic": t}, batch_size=[t.shape[0]])
-            return self.actor(td).numpy().astype(np.float64)
+            return self.actor(observation_td(torch.as_tensor(obs, dtype=torch.float32))).numpy().astype(np.float64)
+
+    def env_config(self, **changes):
+        """The env this policy was trained in, with ``changes`` (dotted paths allowed) applied."""
+        return self.config.env.replace(**changes)
+
+    def make_env(self, seed: int = 0, **changes):
+        from hopftrack.env.locomotion import make_env
+
+        return make_env(self.env_config(**changes), seed=seed)
 
 
-def build_actor(cfg: TrainConfig, obs_dim: int, action_dim: int) -> torch.nn.Module:
-    from rsl_rl.models import MLPModel
-
-    from hopftrack.learn.trainer import rsl_rl_config
-
-    c = rsl_rl_config(cfg)["actor"]
-    kwargs = {k: v for k, v in c.items() if k != "class_name"}
-    obs = TensorDict({"policy": torch.zeros(1, obs_dim), "critic": torch.zeros(1, obs_dim)}, batch_size=[1])
-    with contextlib.redirect_stdout(io.StringIO()):
-        return MLPModel(obs, {"actor": ["policy"], "critic": ["critic"]}, "actor", action_dim, **kwargs)
+def _resolve(path: str) -> str:
+    if os.path.isdir(path) and not os.path.isfile(os.path.join(path, "policy.safetensors")) \
+            and os.path.isdir(os.path.join(path, "policy")):
+        return os.path.join(path, "policy")
+    return path
 
 
 def load_policy(path: str | None = None) -> Policy:
@@ -51,25 +51,26 @@ def load_policy(path: str | None = None) -> Policy:
     ``policy/``), or a ``checkpoint.pt``. None: the shipped default policy."""
     from hopftrack.env.observation import ACTION_DIM, OBS_DIM
 
-    path = DEFAULT_POLICY if path is None else path
-    if os.path.isdir(path) and not os.path.isfile(os.path.join(path, "policy.safetensors")) \
-            and os.path.isdir(os.path.join(path, "policy")):
-        path = os.path.join(path, "policy")
+    path = _resolve(DEFAULT_POLICY if path is None else path)
     if os.path.isdir(path):
         state, meta = load_policy_files(path)
-        try:
-            cfg = TrainConfig.from_dict(meta["train"])
-        except (KeyError, TypeError, UsageError) as exc:
-            raise UsageError(f"policy config in {path!r} is not a hopftrack config ({exc})") from None
+        where = os.path.join(path, "config.json")
+        tree = meta.get("config", meta.get("train"))  # v2: "config"; v1: "train" (flat)
+        if tree is None:
+            raise UsageError(f"{where!r} lacks its 'config' part; it is not a hopftrack policy config")
+        cfg = from_saved(tree, where)
+        for key, want in (("obs_dim", OBS_DIM), ("action_dim", ACTION_DIM)):
+            if key in meta and meta[key] != want:
+                raise UsageError(f"{where!r}: {key} {meta[key]!r} does not match this hopftrack ({want})")
     elif os.path.isfile(path):
         ck = load_checkpoint(path)
-        cfg = TrainConfig.from_dict(json.loads(ck["config"]))
+        cfg = from_saved(ck["config"], f"checkpoint {path!r}")
         state = ck["actor"]
     else:
         raise UsageError(f"policy {path!r} does not exist; pass a policy folder, a run folder or a checkpoint.pt")
-    actor = build_actor(cfg, OBS_DIM, ACTION_DIM)
+    actor = build_actor(cfg.policy, OBS_DIM, ACTION_DIM)
     try:
         actor.load_state_dict(state)
-    except (RuntimeError, KeyError) as exc:
+    except (RuntimeError, KeyError, TypeError) as exc:
         raise UsageError(f"policy {path!r} does not fit the actor network ({str(exc).splitlines()[0][:120]})") from None
     return Policy(actor, cfg, path)

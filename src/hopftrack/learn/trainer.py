@@ -9,8 +9,8 @@ TensorBoard logs of every reward term and TG parameter.
 
 from __future__ import annotations
 
-import copy
-import dataclasses
+import contextlib
+import io
 import json
 import os
 import time
@@ -18,67 +18,51 @@ import time
 import numpy as np
 import torch
 
-from hopftrack.env.config import EnvConfig
-from hopftrack.env.locomotion import LocomotionEnv
+from hopftrack.env.locomotion import make_env
 from hopftrack.errors import UsageError
 from hopftrack.files import atomic_write_text, writable_dir
-from hopftrack.learn.checkpoint import load_checkpoint, save_checkpoint, save_policy
-from hopftrack.learn.config import TrainConfig
+from hopftrack.learn.checkpoint import (
+    load_run_checkpoint, policy_metadata, previous_generation, save_checkpoint, save_policy,
+)
+from hopftrack.learn.config import TrainConfig, from_saved
+from hopftrack.learn.network import OBS_GROUPS, actor_spec, mlp_spec
+from hopftrack.learn.ppo import PMTGPPO
 from hopftrack.learn.vecenv import RslRlVecEnv, mirror_augmentation
 
 CHECKPOINT = "checkpoint.pt"
 
 
-def make_env(cfg: TrainConfig, seed: int | None = None, num_envs: int | None = None) -> LocomotionEnv:
-    env_cfg = EnvConfig(
-        num_envs=num_envs or cfg.num_envs,
-        reward_mode="shaping" if cfg.shaping else "original",
-        scaling=cfg.scaling,
-        residual_scale=cfg.residual_scale,
-        c_from=cfg.c_from,
-        c_gain=cfg.c_gain,
-        heading_gain=cfg.heading_gain,
-        command_resample_steps=cfg.command_resample_steps,
-        nthread=cfg.nthread,
-    )
-    return LocomotionEnv(env_cfg, seed=cfg.seed if seed is None else seed)
-
-
 def rsl_rl_config(cfg: TrainConfig) -> dict:
-    """The train_cfg dict rsl_rl's PPO.construct_algorithm expects."""
-    mlp = {"class_name": "MLPModel", "hidden_dims": list(cfg.hidden_dims), "activation": "elu",
-           "obs_normalization": True}
+    """The train_cfg dict rsl_rl's PPO.construct_algorithm expects (classes passed as classes)."""
+    p = cfg.ppo
     alg = {
-        "class_name": "hopftrack.learn.ppo:PMTGPPO",
-        "learning_rate": cfg.learning_rate, "schedule": "adaptive", "desired_kl": cfg.desired_kl,
-        "gamma": cfg.gamma, "lam": cfg.lam, "clip_param": cfg.clip_param,
-        "num_learning_epochs": cfg.num_learning_epochs, "num_mini_batches": cfg.num_mini_batches,
-        "entropy_coef": cfg.entropy_coef, "value_loss_coef": cfg.value_loss_coef,
-        "max_grad_norm": cfg.max_grad_norm, "use_clipped_value_loss": True,
+        "class_name": PMTGPPO,
+        "learning_rate": p.learning_rate, "schedule": p.schedule, "desired_kl": p.desired_kl,
+        "gamma": p.gamma, "lam": p.lam, "clip_param": p.clip_param,
+        "num_learning_epochs": p.num_learning_epochs, "num_mini_batches": p.num_mini_batches,
+        "entropy_coef": p.entropy_coef, "value_loss_coef": p.value_loss_coef,
+        "max_grad_norm": p.max_grad_norm, "use_clipped_value_loss": True,
         "symmetry_cfg": None,
     }
     if cfg.symmetry:
         alg["symmetry_cfg"] = {"use_data_augmentation": False, "use_mirror_loss": True,
-                               "mirror_loss_coeff": cfg.symmetry_alpha,
+                               "mirror_loss_coeff": p.symmetry_alpha,
                                "data_augmentation_func": mirror_augmentation}
     return {
-        "num_steps_per_env": cfg.num_steps_per_env,
-        "obs_groups": {"actor": ["policy"], "critic": ["critic"]},
+        "num_steps_per_env": p.num_steps_per_env,
+        "obs_groups": dict(OBS_GROUPS),
         "multi_gpu": None,
-        "actor": mlp | {"distribution_cfg": {"class_name": "GaussianDistribution",
-                                             "init_std": cfg.init_std, "std_type": "scalar"}},
-        "critic": dict(mlp),
+        "actor": actor_spec(cfg.policy),
+        "critic": mlp_spec(cfg.policy),
         "algorithm": alg,
     }
 
 
 def build_algorithm(cfg: TrainConfig, venv: RslRlVecEnv):
     from rsl_rl.algorithms import PPO
-    import contextlib
-    import io
 
     with contextlib.redirect_stdout(io.StringIO()):  # rsl_rl prints the model summaries
-        return PPO.construct_algorithm(venv.get_observations(), venv, copy.deepcopy(rsl_rl_config(cfg)), "cpu")
+        return PPO.construct_algorithm(venv.get_observations(), venv, rsl_rl_config(cfg), "cpu")
 
 
 class EpisodeStats:
@@ -93,6 +77,13 @@ class EpisodeStats:
         self.falls = 0
         self.episodes = 0
         self.nan_resets = 0
+        self.returns: list[float] = []
+        self.lengths: list[int] = []
+
+    def finished(self, returns: np.ndarray, lengths: np.ndarray) -> None:
+        """Episodes that ended this step: their undiscounted return and length."""
+        self.returns.extend(returns.tolist())
+        self.lengths.extend(lengths.tolist())
 
     def _add(self, key: str, value) -> None:
         self.sums[key] = self.sums.get(key, 0.0) + float(np.mean(value))
@@ -113,77 +104,82 @@ class EpisodeStats:
         out["episode/falls"] = self.falls
         out["episode/ended"] = self.episodes
         out["episode/nan_resets"] = self.nan_resets
+        if self.returns:  # the tags rsl_rl (and legged_gym) users look for first
+            out["Train/mean_reward"] = float(np.mean(self.returns))
+            out["Train/mean_episode_length"] = float(np.mean(self.lengths))
         return out
+
+
+#: Fields a resumed run may change (everything else is the run's own and kept).
+RESUMABLE = ("steps", "runner.", "env.physics.nthread")
+
+
+def changed_fields(old: TrainConfig, new: TrainConfig) -> list[tuple[str, object, object]]:
+    """(path, old value, new value) of every leaf that differs."""
+    from hopftrack.config import leaf_fields
+
+    def get(cfg, path):
+        for k in path.split("."):
+            cfg = getattr(cfg, k)
+        return cfg
+
+    return [(p, get(old, p), get(new, p)) for p, _ in leaf_fields(TrainConfig) if get(old, p) != get(new, p)]
 
 
 class Trainer:
     def __init__(self, cfg: TrainConfig, out_dir: str, resume: bool = False, quiet: bool = False):
-        self.cfg = cfg.validate()
+        """A new run of ``cfg`` in ``out_dir``, or (``resume``) the run there continued: its own
+        settings are kept, and ``cfg`` may differ from them only in ``steps`` and ``runner.*``."""
+        self.cfg = cfg
         self.out_dir = out_dir
         self.quiet = quiet
+        self.notes: list[str] = []
         ckpt_path = os.path.join(out_dir, CHECKPOINT)
-        if os.path.exists(ckpt_path) and not resume:
+        if not resume and (os.path.exists(ckpt_path) or os.path.exists(previous_generation(ckpt_path))):
             raise UsageError(f"{out_dir!r} already holds a run; pass --resume to continue it or choose another --out")
-        writable_dir(out_dir, "--out")
         ckpt = None
         if resume:
-            if not os.path.exists(ckpt_path):
-                raise UsageError(f"--resume: no checkpoint in {out_dir!r} (expected {CHECKPOINT})")
-            ckpt = load_checkpoint(ckpt_path)
-            saved = TrainConfig.from_dict(json.loads(ckpt["config"]))
-            if saved.method != cfg.method or saved.seed != cfg.seed:
-                raise UsageError(f"--resume: {out_dir!r} holds method={saved.method} seed={saved.seed}, "
-                                 f"not method={cfg.method} seed={cfg.seed}")
-            self.cfg = cfg = dataclasses.replace(saved, steps=cfg.steps)
+            ckpt, note = load_run_checkpoint(ckpt_path)
+            if note:
+                self.notes.append(note)
+            saved = from_saved(ckpt["config"], f"checkpoint in {out_dir!r}")
+            bad = [c for c in changed_fields(saved, cfg) if not c[0].startswith(RESUMABLE)]
+            if bad:
+                p, old, new = bad[0]
+                raise UsageError(f"--resume: {out_dir!r} was trained with {p}={old!r}, not {new!r}; a resumed run "
+                                 f"keeps its settings (only steps, runner.* and env.physics.nthread may change)")
+        writable_dir(out_dir, "--out")
         torch.manual_seed(cfg.seed)
         np.random.seed(cfg.seed)
-        if cfg.nthread is not None:  # several trials on one machine: no oversubscription
-            torch.set_num_threads(cfg.nthread)
-        self.env = make_env(cfg)
+        if cfg.runner.torch_threads is not None:  # several trials on one machine: no oversubscription
+            torch.set_num_threads(cfg.runner.torch_threads)
+        self.env = make_env(cfg.env, seed=cfg.seed)
         self.venv = RslRlVecEnv(self.env)
         self.alg = build_algorithm(cfg, self.venv)
         self.iteration = 0
         self.history: list[dict] = []
         if ckpt is not None:
             self._restore(ckpt)
+            # a kill between the checkpoint and the policy export leaves a stale policy/: repair it
+            save_policy(os.path.join(self.out_dir, "policy"), self.alg.actor.state_dict(), self.policy_config())
         else:  # spread episode ends over time (as rsl_rl's init_at_random_ep_len)
-            self.env.episode_length[:] = self.env.rng.integers(0, self.env.cfg.episode_length, self.env.num_envs)
+            self.env.episode_length[:] = self.env.rng.integers(0, cfg.env.episode.length, self.env.num_envs)
+        self._episode_return = np.zeros(self.env.num_envs)
+        self._episode_steps = np.zeros(self.env.num_envs, dtype=np.int64)
         atomic_write_text(os.path.join(out_dir, "config.json"), cfg.to_json())
 
     # ------------------------------------------------------------------ checkpoint
-    def _env_state(self) -> dict:
-        e = self.env
-        t = lambda a: torch.as_tensor(np.array(a))  # noqa: E731
-        return {
-            "physics_state": t(e.physics.state), "sensordata": t(e.physics.sensordata),
-            "tg": t(e.tg.get_state()), "episode_length": t(e.episode_length),
-            "target_speed": t(e.target_speed), "yaw0": t(e.yaw0), "amplitude": t(e.amplitude),
-            "period": t(e.period), "actions": t(e.actions), "prev_actions": t(e.prev_actions),
-            "prev_prev_actions": t(e.prev_prev_actions),
-            "rng": json.dumps(e.rng.bit_generator.state),
-        }
-
-    def _set_env_state(self, s: dict) -> None:
-        e = self.env
-        e.physics.state[:] = s["physics_state"].numpy()
-        e.physics.sensordata[:] = s["sensordata"].numpy()
-        e.tg.set_state(s["tg"].numpy())
-        for k in ("episode_length", "target_speed", "yaw0", "amplitude", "period", "actions",
-                  "prev_actions", "prev_prev_actions"):
-            getattr(e, k)[:] = s[k].numpy()
-        e.rng.bit_generator.state = json.loads(s["rng"])
-        self.venv._obs = e.observation()
-
     def save(self) -> None:
+        t = lambda a: torch.as_tensor(np.array(a)) if isinstance(a, np.ndarray) else a  # noqa: E731
         save_checkpoint(os.path.join(self.out_dir, CHECKPOINT), {
-            "config": self.cfg.to_json(),
+            "config": self.cfg.to_dict(),
             "iteration": self.iteration,
             "actor": self.alg.actor.state_dict(),
             "critic": self.alg.critic.state_dict(),
             "optimizer": self.alg.optimizer.state_dict(),
             "learning_rate": float(self.alg.learning_rate),
             "torch_rng": torch.get_rng_state(),
-            "env": self._env_state(),
+            "env": {k: t(v) for k, v in self.env.get_state().items()},
             "history": json.dumps(self.history),
         })
         save_policy(os.path.join(self.out_dir, "policy"), self.alg.actor.state_dict(), self.policy_config())
@@ -194,19 +190,20 @@ class Trainer:
             self.alg.actor.load_state_dict(ck["actor"])
             self.alg.critic.load_state_dict(ck["critic"])
             self.alg.optimizer.load_state_dict(ck["optimizer"])
-        except (RuntimeError, KeyError, ValueError) as exc:
-            raise UsageError(f"checkpoint does not fit this configuration ({str(exc).splitlines()[0][:120]})") from None
+            self.env.set_state(ck["env"])
+            history = json.loads(ck["history"])
+            torch.set_rng_state(ck["torch_rng"])
+        except (RuntimeError, KeyError, ValueError, TypeError, AttributeError) as exc:
+            raise UsageError(f"checkpoint in {self.out_dir!r} does not fit this configuration "
+                             f"({str(exc).splitlines()[0][:120] if str(exc) else type(exc).__name__})") from None
         self.alg.learning_rate = ck["learning_rate"]
         for g in self.alg.optimizer.param_groups:
             g["lr"] = ck["learning_rate"]
-        torch.set_rng_state(ck["torch_rng"])
-        self._set_env_state(ck["env"])
         self.iteration = int(ck["iteration"])
-        self.history = json.loads(ck["history"])
+        self.history = history
 
     def policy_config(self) -> dict:
-        return {"train": self.cfg.to_dict(), "obs_dim": self.env.obs_dim, "action_dim": self.env.action_dim,
-                "iteration": self.iteration, "env_steps": self.iteration * self.cfg.samples_per_iteration}
+        return policy_metadata(self.cfg, self.iteration)
 
     # ------------------------------------------------------------------ the loop
     def _log(self, writer, step: int, means: dict, losses: dict, row: dict) -> None:
@@ -215,9 +212,18 @@ class Trainer:
         for k, v in losses.items():
             writer.add_scalar(f"loss/{k}", v, step)
         writer.add_scalar("train/learning_rate", self.alg.learning_rate, step)
+        writer.add_scalar("Loss/learning_rate", self.alg.learning_rate, step)  # rsl_rl's name
         writer.add_scalar("train/action_std", float(self.alg.get_policy().output_std.detach().mean()), step)
         for k in ("samples_per_s", "collect_s", "update_s"):
             writer.add_scalar(f"perf/{k}", row[k], step)
+
+    def _count_episodes(self, reward: np.ndarray, done: np.ndarray, stats: "EpisodeStats") -> None:
+        self._episode_return += reward
+        self._episode_steps += 1
+        if done.any():
+            stats.finished(self._episode_return[done], self._episode_steps[done])
+            self._episode_return[done] = 0.0
+            self._episode_steps[done] = 0
 
     def train(self) -> dict:
         from torch.utils.tensorboard import SummaryWriter
@@ -235,11 +241,12 @@ class Trainer:
             t0 = time.perf_counter()
             stats = EpisodeStats()
             with torch.inference_mode():
-                for _ in range(cfg.num_steps_per_env):
+                for _ in range(cfg.ppo.num_steps_per_env):
                     actions = alg.act(obs)
                     obs, rewards, dones, extras = venv.step(actions)
                     alg.process_env_step(obs, rewards, dones, extras)
                     stats.add(rewards.numpy(), extras["info"])
+                    self._count_episodes(rewards.numpy(), dones.numpy(), stats)
                 alg.compute_returns(obs)
             t1 = time.perf_counter()
             losses = alg.update()
@@ -250,18 +257,18 @@ class Trainer:
             row = {"iteration": self.iteration, "env_steps": self.iteration * n,
                    "reward": m["reward/total"], "tracking_error": m["track/tracking_error"],
                    "falls": m["episode/falls"], "collect_s": t1 - t0, "update_s": t2 - t1,
-                   "samples_per_s": n / (t2 - t0)}
+                   "samples_per_s": n / (t2 - t0), "learning_rate": float(alg.learning_rate)}
             self.history.append(row)
             step = self.iteration * n
-            if self.iteration % cfg.log_every == 0:
+            if self.iteration % cfg.runner.log_every == 0:
                 self._log(writer, step, m, losses, row)
             bar.update(n)
             bar.set_postfix(R=f"{m['reward/total']:.3f}", err=f"{m['track/tracking_error']:.3f}",
                             falls=m["episode/falls"], lr=f"{alg.learning_rate:.1e}",
                             sps=f"{row['samples_per_s']:.0f}")
-            if self.iteration % cfg.save_every == 0 or self.iteration == total:
+            if self.iteration % cfg.runner.save_every == 0 or self.iteration == total:
                 self.save()
-            if cfg.snapshot_every and (self.iteration % cfg.snapshot_every == 0 or self.iteration == total):
+            if cfg.runner.snapshot_every and (self.iteration % cfg.runner.snapshot_every == 0 or self.iteration == total):
                 save_policy(os.path.join(self.out_dir, "snapshots", f"{self.iteration * n:09d}"),
                             self.alg.actor.state_dict(), self.policy_config())
         bar.close()

@@ -17,11 +17,9 @@ class RslRlVecEnv(VecEnv):
         self.env = env
         self.num_envs = env.num_envs
         self.num_actions = env.action_dim
-        self.max_episode_length = env.cfg.episode_length
+        self.max_episode_length = env.cfg.episode.length
         self.device = device
-        self.cfg = {"env": type(env).__name__, "num_envs": env.num_envs,
-                    "reward_mode": env.cfg.reward_mode, "scaling": env.cfg.scaling}
-        self._obs = env.observation()
+        self.cfg = env.cfg.to_dict()
 
     @property
     def episode_length_buf(self) -> torch.Tensor:
@@ -36,11 +34,10 @@ class RslRlVecEnv(VecEnv):
         return TensorDict({"policy": t, "critic": t}, batch_size=[self.num_envs])
 
     def get_observations(self) -> TensorDict:
-        return self._td(self._obs)
+        return self._td(self.env.observation())
 
     def step(self, actions: torch.Tensor):
         obs, reward, terminated, truncated, info = self.env.step(actions.detach().cpu().numpy())
-        self._obs = obs
         extras = {
             "time_outs": torch.as_tensor(truncated, device=self.device),
             "info": info,

@@ -2,41 +2,54 @@
 
 from __future__ import annotations
 
-import dataclasses
-
 import numpy as np
+from pydantic import Field, field_validator
 
+from hopftrack.config import Section
 from hopftrack.errors import UsageError
-
 from hopftrack.tg.gaits import gait_offsets, initial_state
 from hopftrack.tg.hopf import ALPHA, SHARPNESS, hopf_step, joint_signals, stance
+from hopftrack.tg.params import SCALINGS, TGScaling
 
 
 class TGError(UsageError):
     """A TG parameter out of its domain (the CLI reports it in one line, exit 2)."""
 
 
-@dataclasses.dataclass(frozen=True)
-class TGConfig:
-    beta: float = 0.5  # duty factor: stance fraction of the cycle
-    knee_amplitude: float = 0.4  # A_k (rad): peak knee flexion in swing (foot lift)
-    gait: str = "trot"
-    alpha: float = ALPHA
-    sharpness: float = SHARPNESS
-    rk4_substeps: int = 4
+class TGConfig(Section):
+    """The trajectory generator: oscillator constants, gait, and the policy's TG parameter box."""
 
-    def validate(self) -> "TGConfig":
-        if not 0.0 < self.beta < 1.0:
-            raise TGError(f"beta={self.beta} must lie in (0, 1) (the stance fraction)")
-        if self.knee_amplitude < 0:
-            raise TGError(f"knee amplitude A_k={self.knee_amplitude} must be >= 0")
-        if self.rk4_substeps < 1:
-            raise TGError("rk4_substeps must be >= 1")
-        try:
-            gait_offsets(self.gait)
-        except ValueError as exc:
-            raise TGError(str(exc)) from None
-        return self
+    beta: float = Field(0.5, gt=0.0, lt=1.0)
+    """duty factor: stance fraction of the cycle"""
+    knee_amplitude: float = Field(0.4, ge=0.0, le=1.5)
+    """A_k (rad): peak knee flexion in swing (foot lift)"""
+    gait: str = "trot"
+    """phase offsets of the legs: a row of tg/gaits.py (trot, pace, bound, walk)"""
+    alpha: float = Field(ALPHA, gt=0.0, le=1e4)
+    """convergence rate of the Hopf oscillator to its limit cycle"""
+    sharpness: float = Field(SHARPNESS, gt=0.0, le=1e4)
+    """a: sharpness of the stance/swing phase-velocity switch"""
+    rk4_substeps: int = Field(2, ge=1, le=100)
+    """RK4 substeps of the oscillator per control step"""
+    scaling: str = "go1"
+    """TG parameter box the policy's actions map into: go1 (ours) or paper (tg/params.py)"""
+
+    @field_validator("gait")
+    @classmethod
+    def _known_gait(cls, v: str) -> str:
+        gait_offsets(v)  # ValueError naming the gaits
+        return v
+
+    @field_validator("scaling")
+    @classmethod
+    def _known_scaling(cls, v: str) -> str:
+        if v not in SCALINGS:
+            raise ValueError(f"choose one of {', '.join(SCALINGS)}")
+        return v
+
+    @property
+    def box(self) -> TGScaling:
+        return SCALINGS[self.scaling]
 
 
 def check_tg_parameters(amplitude, period) -> None:
@@ -51,7 +64,7 @@ class HopfTG:
     """Oscillator state ``x, z`` of shape (num_envs, 4), legs FR, FL, RR, RL."""
 
     def __init__(self, num_envs: int, config: TGConfig = TGConfig()):
-        self.config = config.validate()
+        self.config = config
         self.num_envs = num_envs
         self.x = np.zeros((num_envs, 4))
         self.z = np.zeros((num_envs, 4))

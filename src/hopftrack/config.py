@@ -1,0 +1,196 @@
+"""The configuration tree's machinery: validated sections, one-line errors, merging, dotted paths.
+
+Every setting of hopftrack lives in one tree of :class:`Section` models (pydantic v2), each
+section beside the code it configures: ``TrainConfig`` (``hopftrack.learn.config``) holds
+``env: EnvConfig`` (``hopftrack.env.config``: physics, tg, action, command, reward, episode),
+``ppo`` and ``policy``. A field's default, type, bounds and one-line help (its attribute
+docstring) are written once, on the field; the CLI flags (``hopftrack.cli``), a policy's
+``config.json`` and the tables in ``docs/env.md`` are all generated from them.
+
+Why pydantic: it validates type *and* range of every field when the tree is built (strings for
+numbers, NaN / inf, negative sizes, unknown keys), reports the field path of each error, dumps
+and reloads JSON exactly, and attribute docstrings become field descriptions. The errors are
+turned into one line here (:func:`format_error`), so the CLI's contract (one line, exit 2) holds.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import typing
+from typing import Any
+
+import pydantic
+from pydantic import BaseModel, ConfigDict, ValidationError
+
+from hopftrack.errors import UsageError
+
+
+class ConfigError(UsageError):
+    """A bad configuration value or key (one line: field path, value, what is allowed)."""
+
+
+class Section(BaseModel):
+    """A frozen, strictly validated configuration section (unknown keys refused)."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False,
+                              use_attribute_docstrings=True, validate_default=False)
+
+    def __init__(self, **data: Any) -> None:
+        try:
+            super().__init__(**data)
+        except ValidationError as exc:
+            raise ConfigError(format_error(exc, type(self))) from None
+
+    @classmethod
+    def build(cls, data: dict | None = None, overrides: dict | None = None):
+        """``data`` (a nested dict, e.g. from JSON) with dotted ``overrides`` applied, validated."""
+        tree = deep_merge({}, data or {})
+        for path, value in (overrides or {}).items():
+            set_path(tree, path, value)
+        if not isinstance(tree, dict):
+            raise ConfigError("config: expected a JSON object of fields")
+        try:
+            return cls.model_validate(tree)
+        except ValidationError as exc:
+            raise ConfigError(format_error(exc, cls)) from None
+
+    def to_dict(self) -> dict:
+        return self.model_dump(mode="json")
+
+    def to_json(self) -> str:
+        return json.dumps(self.to_dict(), indent=1)
+
+    def replace(self, **changes: Any):
+        """A validated copy with ``changes`` applied; keys may be dotted paths (``"tg.beta"``)."""
+        return type(self).build(self.to_dict(), changes)
+
+
+# ----------------------------------------------------------------------------- errors
+def _section_at(cls: type[BaseModel], loc: tuple) -> type[BaseModel] | None:
+    for key in loc:
+        field = cls.model_fields.get(key) if isinstance(key, str) else None
+        sub = _model_type(field.annotation) if field is not None else None
+        if sub is None:
+            return None
+        cls = sub
+    return cls
+
+
+def _model_type(annotation) -> type[BaseModel] | None:
+    if isinstance(annotation, type) and issubclass(annotation, BaseModel):
+        return annotation
+    for arg in typing.get_args(annotation):
+        if isinstance(arg, type) and issubclass(arg, BaseModel):
+            return arg
+    return None
+
+
+def _show(value: Any) -> str:
+    text = json.dumps(value) if isinstance(value, (str, int, float, bool, list, dict, type(None))) else repr(value)
+    if isinstance(value, float) and not math.isfinite(value):
+        text = repr(value)
+    return text if len(text) <= 60 else text[:57] + "..."
+
+
+def format_error(exc: ValidationError, root: type[BaseModel]) -> str:
+    """One line for the first error: ``config: <path> = <value>: <what is allowed>``."""
+    errors = exc.errors(include_url=False)
+    e = errors[0]
+    loc = tuple(k for k in e["loc"] if not str(k).startswith("function-"))
+    path = ".".join(str(k) for k in loc) or "(root)"
+    more = f" (and {len(errors) - 1} more error(s))" if len(errors) > 1 else ""
+    if e["type"] == "extra_forbidden":
+        section = _section_at(root, loc[:-1])
+        keys = ", ".join(section.model_fields) if section is not None else "?"
+        where = ".".join(str(k) for k in loc[:-1]) or "the top level"
+        return f"config: unknown key {path!r}; valid keys of {where}: {keys}{more}"
+    msg = e["msg"]
+    if msg.startswith("Value error, "):
+        msg = msg[len("Value error, "):]
+    if e["type"] == "finite_number":
+        msg = "must be a finite number"
+    if "input" in e and e["type"] != "missing":
+        return f"config: {path} = {_show(e['input'])}: {msg[0].lower() + msg[1:]}{more}"
+    return f"config: {path}: {msg[0].lower() + msg[1:]}{more}"
+
+
+# ----------------------------------------------------------------------------- trees
+def deep_merge(base: dict, extra: dict) -> dict:
+    """``base`` updated by ``extra`` recursively (nested dicts merged, other values replaced)."""
+    out = dict(base)
+    for k, v in extra.items():
+        if isinstance(v, dict) and isinstance(out.get(k), dict):
+            out[k] = deep_merge(out[k], v)
+        else:
+            out[k] = v
+    return out
+
+
+def set_path(tree: dict, path: str, value: Any) -> None:
+    """Sets ``tree["a"]["b"] = value`` for ``path = "a.b"``, creating dicts on the way."""
+    keys = path.split(".")
+    node = tree
+    for k in keys[:-1]:
+        nxt = node.get(k)
+        if not isinstance(nxt, dict):
+            nxt = node[k] = {}
+        node = nxt
+    node[keys[-1]] = value
+
+
+def leaf_fields(cls: type[BaseModel], prefix: str = ""):
+    """Yields ``(path, FieldInfo)`` for every leaf field of a section tree, in declaration order."""
+    for name, field in cls.model_fields.items():
+        sub = _model_type(field.annotation)
+        path = f"{prefix}{name}"
+        if sub is not None:
+            yield from leaf_fields(sub, path + ".")
+        else:
+            yield path, field
+
+
+def default_of(field: pydantic.fields.FieldInfo) -> Any:
+    value = field.get_default(call_default_factory=True)
+    return list(value) if isinstance(value, tuple) else value
+
+
+def type_name(annotation) -> str:
+    text = getattr(annotation, "__name__", None) if typing.get_origin(annotation) is None else None
+    return text or str(annotation).replace("typing.", "")
+
+
+def load_config_text(text: str | None, flag: str = "--config") -> dict:
+    """``--config FILE|JSON``: a JSON object given inline or as a file path."""
+    if not text:
+        return {}
+    src = "inline JSON"
+    if not text.lstrip().startswith("{"):
+        if not os.path.isfile(text):
+            raise ConfigError(f"{flag} {text!r}: neither a JSON object nor an existing file")
+        src = text
+        try:
+            with open(text) as f:
+                text = f.read()
+        except (OSError, UnicodeDecodeError) as exc:
+            raise ConfigError(f"{flag} {src!r}: cannot read it ({exc})") from None
+    try:
+        data = json.loads(text)
+    except (json.JSONDecodeError, RecursionError) as exc:
+        raise ConfigError(f"{flag} ({src}): not valid JSON ({getattr(exc, 'msg', exc)})") from None
+    if not isinstance(data, dict):
+        raise ConfigError(f"{flag} ({src}): must be a JSON object of fields")
+    return data
+
+
+def parse_cli_value(text: str) -> Any:
+    """A command-line value: JSON where it parses (numbers, true/false, lists), else the string;
+    ``a,b,c`` (no brackets) is a list."""
+    try:
+        return json.loads(text)
+    except (json.JSONDecodeError, RecursionError):
+        pass
+    if "," in text:
+        return [parse_cli_value(t) for t in text.split(",")]
+    return text

@@ -1,0 +1,36 @@
+"""Tracking metrics, defined once: the env's ``info``, the evaluation protocol and the demo use them.
+
+=========================  ==================================================  =======
+metric                     definition                                          unit
+=========================  ==================================================  =======
+tracking error (per step)  ``|v_x - v_T|`` (v_x: trunk-frame forward speed)     m/s
+tracking error (run)       mean over the run of the per-step error              m/s
+mean speed error           ``|mean v_x - v_T|``                                  m/s
+yaw deviation              mean ``|yaw(t) - yaw(0)|``                            rad
+max roll / pitch / yaw     max ``|roll|``, ``|pitch|``, ``|yaw - yaw(0)|``        rad
+=========================  ==================================================  =======
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+def tracking_error(v_robot, v_target):
+    """Per-step tracking error ``|v_x - v_T|`` (m/s)."""
+    return np.abs(np.asarray(v_robot) - np.asarray(v_target))
+
+
+def run_metrics(v_robot, v_target, yaw, roll, pitch) -> dict[str, float]:
+    """The protocol's metrics of one run (1-D series over the steps that count)."""
+    v_robot, yaw = np.asarray(v_robot, float), np.asarray(yaw, float)
+    target = np.broadcast_to(np.asarray(v_target, float), v_robot.shape)
+    return {
+        "tracking_error": float(np.mean(tracking_error(v_robot, target))),
+        "mean_speed_error": float(abs(np.mean(v_robot) - np.mean(target))),
+        "mean_speed": float(np.mean(v_robot)),
+        "yaw_deviation": float(np.mean(np.abs(yaw))),
+        "max_roll": float(np.max(np.abs(roll))),
+        "max_pitch": float(np.max(np.abs(pitch))),
+        "max_yaw_deviation": float(np.max(np.abs(yaw))),
+    }
