@@ -2,32 +2,32 @@
 
 import json
 import os
-import subprocess
-import sys
 
 import pytest
+from conftest import TINY, tiny_config
 
 from hopftrack.errors import UsageError
 from hopftrack.experiments.ablation import collect, plan, run_ablation
 from hopftrack.experiments.report import write_report
-from hopftrack.learn.config import TrainConfig
-
-TINY = dict(steps=2 * 16 * 8, num_envs=16, num_steps_per_env=8, num_mini_batches=2,
-            num_learning_epochs=2, hidden_dims=(32, 32), save_every=1)
 
 
 def test_two_trials_on_local_ray_then_rerun_skips_them(tmp_path):
-    base = TrainConfig(**TINY).to_dict()
-    base.pop("method"), base.pop("seed")
+    base = tiny_config()
     out = str(tmp_path / "abl")
-    first = run_ablation(out, ["full", "original"], 1, base, eval_seconds=0.3, cpus_per_trial=1, progress=False)
+    trials = plan(["full", "original"], 1)
+    first = run_ablation(out, trials, base, eval_seconds=0.3, cpus_per_trial=1, progress=False)
     assert sorted(first["ran"]) == ["full-0", "original-0"] and first["skipped"] == []
     for name in ("full-0", "original-0"):
         res = json.load(open(os.path.join(out, name, "eval.json")))
         assert len(res["speeds"]) == 6 and res["method"] == name.split("-")[0]
     stamp = os.path.getmtime(os.path.join(out, "full-0", "eval.json"))
-    again = run_ablation(out, ["full", "original"], 1, base, eval_seconds=0.3, progress=False)
+    again = run_ablation(out, trials, base.replace(**{"runner.save_every": 5}), eval_seconds=0.3, progress=False)
     assert again["ran"] == [] and sorted(again["skipped"]) == ["full-0", "original-0"]
+    assert os.path.getmtime(os.path.join(out, "full-0", "eval.json")) == stamp
+    # a trial stored with another configuration is not "finished": refused, or rerun on request
+    other = base.replace(steps=3 * 16 * 8)
+    with pytest.raises(UsageError, match="another configuration"):
+        run_ablation(out, trials, other, eval_seconds=0.3, progress=False)
     assert os.path.getmtime(os.path.join(out, "full-0", "eval.json")) == stamp
     agg = collect(out, ["full", "original"], 1)
     md = tmp_path / "RESULTS.md"
@@ -52,9 +52,14 @@ def test_plan_refuses_unknown_methods_and_zero_seeds():
     ("--out", "/proc/hopftrack-ablation"),
     ("--steps", "-1"),
     ("--config", "{not json"),
+    ("--config", '{"ppo": {"num_mini_batches": "x"}}'),
+    ("--methods", ""),
+    ("--methods", "full,,original"),
+    ("--results", "README.md/x.md"),
+    ("--eval-seconds", "inf"),
 ])
-def test_ablate_bad_input_is_one_line_exit_2(args):
-    p = subprocess.run([sys.executable, "-m", "hopftrack.cli", "ablate", "--steps", "256", *args],
-                       capture_output=True, text=True)
+def test_ablate_bad_input_is_one_line_exit_2(args, cli, tmp_path):
+    p = cli("ablate", "--steps", "256", "--out", tmp_path / "abl", *args)
     assert p.returncode == 2, p.stderr
     assert "Traceback" not in p.stderr and len(p.stderr.strip().splitlines()) == 1
+    assert not (tmp_path / "abl").exists()

@@ -8,28 +8,7 @@ import sys
 import numpy as np
 import pytest
 
-from hopftrack.learn.config import TrainConfig
-from hopftrack.learn.trainer import Trainer
-
 PNG = b"\x89PNG\r\n\x1a\n"
-
-
-@pytest.fixture(scope="module")
-def tiny_policy(tmp_path_factory):
-    out = tmp_path_factory.mktemp("tiny")
-    t = Trainer(TrainConfig(method="full", steps=2 * 16 * 8, num_envs=16, num_steps_per_env=8,
-                            num_mini_batches=2, num_learning_epochs=2, hidden_dims=(32, 32), nthread=1,
-                            save_every=1), str(out), quiet=True)
-    try:
-        t.train()
-    finally:
-        t.close()
-    return str(out / "policy")
-
-
-def _cli(*args, env=None, timeout=120):
-    return subprocess.run([sys.executable, "-m", "hopftrack.cli", *args], capture_output=True, text=True,
-                          timeout=timeout, env=env)
 
 
 def _one_line_error(r):
@@ -40,9 +19,9 @@ def _one_line_error(r):
     return lines[0]
 
 
-def test_demo_runs_and_writes_plots_and_eval(tiny_policy, tmp_path):
+def test_demo_runs_and_writes_plots_and_eval(tiny_policy, tmp_path, cli):
     out = tmp_path / "demo"
-    r = _cli("demo", "--policy", tiny_policy, "--out", str(out), "--profile", "0.2,0.6",
+    r = cli("demo", "--policy", tiny_policy, "--out", str(out), "--profile", "0.2,0.6",
              "--seconds-per-step", "0.5", "--eval-seconds", "0.5")
     assert r.returncode == 0, r.stderr
     assert "| **mean** |" in r.stdout and "tracking error" in r.stdout
@@ -81,13 +60,14 @@ def _gl_available() -> bool:
     return any(_probe(b) for b in ((want,) if want else BACKENDS))
 
 
-def test_video_has_the_expected_frames(tiny_policy, tmp_path):
+def test_video_has_the_expected_frames(tiny_policy, tmp_path, cli):
     if not _gl_available():
         pytest.skip("no offscreen OpenGL backend (EGL or OSMesa) can create a MuJoCo renderer here")
     import imageio.v2 as imageio
 
     video = tmp_path / "v" / "run.mp4"
-    r = _cli("demo", "--policy", tiny_policy, "--out", str(tmp_path / "d"), "--profile", "0.4,0.8",
+    video.parent.mkdir()
+    r = cli("demo", "--policy", tiny_policy, "--out", str(tmp_path / "d"), "--profile", "0.4,0.8",
              "--seconds-per-step", "0.5", "--eval-seconds", "0.1", "--video", str(video))
     assert r.returncode == 0, r.stderr
     reader = imageio.get_reader(str(video))
@@ -107,12 +87,12 @@ def test_frame_steps():
     assert len(ks) == 30 and ks[0] == 2 and ks[-1] == 99 and ks == sorted(ks)
 
 
-def test_onnx_matches_pytorch(tiny_policy, tmp_path):
+def test_onnx_matches_pytorch(tiny_policy, tmp_path, cli):
     from hopftrack.evaluate.onnx_export import export_onnx, record_observations, torch_actions, verify
     from hopftrack.learn.policy import load_policy
 
     path = str(tmp_path / "p.onnx")
-    r = _cli("export", "--policy", tiny_policy, "--onnx", path)
+    r = cli("export", "--policy", tiny_policy, "--onnx", path)
     assert r.returncode == 0, r.stderr
     assert "max abs difference" in r.stdout
     policy = load_policy(tiny_policy)
@@ -145,7 +125,7 @@ def test_export_mismatch_is_one_line_exit_2(tiny_policy, tmp_path, monkeypatch, 
     (["demo", "--out", "/proc/x"], "--out"),
     (["export", "--policy", "/nonexistent/policy", "--onnx", "OUT.onnx"], "does not exist"),
 ])
-def test_bad_input_is_one_line_exit_2(tiny_policy, tmp_path, args, match):
+def test_bad_input_is_one_line_exit_2(tiny_policy, tmp_path, args, match, cli):
     args = [a.replace("OUT", str(tmp_path / "o")) for a in args]
     if args[0] == "demo":
         if "--policy" not in args:
@@ -153,13 +133,14 @@ def test_bad_input_is_one_line_exit_2(tiny_policy, tmp_path, args, match):
         if "--out" not in args:
             args += ["--out", str(tmp_path / "out")]
         args += ["--seconds-per-step", "0.2", "--eval-seconds", "0.1"]
-    line = _one_line_error(_cli(*args))
+    line = _one_line_error(cli(*args))
     assert match in line
 
 
-def test_play_without_display_is_one_line_exit_2(tiny_policy):
-    env = {k: v for k, v in os.environ.items() if k not in ("DISPLAY", "WAYLAND_DISPLAY")}
-    r = _cli("play", "--policy", tiny_policy, env=env)
+def test_play_without_display_is_one_line_exit_2(tiny_policy, cli, monkeypatch):
+    monkeypatch.delenv("DISPLAY", raising=False)
+    monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
+    r = cli("play", "--policy", tiny_policy)
     if sys.platform.startswith("linux"):
         assert "no display" in _one_line_error(r)
 

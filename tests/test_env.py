@@ -21,10 +21,21 @@ from hopftrack.errors import UsageError
 S = obs_slices()
 
 
-def make_env(robot, seed=0, **kw):
+#: short names for the fields these tests set
+PATHS = {"nthread": "physics.nthread", "episode_length": "episode.length",
+         "init_joint_noise": "episode.init_joint_noise", "speed_range": "command.speed_range"}
+
+
+def env_config(**kw) -> EnvConfig:
     kw.setdefault("num_envs", 2)
     kw.setdefault("nthread", 1)
-    return LocomotionEnv(EnvConfig(**kw), robot=robot, seed=seed)
+    if "reward_mode" in kw:
+        kw["reward.shaping"] = kw.pop("reward_mode") == "shaping"
+    return EnvConfig().replace(**{PATHS.get(k, k): v for k, v in kw.items()})
+
+
+def make_env(robot, seed=0, **kw):
+    return LocomotionEnv(env_config(**kw), robot=robot, seed=seed)
 
 
 def smooth_action(k: int, n: int = 1) -> np.ndarray:
@@ -40,7 +51,8 @@ def smooth_action(k: int, n: int = 1) -> np.ndarray:
 # ------------------------------------------------------------------------------- rewards
 def test_paper_weights():
     w = R.RewardWeights()
-    assert (w.vel, w.ori, w.motion, w.smooth, w.balance, w.torque) == (1.0, 0.5, 0.2, 0.001, 0.2, 0.00002)
+    assert (w.vel, w.ori, w.motion, w.smooth, w.balance, w.torque) == (1.0, 0.5, 0.2, -0.001, -0.2, -0.00002)
+    assert [t.name for t in R.REWARD_TERMS] == list(R.RewardWeights.model_fields)
 
 
 def test_speed_scale_and_its_floor():
@@ -101,6 +113,8 @@ def test_total_reward_paper_weights():
     assert R.total_reward(terms) == pytest.approx(0.8 + 0.3 + 0.08 - 0.002 - 0.1 - 0.002)
     w = R.RewardWeights(vel=2.0, ori=0.0, motion=0.0, smooth=0.0, balance=0.0, torque=0.0)
     assert R.total_reward(terms, w) == pytest.approx(1.6)
+    w = R.RewardWeights(vel=0.0, ori=0.0, motion=0.0, smooth=-1.0, balance=0.0, torque=0.0)
+    assert R.total_reward(terms, w) == pytest.approx(-2.0)
 
 
 def test_env_reward_is_the_weighted_sum_of_its_terms(robot):
@@ -111,7 +125,9 @@ def test_env_reward_is_the_weighted_sum_of_its_terms(robot):
         t = info["reward_terms"]
         assert set(t) == {"vel", "ori", "motion", "smooth", "balance", "torque"}
         np.testing.assert_allclose(reward, R.total_reward(t), rtol=0, atol=1e-12)
-        expected_vel = R.velocity_reward(info["v_robot"], info["v_target"], info["v_ref"], mode == "shaping")
+        c = env.cfg.reward
+        expected_vel = R.velocity_reward(info["v_robot"], info["v_target"], info["v_ref"], mode == "shaping",
+                                         c_from=c.c_from, c_gain=c.c_gain)
         np.testing.assert_allclose(t["vel"], expected_vel, rtol=0, atol=1e-12)
         env.close()
 
@@ -245,7 +261,7 @@ def test_gym_env_reset_options_step_and_final_obs():
 def test_gym_env_matches_locomotion_env(robot):
     g = Go1SpeedEnv()
     obs, _ = g.reset(seed=11)
-    ref = LocomotionEnv(EnvConfig(num_envs=1, nthread=1), robot=robot, seed=11)
+    ref = LocomotionEnv(env_config(num_envs=1), robot=robot, seed=11)
     np.testing.assert_array_equal(obs, ref.observation()[0])
     for k in range(10):
         obs, reward, *_ = g.step(smooth_action(k)[0])
@@ -277,7 +293,7 @@ def test_vector_env_same_step_autoreset(robot):
         np.testing.assert_array_equal(obs[i, S["prev_action"]], 0.0)  # first obs of the new one
         assert obs[i, S["target_speed"].start] == final[S["target_speed"].start]  # fixed v_T kept
     # seeding: the same numbers as LocomotionEnv(seed=7)
-    ref = LocomotionEnv(EnvConfig(num_envs=3, nthread=1, episode_length=5), robot=robot, seed=7)
+    ref = LocomotionEnv(env_config(num_envs=3, episode_length=5), robot=robot, seed=7)
     obs, _ = vec.reset(seed=7)
     np.testing.assert_array_equal(obs, ref.observation())
     vec.close()
@@ -348,12 +364,12 @@ def test_target_speed_range_and_config_validation(robot):
         with pytest.raises(UsageError, match=r"outside the supported range 0\.2-1\.2 m/s"):
             env.set_target_speed(bad)
     env.close()
-    with pytest.raises(UsageError, match="reward_mode 'fancy'"):
-        LocomotionEnv(EnvConfig(reward_mode="fancy"), robot=robot)
-    with pytest.raises(UsageError, match="num_envs=0"):
-        LocomotionEnv(EnvConfig(num_envs=0), robot=robot)
-    with pytest.raises(UsageError):
-        EnvConfig(speed_range=(1.0, 0.5)).validate()
+    with pytest.raises(UsageError, match="unknown key 'reward_mode'"):
+        EnvConfig.build({"reward_mode": "fancy"})
+    with pytest.raises(UsageError, match="num_envs = 0"):
+        EnvConfig.build({"num_envs": 0})
+    with pytest.raises(UsageError, match="command.speed_range"):
+        EnvConfig.build({"command": {"speed_range": [1.0, 0.5]}})
     with pytest.raises(UsageError):
         gymnasium.make("hopftrack/Go1Speed-v0", reward_mode="fancy")
 

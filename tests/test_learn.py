@@ -2,19 +2,14 @@
 
 import json
 import os
-import subprocess
-import sys
 
 import numpy as np
 import pytest
 import torch
+from conftest import tiny_config
 
 from hopftrack.errors import UsageError
-from hopftrack.learn.config import TrainConfig
 from hopftrack.learn.trainer import Trainer
-
-TINY = dict(steps=2 * 16 * 8, num_envs=16, num_steps_per_env=8, num_mini_batches=2,
-            num_learning_epochs=2, hidden_dims=(32, 32), nthread=1)
 
 
 def _params(trainer):
@@ -23,7 +18,7 @@ def _params(trainer):
 
 
 def _train(out, resume=False, **kw):
-    t = Trainer(TrainConfig(method="full", seed=3, save_every=1, **(TINY | kw)), str(out), resume=resume, quiet=True)
+    t = Trainer(tiny_config(method="full", seed=3, **kw), str(out), resume=resume, quiet=True)
     try:
         t.train()
         return t, _params(t), t.alg.learning_rate
@@ -32,7 +27,7 @@ def _train(out, resume=False, **kw):
 
 
 def test_tiny_training_runs_logs_and_checkpoints(tmp_path):
-    t, _, _ = _train(tmp_path / "run")
+    t, _, _ = _train(tmp_path / "run", **{"env.episode.length": 6})  # episodes end within the run
     run = tmp_path / "run"
     assert (run / "checkpoint.pt").is_file()
     assert (run / "policy" / "policy.safetensors").is_file()
@@ -43,11 +38,20 @@ def test_tiny_training_runs_logs_and_checkpoints(tmp_path):
     tags = set(ea.Tags()["scalars"])
     wanted = {f"reward/{k}" for k in ("vel", "ori", "motion", "smooth", "balance", "torque", "total")}
     wanted |= {"tg/amplitude", "tg/period", "tg/v_ref", "track/tracking_error", "train/learning_rate",
-               "loss/kl", "loss/value", "loss/symmetry", "loss/surrogate"}
+               "loss/kl", "loss/value", "loss/symmetry", "loss/surrogate",
+               "Train/mean_reward", "Train/mean_episode_length"}
     assert wanted <= tags, wanted - tags
     hist = json.loads((run / "history.json").read_text())
     assert len(hist) == 2 and {"reward", "tracking_error", "samples_per_s"} <= set(hist[0])
-    assert not list(run.glob("*.tmp"))
+    assert not list(run.glob("*.tmp*"))
+    assert (run / "checkpoint.prev.pt").is_file()  # the previous generation is kept
+    assert oct((run / "policy" / "policy.safetensors").stat().st_mode & 0o777) == oct(0o666 & ~_umask())
+
+
+def _umask() -> int:
+    old = os.umask(0)
+    os.umask(old)
+    return old
 
 
 def test_interrupted_and_resumed_run_equals_uninterrupted(tmp_path):
@@ -61,10 +65,13 @@ def test_interrupted_and_resumed_run_equals_uninterrupted(tmp_path):
 
 def test_resume_without_checkpoint_and_existing_run_are_refused(tmp_path):
     with pytest.raises(UsageError, match="no checkpoint"):
-        Trainer(TrainConfig(**TINY), str(tmp_path / "x"), resume=True)
+        Trainer(tiny_config(), str(tmp_path / "x"), resume=True)
+    assert not (tmp_path / "x").exists()
     _train(tmp_path / "y")
     with pytest.raises(UsageError, match="already holds a run"):
-        Trainer(TrainConfig(method="full", seed=3, **TINY), str(tmp_path / "y"))
+        Trainer(tiny_config(method="full", seed=3), str(tmp_path / "y"))
+    with pytest.raises(UsageError, match="was trained with ppo.gamma"):
+        Trainer(tiny_config(method="full", seed=3, **{"ppo.gamma": 0.9}), str(tmp_path / "y"), resume=True)
 
 
 def test_symmetry_loss_zero_for_symmetric_policy_positive_otherwise(robot):
@@ -89,7 +96,7 @@ def test_symmetry_loss_zero_for_symmetric_policy_positive_otherwise(robot):
 
 def test_adaptive_learning_rate_follows_kl(tmp_path):
     """rsl_rl's adaptive schedule: lr / 1.5 when KL > 2 desired, x 1.5 when KL < desired / 2."""
-    t = Trainer(TrainConfig(**TINY), str(tmp_path / "r"), quiet=True)
+    t = Trainer(tiny_config(), str(tmp_path / "r"), quiet=True)
     try:
         alg = t.alg
         for target_kl, direction in ((1e-12, "down"), (1e3, "up")):
@@ -100,7 +107,7 @@ def test_adaptive_learning_rate_follows_kl(tmp_path):
             # collect one rollout, then update
             obs = t.venv.get_observations()
             with torch.inference_mode():
-                for _ in range(t.cfg.num_steps_per_env):
+                for _ in range(t.cfg.ppo.num_steps_per_env):
                     obs, r, d, ex = t.venv.step(alg.act(obs))
                     alg.process_env_step(obs, r, d, ex)
                 alg.compute_returns(obs)
@@ -110,13 +117,11 @@ def test_adaptive_learning_rate_follows_kl(tmp_path):
         t.close()
 
 
-def test_eval_on_tiny_budget_writes_json_with_protocol_keys(tmp_path):
-    _train(tmp_path / "run")
+def test_eval_on_tiny_budget_writes_json_with_protocol_keys(tmp_path, tiny_policy, cli):
     out = tmp_path / "eval.json"
     md = tmp_path / "eval.md"
-    p = subprocess.run([sys.executable, "-m", "hopftrack.cli", "eval", "--policy", str(tmp_path / "run"),
-                        "--speeds", "0.2,1.2", "--seconds", "0.5", "--json", str(out), "--markdown", str(md)],
-                       capture_output=True, text=True)
+    p = cli("eval", "--policy", tiny_policy, "--speeds", "0.2,1.2", "--seconds", "0.5", "--json", out,
+            "--markdown", md)
     assert p.returncode == 0, p.stderr
     res = json.loads(out.read_text())
     keys = {"target", "tracking_error", "mean_speed_error", "yaw_deviation", "max_roll", "max_pitch",
@@ -126,10 +131,6 @@ def test_eval_on_tiny_budget_writes_json_with_protocol_keys(tmp_path):
     assert {"tracking_error", "yaw_deviation"} <= set(res)
     assert res["tracking_error"] == pytest.approx(np.mean([r["tracking_error"] for r in res["speeds"]]))
     assert "| 0.20 |" in md.read_text()
-
-
-def _cli(*args):
-    return subprocess.run([sys.executable, "-m", "hopftrack.cli", *args], capture_output=True, text=True)
 
 
 @pytest.fixture(scope="module")
@@ -143,8 +144,8 @@ def bad_checkpoints(tmp_path_factory):
 
 
 @pytest.mark.parametrize("name", ["truncated.pt", "text.pt", "foreign.pt", "pickled_module.pt", "missing.pt"])
-def test_bad_checkpoint_is_one_line_exit_2(bad_checkpoints, name):
-    p = _cli("eval", "--policy", str(bad_checkpoints / name), "--seconds", "0.1")
+def test_bad_checkpoint_is_one_line_exit_2(bad_checkpoints, name, cli):
+    p = cli("eval", "--policy", str(bad_checkpoints / name), "--seconds", "0.1")
     assert p.returncode == 2, p.stderr
     assert "Traceback" not in p.stderr and len(p.stderr.strip().splitlines()) == 1
 
@@ -154,14 +155,15 @@ def test_bad_checkpoint_is_one_line_exit_2(bad_checkpoints, name):
     ("train", "--steps", "-5", "--out", "/tmp/hopftrack-never"),
     ("train", "--steps", "0", "--out", "/tmp/hopftrack-never"),
     ("train", "--config", '{"bogus": 1}', "--out", "/tmp/hopftrack-never"),
-    ("train", "--config", '{"c_gain": -1}', "--out", "/tmp/hopftrack-never"),
+    ("train", "--config", '{"env": {"reward": {"c_gain": -1}}}', "--out", "/tmp/hopftrack-never"),
+    ("train", "--env.reward.c_gain", "Infinity", "--out", "/tmp/hopftrack-never"),
     ("train", "--config", "[1, 2]", "--out", "/tmp/hopftrack-never"),
     ("eval", "--speeds", "-0.4"),
     ("eval", "--speeds", "2.0"),
     ("eval", "--speeds", "fast"),
 ])
-def test_bad_training_and_eval_input_is_one_line_exit_2(args):
-    p = _cli(*args)
+def test_bad_training_and_eval_input_is_one_line_exit_2(args, cli):
+    p = cli(*args)
     assert p.returncode == 2, p.stderr
     assert "Traceback" not in p.stderr and len(p.stderr.strip().splitlines()) == 1
     assert not os.path.exists("/tmp/hopftrack-never")

@@ -1,14 +1,13 @@
 """Our Go1 model: its figures, its symmetry, standing, and the TG alone walking on it."""
 
 import json
-import subprocess
-import sys
 
 import mujoco
 import numpy as np
 import pytest
 
-from hopftrack.env.openloop import run_open_loop
+from hopftrack.env.config import EnvConfig
+from hopftrack.evaluate.openloop import run_tg_alone
 from hopftrack.env.physics import BatchedPhysics
 from hopftrack.env.state import RobotState
 from hopftrack.robot import JOINT_NAMES, RobotError, default_xml, load_robot
@@ -85,7 +84,7 @@ def test_robot_stands_five_seconds_on_its_nominal_pose(robot):
 
 
 def test_tg_alone_walks_forward_ten_seconds_without_falling(robot):
-    res = run_open_loop(robot, 0.22, 0.35, seconds=10.0)
+    res = run_tg_alone(EnvConfig(), 0.22, 0.35, seconds=10.0, robot=robot)
     assert not res["fell"][0]
     assert res["v_measured"][0] > 0.7 * res["v_ref"][0] > 0.3
     assert res["v_displacement"][0] > 0.5 * res["v_ref"][0]
@@ -118,12 +117,8 @@ def test_missing_robot_file_is_a_clear_error(tmp_path):
         load_robot(bad)
 
 
-def _cli(*args):
-    return subprocess.run([sys.executable, "-m", "hopftrack.cli", *args], capture_output=True, text=True)
-
-
-def test_cli_tg_json_has_the_speed_keys():
-    out = _cli("tg", "--amplitude", "0.25", "--period", "0.35", "--seconds", "4", "--json")
+def test_cli_tg_json_has_the_speed_keys(cli):
+    out = cli("tg", "--amplitude", "0.25", "--period", "0.35", "--seconds", "4", "--json")
     assert out.returncode == 0, out.stderr
     res = json.loads(out.stdout)
     assert {"v_ref", "v_measured", "fell"} <= set(res)
@@ -139,9 +134,15 @@ def test_cli_tg_json_has_the_speed_keys():
     ("--amplitude", "0.2", "--period", "0.3", "--gait", "gallop"),
     ("--amplitude", "0.2", "--period", "0.3", "--robot", "/nonexistent.xml"),
     ("--amplitude", "zero", "--period", "0.3"),
+    ("--amplitude", "1e9", "--period", "0.3"),
+    ("--amplitude", "0.2", "--period", "1e-9"),
+    ("--amplitude", "0.2", "--period", "0.3", "--knee-amplitude", "nan"),
+    ("--amplitude", "0.2", "--period", "0.3", "--seconds", "nan"),
+    ("--amplitude", "0.2", "--period", "0.3", "--seconds", "inf"),
+    ("--amplitude", "0.2", "--period", "0.3", "--env.tg.betta", "0.5"),
 ])
-def test_cli_tg_bad_input_is_one_line_exit_2(args):
-    out = _cli("tg", *args)
+def test_cli_tg_bad_input_is_one_line_exit_2(args, cli):
+    out = cli("tg", *args)
     assert out.returncode == 2
     assert "Traceback" not in out.stderr
     assert len(out.stderr.strip().splitlines()) == 1

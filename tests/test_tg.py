@@ -3,6 +3,7 @@
 import numpy as np
 import pytest
 
+from hopftrack.errors import UsageError
 from hopftrack.tg import HopfTG, TGConfig, reference_speed, initial_state, phase_angle
 from hopftrack.tg.generator import TGError
 
@@ -138,8 +139,8 @@ def test_stance_sweeps_the_foot_backward_by_the_stride_of_v_ref(robot):
 
 @pytest.mark.parametrize("kwargs", [dict(beta=0.0), dict(beta=1.0), dict(beta=-0.2), dict(gait="gallop")])
 def test_bad_tg_config_is_refused(kwargs):
-    with pytest.raises(TGError):
-        TGConfig(**kwargs).validate()
+    with pytest.raises(ValueError, match="beta|gait"):
+        TGConfig(**kwargs)
 
 
 @pytest.mark.parametrize("amp,period", [(-0.1, 0.4), (0.0, 0.4), (0.2, 0.0), (0.2, -1.0), (np.nan, 0.4)])

@@ -352,10 +352,17 @@ def main(argv=None) -> int:
         args = build_parser().parse_args(_normalise(argv))
     except SystemExit as exc:  # --help, --version (0) or a parse error (2, one line already)
         return exc.code if isinstance(exc.code, int) else 2
+    from pydantic import ValidationError
+
+    from hopftrack.config import format_error
+
     try:
         return args.func(args)
     except UsageError as exc:
         sys.stderr.write(f"hopftrack {args.command}: error: {exc}\n")
+        return 2
+    except ValidationError as exc:  # a config built in code from a bad value
+        sys.stderr.write(f"hopftrack {args.command}: error: {format_error(exc)}\n")
         return 2
     except KeyboardInterrupt:
         sys.stderr.write("hopftrack: interrupted\n")

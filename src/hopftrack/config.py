@@ -37,11 +37,12 @@ class Section(BaseModel):
     model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False,
                               use_attribute_docstrings=True, validate_default=False)
 
-    def __init__(self, **data: Any) -> None:
-        try:
-            super().__init__(**data)
-        except ValidationError as exc:
-            raise ConfigError(format_error(exc, type(self))) from None
+    #: every Section subclass by name (to name the valid keys of a ValidationError's model)
+    registry: typing.ClassVar[dict[str, type]] = {}
+
+    def __init_subclass__(cls, **kwargs):
+        super().__init_subclass__(**kwargs)
+        Section.registry[cls.__name__] = cls
 
     @classmethod
     def build(cls, data: dict | None = None, overrides: dict | None = None):
@@ -94,15 +95,16 @@ def _show(value: Any) -> str:
     return text if len(text) <= 60 else text[:57] + "..."
 
 
-def format_error(exc: ValidationError, root: type[BaseModel]) -> str:
+def format_error(exc: ValidationError, root: type[BaseModel] | None = None) -> str:
     """One line for the first error: ``config: <path> = <value>: <what is allowed>``."""
+    root = root or Section.registry.get(exc.title)
     errors = exc.errors(include_url=False)
     e = errors[0]
     loc = tuple(k for k in e["loc"] if not str(k).startswith("function-"))
     path = ".".join(str(k) for k in loc) or "(root)"
     more = f" (and {len(errors) - 1} more error(s))" if len(errors) > 1 else ""
     if e["type"] == "extra_forbidden":
-        section = _section_at(root, loc[:-1])
+        section = _section_at(root, loc[:-1]) if root is not None else None
         keys = ", ".join(section.model_fields) if section is not None else "?"
         where = ".".join(str(k) for k in loc[:-1]) or "the top level"
         return f"config: unknown key {path!r}; valid keys of {where}: {keys}{more}"

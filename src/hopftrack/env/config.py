@@ -10,7 +10,7 @@ these when the env gets one.
 
 from __future__ import annotations
 
-from pydantic import Field, model_validator
+from pydantic import Field, field_validator
 
 from hopftrack.config import Section
 from hopftrack.env.rewards import RewardConfig
@@ -38,12 +38,13 @@ class PhysicsConfig(Section):
     max_qvel: float = Field(200.0, gt=0.0, le=1e6)
     """|qvel| above this (or NaN) is a broken simulation: that env is reset"""
 
-    @model_validator(mode="after")
-    def _divides_control_step(self):
-        ratio = (1.0 / CONTROL_HZ) / self.timestep
+    @field_validator("timestep")
+    @classmethod
+    def _divides_control_step(cls, v: float) -> float:
+        ratio = (1.0 / CONTROL_HZ) / v
         if abs(ratio - round(ratio)) > 1e-6:
-            raise ValueError(f"timestep {self.timestep} must divide the control step {1.0 / CONTROL_HZ} s")
-        return self
+            raise ValueError(f"must divide the control step {1.0 / CONTROL_HZ} s")
+        return v
 
 
 class ActionConfig(Section):
@@ -61,12 +62,13 @@ class CommandConfig(Section):
     resample_steps: int = Field(0, ge=0, le=10 ** 9)
     """> 0: draw a new v_T every this many control steps mid-episode"""
 
-    @model_validator(mode="after")
-    def _ordered(self):
-        lo, hi = self.speed_range
+    @field_validator("speed_range")
+    @classmethod
+    def _ordered(cls, v: tuple[float, float]) -> tuple[float, float]:
+        lo, hi = v
         if not SPEED_RANGE[0] - 1e-9 <= lo <= hi <= SPEED_RANGE[1] + 1e-9:
             raise ValueError(f"need {SPEED_RANGE[0]:g} <= low <= high <= {SPEED_RANGE[1]:g} m/s")
-        return self
+        return v
 
 
 class EpisodeConfig(Section):

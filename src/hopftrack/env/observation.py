@@ -1,28 +1,5 @@
-"""The observation and action layouts, defined once; their mirror maps are derived from them.
-
-======  ====  =====================================================  =========================
-index   size  quantity                                               under left/right mirror
-======  ====  =====================================================  =========================
-0-2     3     base linear velocity, trunk frame (vx, vy, vz) [m/s]   vy negated
-3       1     target speed v_T [m/s]                                 kept
-4       1     reference speed v_ref of the TG [m/s]                  kept
-5-8     4     cos of each leg's TG phase (FR, FL, RR, RL)            legs swapped
-9-12    4     sin of each leg's TG phase                             legs swapped
-13      1     base height [m]                                        kept
-14-16   3     roll, pitch, yaw - yaw at episode start [rad]          roll, yaw negated
-17-19   3     base angular velocity, trunk frame [rad/s]             x and z negated
-20-31   12    joint positions - nominal pose [rad]                   legs swapped, ab/ad negated
-32-43   12    joint velocities [rad/s]                               legs swapped, ab/ad negated
-44-57   14    previous action                                        see action layout
-======  ====  =====================================================  =========================
-
-======  ====  =====================================================  =========================
-action  size  quantity (each in [-1, 1], clipped)                    under left/right mirror
-======  ====  =====================================================  =========================
-0-11    12    joint residuals, canonical joint order, x residual_scale  legs swapped, ab/ad negated
-12      1     TG amplitude action: A_h' = a0 + a1 |a|                 kept
-13      1     TG period action: T' = t0 + t1 |a|                      kept
-======  ====  =====================================================  =========================
+"""The observation and action layouts, defined once (name, size, quantity, mirror rule); the
+slices, the mirror maps and the doc tables (``hopftrack.env.tables``, docs/env.md) derive from them.
 """
 
 from __future__ import annotations
@@ -32,30 +9,30 @@ import numpy as np
 from hopftrack.robot import Robot
 
 OBS_LAYOUT = (
-    ("base_linvel", 3),
-    ("target_speed", 1),
-    ("reference_speed", 1),
-    ("phase_cos", 4),
-    ("phase_sin", 4),
-    ("base_height", 1),
-    ("rpy", 3),
-    ("base_angvel", 3),
-    ("joint_pos", 12),
-    ("joint_vel", 12),
-    ("prev_action", 14),
+    ("base_linvel", 3, "base linear velocity, trunk frame (vx, vy, vz) [m/s]", "vy negated"),
+    ("target_speed", 1, "target speed v_T [m/s]", "kept"),
+    ("reference_speed", 1, "reference speed v_ref of the TG [m/s]", "kept"),
+    ("phase_cos", 4, "cos of each leg's TG phase (FR, FL, RR, RL)", "legs swapped"),
+    ("phase_sin", 4, "sin of each leg's TG phase", "legs swapped"),
+    ("base_height", 1, "base height [m]", "kept"),
+    ("rpy", 3, "roll, pitch, yaw - yaw at episode start [rad]", "roll, yaw negated"),
+    ("base_angvel", 3, "base angular velocity, trunk frame [rad/s]", "x and z negated"),
+    ("joint_pos", 12, "joint positions - nominal pose [rad]", "legs swapped, ab/ad negated"),
+    ("joint_vel", 12, "joint velocities [rad/s]", "legs swapped, ab/ad negated"),
+    ("prev_action", 14, "previous action", "as the action"),
 )
 ACTION_LAYOUT = (
-    ("residual", 12),
-    ("tg_amplitude", 1),
-    ("tg_period", 1),
+    ("residual", 12, "joint residuals, canonical joint order, x residual_scale [rad]", "legs swapped, ab/ad negated"),
+    ("tg_amplitude", 1, "TG amplitude action: A_h' = a0 + a1 abs(a)", "kept"),
+    ("tg_period", 1, "TG period action: T' = t0 + t1 abs(a)", "kept"),
 )
-OBS_DIM = sum(n for _, n in OBS_LAYOUT)
-ACTION_DIM = sum(n for _, n in ACTION_LAYOUT)
+OBS_DIM = sum(row[1] for row in OBS_LAYOUT)
+ACTION_DIM = sum(row[1] for row in ACTION_LAYOUT)
 
 
 def layout_slices(layout) -> dict[str, slice]:
     out, i = {}, 0
-    for name, n in layout:
+    for name, n, *_ in layout:
         out[name] = slice(i, i + n)
         i += n
     return out

@@ -12,7 +12,7 @@ from __future__ import annotations
 
 from typing import Any, Literal
 
-from pydantic import Field, model_validator
+from pydantic import Field, field_validator, model_validator
 
 from hopftrack.config import ConfigError, Section, deep_merge
 from hopftrack.env.config import EnvConfig
@@ -65,11 +65,12 @@ class PolicyNetConfig(Section):
     init_std: float = Field(0.5, gt=0.0, le=10.0)
     """initial action standard deviation"""
 
-    @model_validator(mode="after")
-    def _positive_widths(self):
-        if any(not 1 <= h <= 65536 for h in self.hidden_dims):
-            raise ValueError(f"hidden_dims {list(self.hidden_dims)}: every width must be in 1..65536")
-        return self
+    @field_validator("hidden_dims")
+    @classmethod
+    def _positive_widths(cls, v: tuple[int, ...]) -> tuple[int, ...]:
+        if any(not 1 <= h <= 65536 for h in v):
+            raise ValueError("every width must be in 1..65536")
+        return v
 
 
 class RunnerConfig(Section):

@@ -1,0 +1,61 @@
+"""``python -m hopftrack.docs [--check]``: writes the generated tables into docs/env.md.
+
+Each table sits between ``<!-- generated:NAME -->`` and ``<!-- /generated:NAME -->``; its only
+source is the code (``hopftrack.env.tables``). ``--check`` changes nothing and exits 1 when a
+table is out of date (the test suite runs it).
+"""
+
+from __future__ import annotations
+
+import os
+import re
+import sys
+
+DOC = os.path.join(os.path.dirname(__file__), "..", "..", "docs", "env.md")
+
+
+def generated() -> dict[str, str]:
+    from hopftrack.env.observation import ACTION_LAYOUT, OBS_LAYOUT
+    from hopftrack.env.rewards import reward_table
+    from hopftrack.env.tables import config_table, layout_table
+    from hopftrack.learn.config import PPOConfig, PolicyNetConfig, RunnerConfig
+
+    return {
+        "observation": layout_table(OBS_LAYOUT, "obs"),
+        "action": layout_table(ACTION_LAYOUT, "action"),
+        "reward": reward_table(),
+        "env-config": config_table(prefix="env."),
+        "train-config": config_table(PPOConfig, "ppo.") + "\n" + config_table(PolicyNetConfig, "policy.")
+        + "\n" + config_table(RunnerConfig, "runner."),
+    }
+
+
+def render(text: str) -> str:
+    for name, table in generated().items():
+        pattern = re.compile(rf"(<!-- generated:{name} -->\n).*?(<!-- /generated:{name} -->)", re.S)
+        if not pattern.search(text):
+            raise SystemExit(f"docs/env.md lacks the markers of the generated table {name!r}")
+        text = pattern.sub(lambda m: m.group(1) + table + m.group(2), text)
+    return text
+
+
+def main(argv=None) -> int:
+    from hopftrack.files import atomic_write_text
+
+    argv = sys.argv[1:] if argv is None else argv
+    with open(DOC) as f:
+        old = f.read()
+    new = render(old)
+    if "--check" in argv:
+        if new != old:
+            print("docs/env.md is out of date: run `python -m hopftrack.docs`", file=sys.stderr)
+            return 1
+        return 0
+    if new != old:
+        atomic_write_text(DOC, new)
+        print("updated docs/env.md")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

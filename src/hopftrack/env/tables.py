@@ -1,0 +1,45 @@
+"""The environment's documentation tables, generated from their one source each: the
+observation and action layouts (``hopftrack.env.observation``), the reward registry
+(``hopftrack.env.rewards``) and the configuration tree (``hopftrack.env.config``).
+They go into the gym env's docstring and, through ``python -m hopftrack.docs``, docs/env.md.
+"""
+
+from __future__ import annotations
+
+import json
+
+from hopftrack.env.observation import ACTION_LAYOUT, OBS_LAYOUT
+from hopftrack.env.rewards import reward_table
+
+
+def _md(s: str) -> str:
+    return s.replace("|", "&#124;")
+
+
+def layout_table(layout, kind: str) -> str:
+    rows = [f"| {kind} index | size | quantity | under left/right mirror |", "|---|---|---|---|"]
+    i = 0
+    for name, n, what, mirror in layout:
+        idx = f"{i}" if n == 1 else f"{i}-{i + n - 1}"
+        rows.append(f"| {idx} | {n} | `{name}`: {_md(what)} | {_md(mirror)} |")
+        i += n
+    return "\n".join(rows) + "\n"
+
+
+def config_table(cls=None, prefix: str = "") -> str:
+    """Every leaf field of a config section: path, type, default, help."""
+    from hopftrack.config import default_of, leaf_fields, type_name
+    from hopftrack.env.config import EnvConfig
+
+    cls = cls or EnvConfig
+    rows = ["| field | type | default | meaning |", "|---|---|---|---|"]
+    for path, f in leaf_fields(cls):
+        rows.append(f"| `{prefix}{path}` | {_md(type_name(f.annotation))} | `{json.dumps(default_of(f))}` | "
+                    f"{_md(f.description or '')} |")
+    return "\n".join(rows) + "\n"
+
+
+def env_tables() -> str:
+    return ("Observation:\n\n" + layout_table(OBS_LAYOUT, "obs") + "\nAction:\n\n"
+            + layout_table(ACTION_LAYOUT, "action") + "\nReward (signed weights, summed):\n\n" + reward_table()
+            + "\nConfiguration (``EnvConfig``):\n\n" + config_table())
