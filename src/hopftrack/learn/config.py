@@ -104,8 +104,9 @@ class TrainConfig(Section):
     @classmethod
     def _shaping_from_method(cls, data: Any) -> Any:
         """The method sets ``env.reward.shaping``; an explicit, contradicting value is refused."""
-        if not isinstance(data, dict) or data.get("method", "full") not in METHODS:
-            return data
+        method = data.get("method", "full") if isinstance(data, dict) else None
+        if not isinstance(method, str) or method not in METHODS:
+            return data  # field validation reports the bad method
         shaping = METHODS[data.get("method", "full")][0]
         env = data.get("env", {})
         if isinstance(env, EnvConfig):

@@ -1,0 +1,222 @@
+"""The configuration tree: validation of every field (property-based), one-line errors, round trips,
+old (v1) policies, the policy carrying its env, CLI flags generated from the tree."""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from hopftrack.config import ConfigError, Section, default_of, leaf_fields
+from hopftrack.env.config import EnvConfig
+from hopftrack.learn.config import TrainConfig, from_saved
+
+LEAVES = list(leaf_fields(TrainConfig))
+PATHS = [p for p, _ in LEAVES]
+
+HOSTILE = st.one_of(
+    st.just(float("nan")), st.just(float("inf")), st.just(-float("inf")), st.just(-1), st.just(0), st.just(-1e300),
+    st.just(10 ** 30), st.just(""), st.just("x"), st.just("ab"), st.just([]), st.just([-5]), st.just([0]),
+    st.just({}), st.just(None), st.just(True), st.just("Infinity"), st.just("nan"),
+    st.floats(allow_nan=True, allow_infinity=True), st.integers(min_value=-10 ** 12, max_value=10 ** 12),
+    st.text(max_size=8), st.lists(st.integers(-10, 10 ** 6), max_size=4),
+)
+
+
+def _get(cfg, path):
+    for k in path.split("."):
+        cfg = getattr(cfg, k)
+    return cfg
+
+
+@settings(max_examples=400, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(path=st.sampled_from(PATHS), value=HOSTILE)
+def test_every_field_accepts_a_valid_value_or_names_itself_in_one_line(path, value):
+    try:
+        cfg = TrainConfig.build({}, {path: value})
+    except ConfigError as exc:
+        msg = str(exc)
+        assert "\n" not in msg and msg.startswith("config: ")
+        assert path in msg or "num_mini_batches" in msg or "env.reward.shaping" in msg, msg
+        return
+    # accepted: the stored value is finite where numeric, and the tree round-trips exactly
+    got = _get(cfg, path)
+    for v in (got if isinstance(got, tuple) else (got,)):
+        if isinstance(v, float):
+            assert math.isfinite(v)
+    assert TrainConfig.build(json.loads(cfg.to_json())) == cfg
+
+
+@settings(max_examples=60, deadline=None)
+@given(key=st.text(min_size=1, max_size=10).filter(lambda k: k not in TrainConfig.model_fields and "." not in k))
+def test_unknown_key_lists_the_valid_keys(key):
+    with pytest.raises(ConfigError) as e:
+        TrainConfig.build({key: 1})
+    msg = str(e.value)
+    assert "unknown key" in msg and "method, seed, steps, env, ppo, policy, runner" in msg and "\n" not in msg
+
+
+def test_unknown_nested_key_lists_that_sections_keys():
+    with pytest.raises(ConfigError, match=r"unknown key 'env.tg.betta'; valid keys of env.tg: beta, knee_amplitude"):
+        TrainConfig.build({"env": {"tg": {"betta": 0.5}}})
+
+
+# the values an independent review found crashing or silently accepted (issue 8)
+REVIEWED = [
+    ("ppo.num_mini_batches", 0), ("runner.log_every", 0), ("env.physics.nthread", 0), ("env.physics.nthread", -1),
+    ("env.physics.nthread", "x"), ("policy.hidden_dims", "ab"), ("policy.hidden_dims", []),
+    ("policy.hidden_dims", [-5]), ("policy.hidden_dims", [0]), ("policy.init_std", float("nan")),
+    ("ppo.max_grad_norm", float("nan")), ("ppo.desired_kl", "x"), ("env.reward.c_gain", float("inf")),
+    ("env.action.residual_scale", float("nan")), ("ppo.clip_param", -1), ("ppo.num_learning_epochs", -1),
+    ("seed", -1), ("seed", 1e20), ("runner.torch_threads", 0),
+]
+
+
+@pytest.mark.parametrize("path,value", REVIEWED)
+def test_reviewed_bad_values_are_refused(path, value):
+    with pytest.raises(ConfigError, match=path.replace(".", r"\.")):
+        TrainConfig.build({}, {path: value})
+
+
+@pytest.mark.parametrize("path,value", REVIEWED)
+def test_reviewed_bad_values_at_the_cli_exit_2_one_line_nothing_written(path, value, cli, tmp_path):
+    out = tmp_path / "run"
+    tree: dict = {}
+    node = tree
+    keys = path.split(".")
+    for k in keys[:-1]:
+        node = node.setdefault(k, {})
+    node[keys[-1]] = value
+    r = cli("train", "--out", out, "--config", json.dumps(tree))
+    assert r.returncode == 2 and "Traceback" not in r.stderr
+    assert len(r.stderr.strip().splitlines()) == 1 and path in r.stderr
+    assert not out.exists()
+    flag = "nan" if isinstance(value, float) and math.isnan(value) else json.dumps(value) if not isinstance(value, str) else value
+    r = cli("train", "--out", out, f"--{path}", flag)
+    assert r.returncode == 2 and len(r.stderr.strip().splitlines()) == 1, r.stderr
+    assert not out.exists()
+
+
+def test_method_sets_shaping_and_a_contradiction_is_refused():
+    assert TrainConfig.build({"method": "original"}).env.reward.shaping is False
+    assert TrainConfig.build({"method": "symmetry"}).env.reward.shaping is False
+    assert TrainConfig.build({"method": "shaping"}).env.reward.shaping is True
+    with pytest.raises(ConfigError, match="contradicts method"):
+        TrainConfig.build({"method": "original", "env": {"reward": {"shaping": True}}})
+
+
+def test_minibatches_must_divide_the_batch():
+    with pytest.raises(ConfigError, match="must divide"):
+        TrainConfig.build({"ppo": {"num_mini_batches": 3}})
+
+
+def test_replace_validates_and_keeps_the_rest():
+    cfg = EnvConfig()
+    new = cfg.replace(**{"tg.beta": 0.6, "num_envs": 3})
+    assert new.tg.beta == 0.6 and new.num_envs == 3 and new.reward == cfg.reward
+    with pytest.raises(ConfigError, match="tg.beta"):
+        cfg.replace(**{"tg.beta": 1.0})
+    with pytest.raises(Exception):
+        cfg.num_envs = 5  # frozen
+
+
+def test_every_section_forbids_unknown_keys_and_nan():
+    for cls in Section.registry.values():
+        assert cls.model_config["extra"] == "forbid" and cls.model_config["allow_inf_nan"] is False
+
+
+# ------------------------------------------------------------------------------- policies carry their env
+V1 = os.path.join(os.path.dirname(__file__), "data", "v1_policy_config.json")
+
+
+def test_v1_policy_config_migrates_to_the_shipped_tree():
+    from hopftrack.learn.policy import load_policy
+
+    with open(V1) as f:
+        v1 = json.load(f)
+    migrated = from_saved(v1["train"], V1)
+    assert migrated == load_policy().config  # the shipped config.json is the v2 form of the same run
+    assert migrated.env.reward.c_gain == 4.0 and migrated.env.tg.rk4_substeps == 2
+
+
+def test_old_policy_folder_keeps_loading(tmp_path):
+    import shutil
+
+    from hopftrack.learn.policy import DEFAULT_POLICY, load_policy
+
+    d = tmp_path / "old"
+    d.mkdir()
+    shutil.copy(os.path.join(DEFAULT_POLICY, "policy.safetensors"), d)
+    shutil.copy(V1, d / "config.json")
+    old, new = load_policy(str(d)), load_policy()
+    obs = np.random.default_rng(0).normal(size=(5, 58))
+    np.testing.assert_array_equal(old(obs), new(obs))
+
+
+def test_rebuilt_env_gives_the_training_envs_observation_for_the_same_state():
+    """The env eval / demo / play / export rebuild from the shipped policy's config.json equals
+    the env the trainer builds from the same tree (make_env(cfg.env)), observation for observation."""
+    from hopftrack.env.locomotion import make_env
+    from hopftrack.learn.policy import load_policy
+
+    policy = load_policy()
+    train_env = make_env(policy.config.env.replace(**{"num_envs": 4, "physics.nthread": 1}), seed=5)
+    eval_env = policy.make_env(seed=9, **{"num_envs": 4, "physics.nthread": 1, "episode.init_joint_noise": 0.0})
+    obs = train_env.observation()
+    for _ in range(60):  # a walking state
+        obs, *_ = train_env.step(policy(obs))
+    eval_env.set_state(train_env.get_state())
+    np.testing.assert_array_equal(eval_env.observation(), train_env.observation())
+    a = policy(train_env.observation())
+    o1, r1, *_ = train_env.step(a)
+    o2, r2, *_ = eval_env.step(a)
+    np.testing.assert_array_equal(o1, o2)
+    np.testing.assert_array_equal(r1, r2)
+    train_env.close(), eval_env.close()
+
+
+# ------------------------------------------------------------------------------- the CLI from the tree
+def test_help_shows_every_field_with_its_default(cli):
+    r = cli("train", "--help")
+    assert r.returncode == 0
+    text = " ".join(r.stdout.split())
+    for path, field in LEAVES:
+        assert f"--{path}" in text, path
+        assert f"(default: {json.dumps(default_of(field))})" in text, path
+
+
+def test_version(cli):
+    r = cli("--version")
+    assert r.returncode == 0 and r.stdout.startswith("hopftrack ")
+
+
+def test_dotted_flags_and_config_file_set_fields(cli, tmp_path, monkeypatch):
+    from hopftrack import cli as cli_mod
+
+    seen = {}
+
+    class FakeTrainer:  # stop before training: we only check the tree the CLI builds
+        def __init__(self, cfg, out, resume=False):
+            seen["cfg"] = cfg
+            raise cli_mod.UsageError("stop")
+
+    monkeypatch.setattr("hopftrack.learn.trainer.Trainer", FakeTrainer)
+    f = tmp_path / "c.json"
+    f.write_text(json.dumps({"ppo": {"gamma": 0.99}, "env": {"tg": {"beta": 0.55}}}))
+    cli("train", "--out", tmp_path / "r", "--config", f, "--env.tg.knee-amplitude", "0.3",
+        "--env.tg.beta=0.6", "--policy.hidden_dims", "64,64", "--num-envs", "32")
+    cfg = seen["cfg"]
+    assert cfg.ppo.gamma == 0.99 and cfg.env.tg.beta == 0.6 and cfg.env.tg.knee_amplitude == 0.3
+    assert cfg.policy.hidden_dims == (64, 64) and cfg.env.num_envs == 32
+
+
+# ------------------------------------------------------------------------------- docs from the code
+def test_docs_env_md_tables_are_generated_from_the_code():
+    from hopftrack import docs
+
+    assert docs.main(["--check"]) == 0, "run `python -m hopftrack.docs`"
