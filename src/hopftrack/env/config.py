@@ -37,6 +37,8 @@ class PhysicsConfig(Section):
     """physics threads (null: min(2, cpu count))"""
     max_qvel: float = Field(200.0, gt=0.0, le=1e6)
     """|qvel| above this (or NaN) is a broken simulation: that env is reset"""
+    friction: float | None = Field(None, gt=0.0, le=5.0)
+    """ground sliding friction coefficient for every contact with the floor (null: the MJCF's, 0.8)"""
 
     @field_validator("timestep")
     @classmethod

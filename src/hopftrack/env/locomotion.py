@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import json
 
+import mujoco
 import numpy as np
 
 from hopftrack.env.config import CONTROL_HZ, EnvConfig
@@ -39,9 +40,15 @@ from hopftrack.tg import HopfTG, reference_speed
 
 
 def robot_for(cfg: EnvConfig) -> Robot:
-    """Our Go1 with the config's servo gains and timestep."""
+    """Our Go1 with the config's servo gains, timestep and ground friction."""
     p = cfg.physics
-    return load_robot(kp=p.kp, kd=p.kd, timestep=p.timestep)
+    robot = load_robot(kp=p.kp, kd=p.kd, timestep=p.timestep)
+    if p.friction is not None:  # the floor's friction decides every floor contact (geom priority)
+        m = robot.model
+        floor = int(np.flatnonzero(m.geom_type == mujoco.mjtGeom.mjGEOM_PLANE)[0])
+        m.geom_friction[floor, 0] = p.friction
+        m.geom_priority[floor] = int(m.geom_priority.max()) + 1
+    return robot
 
 
 def joint_targets(robot: Robot, tg_offsets: np.ndarray, residual: np.ndarray, residual_scale: float,
