@@ -406,3 +406,42 @@ def test_forced_fall_terminates_and_is_not_a_time_out(robot):
     _, _, term, trunc, info = env.step(np.zeros((2, ACTION_DIM)))
     assert term[0] and info["fell"][0] and not trunc[0]
     env.close()
+
+
+# ------------------------------------------------------------------------------- metrics
+def test_metrics_on_synthetic_series_by_hand():
+    from hopftrack.env.metrics import run_metrics, tracking_error
+
+    v = np.array([0.4, 0.6, 0.5, 0.3])
+    np.testing.assert_allclose(tracking_error(v, 0.5), [0.1, 0.1, 0.0, 0.2])
+    m = run_metrics(v, 0.5, yaw=[0.0, -0.2, 0.1, 0.1], roll=[0.01, -0.03, 0.0, 0.02], pitch=[0.0, 0.0, -0.05, 0.04])
+    assert m["tracking_error"] == pytest.approx(0.1)  # (0.1 + 0.1 + 0 + 0.2) / 4
+    assert m["mean_speed"] == pytest.approx(0.45) and m["mean_speed_error"] == pytest.approx(0.05)
+    assert m["yaw_deviation"] == pytest.approx(0.1)  # (0 + 0.2 + 0.1 + 0.1) / 4
+    assert m["max_yaw_deviation"] == pytest.approx(0.2)
+    assert m["max_roll"] == pytest.approx(0.03) and m["max_pitch"] == pytest.approx(0.05)
+    # a run that oscillates around the target: zero mean-speed error, non-zero tracking error
+    m = run_metrics([0.4, 0.6], 0.5, [0, 0], [0, 0], [0, 0])
+    assert m["mean_speed_error"] == pytest.approx(0.0, abs=1e-12) and m["tracking_error"] == pytest.approx(0.1)
+
+
+def test_env_info_tracking_error_is_the_metric(robot):
+    from hopftrack.env.metrics import tracking_error
+
+    env = make_env(robot)
+    _, _, _, _, info = env.step(smooth_action(0, 2))
+    np.testing.assert_array_equal(info["tracking_error"], tracking_error(info["v_robot"], info["v_target"]))
+    env.close()
+
+
+def test_action_layout_and_joint_targets(robot):
+    from hopftrack.env.locomotion import joint_targets
+    from hopftrack.env.observation import ACTION, ACTION_LAYOUT
+
+    assert sum(n for _, n, *_ in ACTION_LAYOUT) == ACTION_DIM == 14
+    assert (ACTION["residual"], ACTION["tg_amplitude"], ACTION["tg_period"]) == (slice(0, 12), slice(12, 13), slice(13, 14))
+    lo, hi = robot.nominal_joint_range()
+    q = joint_targets(robot, np.zeros((1, 12)), np.ones((1, 12)), 0.1, (lo, hi))
+    np.testing.assert_allclose(q[0], np.clip(robot.nominal + 0.1, lo, hi))
+    q = joint_targets(robot, np.full((1, 12), 50.0), np.zeros((1, 12)), 0.1, (lo, hi))
+    np.testing.assert_array_equal(q[0], hi)  # clipped to the joint range

@@ -167,3 +167,48 @@ def test_bad_training_and_eval_input_is_one_line_exit_2(args, cli):
     assert p.returncode == 2, p.stderr
     assert "Traceback" not in p.stderr and len(p.stderr.strip().splitlines()) == 1
     assert not os.path.exists("/tmp/hopftrack-never")
+
+
+def test_paper_symmetry_compute_loss_slices_and_gradients(robot):
+    """PaperSymmetry.compute_loss = sum_i |pi(s_i) - psi_a(pi(psi_o(s_i)))| on the first
+    ``original_batch_size`` rows, gradients through both pi(s) and pi(psi_o(s)) (observations
+    detached); reported without gradient when the mirror loss is off."""
+    from types import SimpleNamespace
+
+    from tensordict import TensorDict
+
+    from hopftrack.env.mirror import MirrorMaps
+    from hopftrack.learn.ppo import PaperSymmetry
+    from hopftrack.learn.vecenv import mirror_augmentation
+
+    maps = MirrorMaps(robot)
+    venv = SimpleNamespace(env=SimpleNamespace(mirror=maps))
+    torch.manual_seed(0)
+    lin = torch.nn.Linear(58, 14)
+
+    def actor(td):
+        return torch.tanh(lin(td["policy"]))
+
+    obs = torch.randn(6, 58, requires_grad=True)
+    b = 4  # rows 4, 5 stand for augmented extras beyond the original batch: not part of the loss
+    batch = SimpleNamespace(observations=TensorDict({"policy": obs, "critic": obs}, batch_size=[6]))
+    sym = PaperSymmetry(env=venv, data_augmentation_func=mirror_augmentation, use_mirror_loss=True,
+                        mirror_loss_coeff=0.001)
+    loss = sym.compute_loss(actor, batch, b)
+    with torch.no_grad():
+        s = obs[:b]
+        expected = (torch.tanh(lin(s)) - maps.mirror_action(torch.tanh(lin(maps.mirror_observation(s))))).abs().sum()
+    assert loss.item() == pytest.approx(expected.item(), rel=1e-6)
+    # gradient flows through both halves: check each half alone moves the loss
+    loss.backward()
+    assert lin.weight.grad is not None and lin.weight.grad.abs().sum() > 0
+    assert obs.grad is None  # observations are detached
+    g_both = lin.weight.grad.clone()
+    lin.weight.grad = None
+    (torch.tanh(lin(obs[:b].detach())) - maps.mirror_action(torch.tanh(lin(maps.mirror_observation(obs[:b].detach()))))
+     .detach()).abs().sum().backward()
+    assert not torch.allclose(lin.weight.grad, g_both)  # one side alone gives another gradient
+    off = PaperSymmetry(env=venv, data_augmentation_func=mirror_augmentation, use_mirror_loss=False,
+                        mirror_loss_coeff=0.0)
+    batch = SimpleNamespace(observations=TensorDict({"policy": obs, "critic": obs}, batch_size=[6]))
+    assert not off.compute_loss(actor, batch, b).requires_grad

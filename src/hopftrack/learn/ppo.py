@@ -22,12 +22,19 @@ def symmetry_loss(actions: torch.Tensor, mirrored_obs_actions: torch.Tensor, mir
 
 class PaperSymmetry(Symmetry):
     def compute_loss(self, actor, batch, original_batch_size: int) -> torch.Tensor:
+        """The paper's loss on the first ``original_batch_size`` samples and their mirrors.
+
+        The mirrored copy of row i is row ``start + i``: ``start`` is the batch's size before this
+        call augments it (no data augmentation), or ``original_batch_size`` when rsl_rl's
+        ``augment_batch`` already appended the mirrored samples."""
+        b = original_batch_size
+        start = b
         if not self.use_data_augmentation:
+            start = batch.observations.batch_size[0]
             batch.observations, _ = self.data_augmentation_func(env=self.env, obs=batch.observations, actions=None)
         mean_actions = actor(batch.observations.detach().clone())
-        b = original_batch_size
         mirror = self.env.env.mirror.mirror_action
-        loss = symmetry_loss(mean_actions[:b], mean_actions[b:2 * b], mirror)
+        loss = symmetry_loss(mean_actions[:b], mean_actions[start:start + b], mirror)
         return loss if self.use_mirror_loss else loss.detach()
 
 

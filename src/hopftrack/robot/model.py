@@ -17,7 +17,7 @@ quadruped MJCF loaded by path, so that the environment never depends on what a f
 ================  ===  =======================================================
 sensor            dim  meaning
 ================  ===  =======================================================
-base_linvel        3   trunk linear velocity in the trunk frame (velocimeter)
+base_linvel        3   trunk linear velocity in the trunk frame (velocimeter; the env uses the end-of-step qvel)
 foot_contact       4   1 if the leg's calf body (foot) touches the floor
 body_contact       9   1 if trunk, a hip or a thigh body touches the floor
 torque            12   actuator force = joint torque (gear 1), canonical order
@@ -182,23 +182,60 @@ def load_robot(
     must be driven by exactly one actuator; position actuators get the gains ``kp``/``kd``.
     The nominal pose defaults to ab/ad +-0.1 (right +, left -), thigh ``theta0``, knee
     ``-2 theta0``: the foot then stands under the hip.
+
+    Steps: :func:`_check_arguments`, :func:`_parse`, :func:`_find_parts` (trunk, leg bodies,
+    actuators), :func:`_add_sensors`, compile, :func:`_set_servo_gains`, :func:`_sensor_slices`,
+    :func:`_standing_pose`.
     """
     path = default_xml() if path is None else os.fspath(path)
+    joint_map = joint_map or {n: f"{n}_joint" for n in JOINT_NAMES}
+    _check_arguments(path, joint_map, kp, kd, timestep)
+    spec = _parse(path)
+    trunk, bodies, act_names = _find_parts(spec, path, joint_map)
+    _add_sensors(spec, trunk, bodies, act_names)
+    spec.option.timestep = timestep
+    model = spec.compile()
+    jid = [model.joint(joint_map[n]).id for n in JOINT_NAMES]
+    aid = np.array([model.actuator(a).id for a in act_names])
+    _set_servo_gains(model, aid, kp, kd)
+    if nominal is None:
+        nominal = np.tile([0.0, theta0, -2.0 * theta0], 4)
+        nominal[[0, 6]] = 0.1  # right legs
+        nominal[[3, 9]] = -0.1  # left legs
+    nominal = np.asarray(nominal, dtype=float)
+    qpos_adr = model.jnt_qposadr[jid]
+    trunk_id = model.body(trunk).id
+    home, height = _standing_pose(model, qpos_adr, nominal, trunk_id,
+                                  {model.joint(joint_map[f"{leg}_calf"]).bodyid[0] for leg in LEGS})
+    return Robot(
+        model=model, nominal=nominal, link_length=float(link_length), theta0=float(theta0),
+        thigh_sign=-1.0, knee_sign=-1.0, kp=float(kp), kd=float(kd),
+        substeps=int(round(CONTROL_DT / timestep)), qpos_adr=qpos_adr.copy(), qvel_adr=model.jnt_dofadr[jid].copy(),
+        actuator=aid, sensor=_sensor_slices(model), trunk_body=trunk_id, home_qpos=home, standing_height=height,
+    )
+
+
+def _check_arguments(path: str, joint_map: dict, kp: float, kd: float, timestep: float) -> None:
     if not os.path.isfile(path):
         raise RobotError(f"robot file {path!r} does not exist; pass the path of an MJCF file")
-    joint_map = joint_map or {n: f"{n}_joint" for n in JOINT_NAMES}
     missing = [n for n in JOINT_NAMES if n not in joint_map]
     if missing:
         raise RobotError(f"joint map lacks {missing}; map each of {list(JOINT_NAMES)}")
     if not (0.0 < timestep <= 0.01) or round(CONTROL_DT / timestep, 6) % 1:
         raise RobotError(f"timestep {timestep} must divide the control step {CONTROL_DT} s")
-    if kp <= 0 or kd < 0:
+    if not (kp > 0 and kd >= 0):
         raise RobotError(f"gains kp={kp}, kd={kd}: need kp > 0 and kd >= 0")
+
+
+def _parse(path: str) -> mujoco.MjSpec:
     try:
-        spec = mujoco.MjSpec.from_file(path)
+        return mujoco.MjSpec.from_file(path)
     except Exception as exc:  # mujoco raises ValueError with a multi-line message
         raise RobotError(f"cannot parse {path!r}: {str(exc).splitlines()[0]}") from None
 
+
+def _find_parts(spec: mujoco.MjSpec, path: str, joint_map: dict) -> tuple[str, dict, list[str]]:
+    """The trunk body (the free joint's), each canonical joint's body, each joint's actuator."""
     joints = {j.name: j for j in spec.joints}
     free = [j for j in spec.joints if j.type == mujoco.mjtJoint.mjJNT_FREE]
     if len(free) != 1:
@@ -208,7 +245,6 @@ def load_robot(
         if joint_map[n] not in joints:
             raise RobotError(f"joint {joint_map[n]!r} (for {n}) is not in {path!r}")
         bodies[n] = joints[joint_map[n]].parent.name
-    trunk = free[0].parent.name
     act_names: list[str] = []
     for n in JOINT_NAMES:
         acts = [a for a in spec.actuators if a.target == joint_map[n]]
@@ -217,67 +253,44 @@ def load_robot(
         if not acts[0].name:
             acts[0].name = f"hopftrack_{n}"
         act_names.append(acts[0].name)
-    _add_sensors(spec, trunk, bodies, act_names)
-    spec.option.timestep = timestep
-    model = spec.compile()
+    return free[0].parent.name, bodies, act_names
 
-    jid = [model.joint(joint_map[n]).id for n in JOINT_NAMES]
-    aid = np.array([model.actuator(a).id for a in act_names])
-    # Position servos: force = kp (ctrl - q) - kd qdot.
+
+def _set_servo_gains(model: mujoco.MjModel, aid: np.ndarray, kp: float, kd: float) -> None:
+    """Position servos: force = kp (ctrl - q) - kd qdot."""
     model.actuator_gainprm[aid, 0] = kp
     model.actuator_biasprm[aid, 0] = 0.0
     model.actuator_biasprm[aid, 1] = -kp
     model.actuator_biasprm[aid, 2] = -kd
 
-    adr = int(model.sensor("base_linvel").adr[0])
-    sensor = {"base_linvel": slice(adr, adr + 3)}
-    sensor["foot_contact"] = _consecutive(model, [f"{leg}_foot_contact" for leg in LEGS])
-    sensor["body_contact"] = _consecutive(
-        model,
-        ["trunk_body_contact"]
-        + [f"{leg}_{p}_body_contact" for leg in LEGS for p in ("hip", "thigh")],
-    )
-    sensor["torque"] = _consecutive(model, [f"{n}_torque" for n in JOINT_NAMES])
 
-    if nominal is None:
-        nominal = np.tile([0.0, theta0, -2.0 * theta0], 4)
-        nominal[[0, 6]] = 0.1  # right legs
-        nominal[[3, 9]] = -0.1  # left legs
-    nominal = np.asarray(nominal, dtype=float)
-    qpos_adr = model.jnt_qposadr[jid]
+def _sensor_slices(model: mujoco.MjModel) -> dict[str, slice]:
+    adr = int(model.sensor("base_linvel").adr[0])
+    return {
+        "base_linvel": slice(adr, adr + 3),
+        "foot_contact": _consecutive(model, [f"{leg}_foot_contact" for leg in LEGS]),
+        "body_contact": _consecutive(model, ["trunk_body_contact"]
+                                     + [f"{leg}_{p}_body_contact" for leg in LEGS for p in ("hip", "thigh")]),
+        "torque": _consecutive(model, [f"{n}_torque" for n in JOINT_NAMES]),
+    }
+
+
+def _standing_pose(model: mujoco.MjModel, qpos_adr: np.ndarray, nominal: np.ndarray, trunk_id: int,
+                   foot_bodies: set) -> tuple[np.ndarray, float]:
+    """The home qpos: the nominal joint pose, the trunk raised until the lowest foot touches the floor."""
     home = model.qpos0.copy()
     home[qpos_adr] = nominal
-    # Stand the trunk so that the lowest foot touches the floor.
     data = mujoco.MjData(model)
     data.qpos[:] = home
     mujoco.mj_kinematics(model, data)
-    trunk_id = model.body(trunk).id
     free_adr = model.jnt_qposadr[model.body_jntadr[trunk_id]]
     lowest = min(
         data.geom_xpos[g, 2] - model.geom_size[g, 0]
         for g in range(model.ngeom)
-        if model.geom_bodyid[g] in {model.joint(joint_map[f"{leg}_calf"]).bodyid[0] for leg in LEGS}
-        and model.geom_type[g] == mujoco.mjtGeom.mjGEOM_SPHERE
+        if model.geom_bodyid[g] in foot_bodies and model.geom_type[g] == mujoco.mjtGeom.mjGEOM_SPHERE
     )
     home[free_adr + 2] += -lowest + 1e-3
-    return Robot(
-        model=model,
-        nominal=nominal,
-        link_length=float(link_length),
-        theta0=float(theta0),
-        thigh_sign=-1.0,
-        knee_sign=-1.0,
-        kp=float(kp),
-        kd=float(kd),
-        substeps=int(round(CONTROL_DT / timestep)),
-        qpos_adr=qpos_adr.copy(),
-        qvel_adr=model.jnt_dofadr[jid].copy(),
-        actuator=aid,
-        sensor=sensor,
-        trunk_body=trunk_id,
-        home_qpos=home,
-        standing_height=float(home[free_adr + 2]),
-    )
+    return home, float(home[free_adr + 2])
 
 
 def _consecutive(model: mujoco.MjModel, names: list[str]) -> slice:
