@@ -4,7 +4,7 @@
 
 Env steps/s (one env step = one 100 Hz control step of one env = ``substeps`` physics steps plus
 TG, observation, reward, termination and resets) for N in {1, 16, 64} envs with 1 and 2 physics
-threads (``EnvConfig.nthread``), uniform random actions in [-1, 1] from a seeded generator.
+threads (``EnvConfig.physics.nthread``), uniform random actions in [-1, 1] from a seeded generator.
 Baseline: bare ``mj_step`` on ``load_robot().model`` for N=64 MjData replaying the joint targets
 and resets the env produced in the same benchmark (so the physics does the same work: walking,
 falling, resetting), split over 1 or 2 ``ThreadPoolExecutor`` threads (``mj_step`` releases the
@@ -35,7 +35,7 @@ RESULTS = os.path.join(os.path.dirname(os.path.abspath(__file__)), "results", "e
 
 
 def bench_env(robot, n: int, nthread: int, steps: int, warmup: int, repeats: int, seed: int = 0) -> float:
-    env = LocomotionEnv(EnvConfig(num_envs=n, nthread=nthread), robot=robot, seed=seed)
+    env = LocomotionEnv(EnvConfig.build({"num_envs": n, "physics": {"nthread": nthread}}), robot=robot, seed=seed)
     rng = np.random.default_rng(seed)
     actions = rng.uniform(-1.0, 1.0, (warmup + steps, n, 14))
     for k in range(warmup):
@@ -53,7 +53,7 @@ def bench_env(robot, n: int, nthread: int, steps: int, warmup: int, repeats: int
 def record_env(robot, n: int, steps: int, seed: int = 0) -> dict:
     """Runs the env (1 thread) as the N=n benchmark does and records, per control step, the
     joint targets it sent to MuJoCo and the states it reset envs to, for the bare replay."""
-    env = LocomotionEnv(EnvConfig(num_envs=n, nthread=1), robot=robot, seed=seed)
+    env = LocomotionEnv(EnvConfig.build({"num_envs": n, "physics": {"nthread": 1}}), robot=robot, seed=seed)
     actions = np.random.default_rng(seed).uniform(-1.0, 1.0, (steps, n, 14))
     ctrl = np.zeros((steps, n, robot.model.nu))
     resets = []

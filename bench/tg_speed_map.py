@@ -1,8 +1,8 @@
 """Speed map of the TG alone (no policy) on our Go1: measured speed vs the computable v_ref.
 
 Sweeps (A_h', T') over our robot's box and the paper's, runs every setting open-loop for 10 s
-(scored on 2-10 s, see hopftrack.env.openloop), a physics-timestep study on a sub-grid, and a
-study of servo gains and knee lift over our box.
+(scored on 2-10 s, through LocomotionEnv with a TG-only controller: hopftrack.evaluate.openloop),
+a physics-timestep study on a sub-grid, and a study of servo gains and knee lift over our box.
 Writes bench/results/tg_speed_map.json and bench/results/tg_speed_map.png.
 
     .venv/bin/python bench/tg_speed_map.py
@@ -10,16 +10,16 @@ Writes bench/results/tg_speed_map.json and bench/results/tg_speed_map.png.
 
 from __future__ import annotations
 
-import json
 import os
 import sys
 import time
 
 import numpy as np
 
-from hopftrack.env.openloop import run_open_loop
+from hopftrack.env.config import EnvConfig
+from hopftrack.evaluate.openloop import run_tg_alone
+from hopftrack.files import atomic_savefig, atomic_write_json
 from hopftrack.robot import load_robot
-from hopftrack.tg import GO1_SCALING, PAPER_SCALING, TGConfig
 
 OUT = os.path.join(os.path.dirname(__file__), "results")
 
@@ -31,10 +31,10 @@ def grid(scaling, na=7, nt=6):
     return aa.ravel(), tt.ravel()
 
 
-def sweep(robot, scaling, cfg):
-    a, t = grid(scaling)
+def sweep(cfg: EnvConfig):
+    a, t = grid(cfg.tg.box)
     t0 = time.perf_counter()
-    res = run_open_loop(robot, a, t, cfg, seconds=10.0)
+    res = run_tg_alone(cfg, a, t, seconds=10.0)
     wall = time.perf_counter() - t0
     ratio = res["v_measured"] / res["v_ref"]
     ok = ~res["fell"]
@@ -56,13 +56,14 @@ def sweep(robot, scaling, cfg):
     }
 
 
-def timestep_study(cfg):
+def timestep_study(cfg: EnvConfig):
     a, t = np.meshgrid([0.15, 0.25, 0.35], [0.25, 0.35, 0.5], indexing="ij")
     rows = []
     for dt in (0.002, 0.0025, 0.005, 0.01):
         robot = load_robot(timestep=dt)
         t0 = time.perf_counter()
-        res = run_open_loop(robot, a.ravel(), t.ravel(), cfg, seconds=10.0, nthread=1)
+        res = run_tg_alone(cfg.replace(**{"physics.timestep": dt, "physics.nthread": 1}), a.ravel(), t.ravel(),
+                           seconds=10.0)
         wall = time.perf_counter() - t0
         rows.append({
             "timestep": dt, "substeps": robot.substeps,
@@ -81,7 +82,7 @@ def gain_study():
     rows = []
     for kp, kd, ak in ((40, 1.0, 0.4), (60, 1.5, 0.4), (80, 2.0, 0.4), (100, 2.5, 0.4),
                        (100, 2.5, 0.3), (100, 2.5, 0.5)):
-        r = sweep(load_robot(kp=kp, kd=kd), GO1_SCALING, TGConfig(knee_amplitude=ak))
+        r = sweep(EnvConfig().replace(**{"physics.kp": kp, "physics.kd": kd, "tg.knee_amplitude": ak}))
         rows.append({"kp": kp, "kd": kd, "knee_amplitude": ak, "ratio_mean": r["ratio_mean"],
                      "fraction_at_least_80pct": r["fraction_at_least_80pct"], "falls": r["falls"]})
     return rows
@@ -114,21 +115,20 @@ def plot(results, path):
         fig.colorbar(sc, ax=ax, label="T' [s]")
         ax.legend(fontsize=7, loc="upper left")
     fig.tight_layout()
-    tmp = path + ".tmp.png"
-    fig.savefig(tmp, dpi=110)
-    os.replace(tmp, path)
+    atomic_savefig(fig, path)
 
 
 def main() -> int:
     os.makedirs(OUT, exist_ok=True)
     robot = load_robot()
-    cfg = TGConfig()
+    cfg = EnvConfig()
     results = {
         "robot": {"kp": robot.kp, "kd": robot.kd, "timestep": robot.timestep, "substeps": robot.substeps,
                   "theta0": robot.theta0, "l": robot.link_length},
-        "tg": {"beta": cfg.beta, "knee_amplitude": cfg.knee_amplitude, "gait": cfg.gait},
-        "go1": sweep(robot, GO1_SCALING, cfg) | {"scaling": GO1_SCALING.__dict__},
-        "paper": sweep(robot, PAPER_SCALING, cfg) | {"scaling": PAPER_SCALING.__dict__},
+        "tg": {"beta": cfg.tg.beta, "knee_amplitude": cfg.tg.knee_amplitude, "gait": cfg.tg.gait,
+               "rk4_substeps": cfg.tg.rk4_substeps, "ramp": "A_h' from the box's lowest value over 1 s"},
+        "go1": sweep(cfg) | {"scaling": cfg.tg.box.__dict__},
+        "paper": sweep(cfg.replace(**{"tg.scaling": "paper"})) | {"scaling": cfg.replace(**{"tg.scaling": "paper"}).tg.box.__dict__},
         "timestep_study": timestep_study(cfg),
         "gain_study": gain_study(),
     }
@@ -146,9 +146,7 @@ def main() -> int:
         print(f"kp {r['kp']:>5.1f} kd {r['kd']:.1f} A_k {r['knee_amplitude']:.1f}: mean measured/v_ref {ratio}, "
               f">= 80 %: {100 * r['fraction_at_least_80pct']:.0f} % of settings, falls {r['falls']}")
     path = os.path.join(OUT, "tg_speed_map.json")
-    with open(path + ".tmp", "w") as f:
-        json.dump(results, f, indent=1)
-    os.replace(path + ".tmp", path)
+    atomic_write_json(path, results)
     plot(results, os.path.join(OUT, "tg_speed_map.png"))
     print(f"wrote {path} and tg_speed_map.png")
     return 0

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import numpy as np
 
-#: Paper's convergence rate and phase-transition sharpness (SPEC section 2).
+#: The paper's convergence rate and phase-transition sharpness (docs/tg.md).
 ALPHA = 100.0
 SHARPNESS = 200.0
 
@@ -61,6 +61,17 @@ def joint_signals(x, z, amplitude, knee_amplitude):
     robot's ``knee_sign``.)
     """
     return x, (knee_amplitude / amplitude) * np.maximum(-z, 0.0)
+
+
+def joint_offsets(x, z, amplitude, knee_amplitude, thigh_sign, knee_sign):
+    """Joint offsets (..., 12) in canonical order (per leg: ab/ad 0, thigh, knee) from the
+    oscillator states ``x, z`` (..., 4) and ``A_h`` (broadcasting against them): the robot's
+    signs applied to :func:`joint_signals`."""
+    thigh, knee = joint_signals(x, z, amplitude, knee_amplitude)
+    out = np.zeros(np.shape(x) + (3,))
+    out[..., 1] = thigh_sign * thigh
+    out[..., 2] = knee_sign * knee
+    return out.reshape(np.shape(x)[:-1] + (3 * np.shape(x)[-1],))
 
 
 def stance(z):
