@@ -126,6 +126,7 @@ def test_cli_tg_json_has_the_speed_keys(cli):
 
 
 @pytest.mark.parametrize("args", [
+    ("--amplitude", "0.2", "--period", "0.3", "--env.tg.beta", "1.5"),
     ("--amplitude", "0.2", "--period", "0"),
     ("--amplitude", "0.2", "--period", "-0.3"),
     ("--amplitude", "-0.2", "--period", "0.3"),
@@ -144,6 +145,7 @@ def test_cli_tg_json_has_the_speed_keys(cli):
 def test_cli_tg_bad_input_is_one_line_exit_2(args, cli):
     out = cli("tg", *args)
     assert out.returncode == 2
+    assert "unknown key 'env'" not in out.stderr
     assert "Traceback" not in out.stderr
     assert len(out.stderr.strip().splitlines()) == 1
     assert out.stdout == ""

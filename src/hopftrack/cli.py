@@ -12,6 +12,7 @@ import argparse
 import json
 import os
 import sys
+import typing
 
 from hopftrack.errors import UsageError
 
@@ -37,15 +38,27 @@ def add_config_flags(p: argparse.ArgumentParser, cls, prefix: str = "", skip=(),
         if full in skip:
             continue
         flags = [f"--{full}", *aliases.get(full, ())]
+        if typing.get_origin(field.annotation) is tuple:
+            _SEQUENCE_FIELDS.add(full)
         g.add_argument(*flags, dest=CFG + full, default=argparse.SUPPRESS, metavar=type_name(field.annotation),
                        help=f"{field.description or ''} (default: {json.dumps(default_of(field))})".replace("%", "%%"))
+
+
+_SEQUENCE_FIELDS: set[str] = set()  # tuple-typed fields: a single value is a sequence of one
 
 
 def config_overrides(args) -> dict:
     """{dotted path: parsed value} of the configuration flags given on the command line."""
     from hopftrack.config import parse_cli_value
 
-    return {k[len(CFG):]: parse_cli_value(v) for k, v in vars(args).items() if k.startswith(CFG)}
+    out = {}
+    for k, v in vars(args).items():
+        if k.startswith(CFG):
+            path, value = k[len(CFG):], parse_cli_value(v)
+            if path in _SEQUENCE_FIELDS and not isinstance(value, list):
+                value = [value]
+            out[path] = value
+    return out
 
 
 def _normalise(argv: list[str]) -> list[str]:
@@ -90,7 +103,7 @@ def cmd_tg(args) -> int:
     from hopftrack.evaluate.openloop import check_tg_setting, run_tg_alone
 
     _finite(args.seconds, "--seconds", 2.01, 3600.0)
-    cfg = EnvConfig.build({}, config_overrides(args))
+    cfg = EnvConfig.build({}, {k.removeprefix("env."): v for k, v in config_overrides(args).items()})
     check_tg_setting(cfg.tg, args.amplitude, args.period)
     robot = load_robot_from_args(args, cfg.physics)
     res = run_tg_alone(cfg, args.amplitude, args.period, seconds=args.seconds, robot=robot)
@@ -116,8 +129,8 @@ def cmd_tg(args) -> int:
 
 # ------------------------------------------------------------------------------------ train
 def train_config(args):
-    """The TrainConfig of ``train``: a new run's from the defaults, ``--config`` and the flags;
-    a resumed run's from its checkpoint, changed only where a flag says so (and reported)."""
+    """(TrainConfig, changes) of ``train``: a new run's from the defaults, ``--config`` and the
+    flags; a resumed run's from its checkpoint, changed only where a flag says so (the changes)."""
     from hopftrack.config import deep_merge, load_config_text
     from hopftrack.env.rewards import PAPER_REWARD
     from hopftrack.learn.checkpoint import load_run_checkpoint
@@ -132,11 +145,8 @@ def train_config(args):
         ckpt, _ = load_run_checkpoint(os.path.join(args.out, CHECKPOINT))
         saved = from_saved(ckpt["config"], f"checkpoint in {args.out!r}")
         cfg = TrainConfig.build(deep_merge(saved.to_dict(), extra), flags)
-        changes = changed_fields(saved, cfg)
-        if changes:
-            print("resume: changed " + ", ".join(f"{p} {a!r} -> {b!r}" for p, a, b in changes), file=sys.stderr)
-        return cfg
-    return TrainConfig.build(extra, flags)
+        return cfg, changed_fields(saved, cfg)
+    return TrainConfig.build(extra, flags), []
 
 
 def cmd_train(args) -> int:
@@ -150,8 +160,10 @@ def cmd_train(args) -> int:
         probe = TrainConfig.build({}, given)
         args.out = f"runs/{probe.method}-{probe.seed}"
     check_out_dir(args.out)
-    cfg = train_config(args)
+    cfg, changes = train_config(args)
     trainer = Trainer(cfg, args.out, resume=args.resume)
+    if changes:
+        print("resume: changed " + ", ".join(f"{p} {a!r} -> {b!r}" for p, a, b in changes), file=sys.stderr)
     for note in trainer.notes:
         print(f"resume: {note}", file=sys.stderr)
     try:
@@ -226,8 +238,13 @@ def cmd_demo(args) -> int:
 
     from hopftrack.evaluate import demo as _demo  # imports no mujoco yet: the GL backend comes first
 
+    from hopftrack.evaluate.protocol import MAX_SECONDS
+
     _demo.check_seconds(args.seconds_per_step, args.eval_seconds)
     profile = _demo.parse_profile(args.profile)
+    if args.seconds_per_step * len(profile) > MAX_SECONDS:
+        raise UsageError(f"--profile of {len(profile)} speeds x --seconds-per-step {args.seconds_per_step:g} s "
+                         f"is longer than {MAX_SECONDS:g} s")
     _demo.check_out(args.out)
     if args.video:
         check_video_path(args.video)
@@ -247,6 +264,8 @@ def cmd_export(args) -> int:
     from hopftrack.evaluate.onnx_export import TOLERANCE, check_onnx_path, export_onnx, verify
     from hopftrack.learn.policy import load_policy
 
+    if args.out is not None:
+        return _export_folder(args)
     check_onnx_path(args.onnx)
     policy = load_policy(args.policy)
     export_onnx(policy, args.onnx)
@@ -256,6 +275,20 @@ def cmd_export(args) -> int:
                          f"on recorded observations; {args.onnx} is not trustworthy")
     print(f"exported {policy.source} to {args.onnx}; ONNX Runtime vs PyTorch on 200 recorded "
           f"observations: max abs difference {diff:.3g} (tolerance {TOLERANCE:g})")
+    return 0
+
+
+def _export_folder(args) -> int:
+    from hopftrack.deploy.export import check_export_dir, export_controller
+    from hopftrack.learn.policy import load_policy
+
+    check_export_dir(args.out)
+    policy = load_policy(args.policy)
+    v = export_controller(policy, args.out)["verification"]
+    print(f"exported {policy.source} to {args.out}/ (actor.onnx, controller.json, hopftrack_runtime/); "
+          f"ONNX Runtime vs PyTorch: max abs action difference {v['onnx_vs_pytorch_max_abs_action']:.3g}; "
+          f"runtime vs env on a {v['replay_seconds']:g} s run: max joint-target difference "
+          f"{v['replay_max_abs_joint_target_rad']:.3g} rad")
     return 0
 
 
@@ -276,7 +309,7 @@ def build_parser() -> argparse.ArgumentParser:
     p = _Parser(prog="hopftrack", description=__doc__.split("\n\n")[0])
     p.add_argument("--version", action="version", version=f"hopftrack {_version()}")
     sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
-    policy_help = "policy folder, run folder or checkpoint.pt (default: shipped)"
+    policy_help = "policy folder, run folder, checkpoint.pt or export folder (export --out) (default: shipped)"
 
     tg = sub.add_parser("tg", help="run the Hopf TG alone (no policy) on the robot and measure its speed")
     tg.add_argument("--amplitude", type=float, required=True, help="A_h' (rad), physical thigh amplitude")
@@ -339,9 +372,12 @@ def build_parser() -> argparse.ArgumentParser:
     pl.add_argument("--speed", type=float, default=0.6, help="initial target speed (m/s)")
     pl.set_defaults(func=cmd_play)
 
-    ex = sub.add_parser("export", help="export the actor to ONNX and check it against PyTorch")
+    ex = sub.add_parser("export", help="export a deployable controller folder (--out) or the actor alone (--onnx)")
     ex.add_argument("--policy", default=None, help=policy_help)
-    ex.add_argument("--onnx", required=True, help="output file (.onnx)")
+    exo = ex.add_mutually_exclusive_group(required=True)
+    exo.add_argument("--out", default=None, help="controller folder: actor.onnx, controller.json and the "
+                                                 "NumPy + ONNX Runtime runtime (docs/deploy.md)")
+    exo.add_argument("--onnx", default=None, help="output file (.onnx): the actor alone")
     ex.set_defaults(func=cmd_export)
     return p
 

@@ -22,7 +22,7 @@ import os
 import numpy as np
 
 from hopftrack.errors import UsageError
-from hopftrack.files import writable_dir
+from hopftrack.files import check_out_dir, writable_dir
 
 DEFAULT_PROFILE = (0.2, 0.6, 1.2, 0.4)
 DEFAULT_SECONDS_PER_STEP = 5.0
@@ -53,15 +53,15 @@ def parse_profile(text) -> np.ndarray:
 
 
 def check_out(out: str) -> str:
-    """Creates the output folder; UsageError (one line) if it cannot be created or written."""
-    return writable_dir(out, "--out")
+    """Checks, creating nothing, that the output folder can be created and written (UsageError)."""
+    return check_out_dir(out, "--out")
 
 
 def check_seconds(seconds_per_step: float, eval_seconds: float) -> None:
-    if not (np.isfinite(seconds_per_step) and seconds_per_step > 0):
-        raise UsageError(f"--seconds-per-step {seconds_per_step}: must be > 0")
-    if not (np.isfinite(eval_seconds) and eval_seconds > 0):
-        raise UsageError(f"--eval-seconds {eval_seconds}: must be > 0")
+    from hopftrack.evaluate.protocol import check_seconds as check
+
+    check(seconds_per_step, "--seconds-per-step")
+    check(eval_seconds, "--eval-seconds")
 
 
 def profile_schedule(profile, seconds_per_step: float):
@@ -158,6 +158,7 @@ def _run_demo(policy_path, out, profile, seconds_per_step, eval_seconds, video, 
     check_out(out)
     t0 = time.perf_counter()
     policy = load_policy(policy_path)
+    writable_dir(out, "--out")  # created only once the inputs are known to be good
     echo(f"policy {policy.source} ({policy.config.method})")
 
     series, qpos, model = run_profile(policy, profile, seconds_per_step, record_qpos=video is not None)

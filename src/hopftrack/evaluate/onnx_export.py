@@ -56,6 +56,10 @@ def export_onnx(policy, path: str) -> str:
             )
         onnx.checker.check_model(onnx.load(tmp))
         os.replace(tmp, path)
+    except OSError as exc:  # no space left, ...: one line (exit 2), the temporary file removed below
+        from hopftrack.files import WriteError
+
+        raise WriteError(f"cannot write {path!r}: {exc.strerror or exc}") from None
     finally:
         if os.path.exists(tmp):
             os.remove(tmp)

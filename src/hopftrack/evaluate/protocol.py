@@ -23,6 +23,9 @@ PAPER_SPEEDS = (0.2, 0.4, 0.6, 0.8, 1.0, 1.2)
 MAX_SECONDS = 3600.0
 #: Shortest (s): one control step.
 MIN_SECONDS = 1.0 / CONTROL_HZ
+#: Most targets in one evaluation batch, and most simulated target-seconds (memory bound).
+MAX_TARGETS = 64
+MAX_TARGET_SECONDS = 6 * MAX_SECONDS
 
 
 def check_seconds(seconds, flag: str = "--seconds") -> float:
@@ -41,6 +44,8 @@ def check_speeds(speeds, speed_range=SPEED_RANGE) -> np.ndarray:
     lo, hi = speed_range
     if speeds.size == 0:
         raise UsageError("no target speeds given")
+    if speeds.size > MAX_TARGETS:
+        raise UsageError(f"{speeds.size} target speeds given; at most {MAX_TARGETS} per evaluation")
     bad = speeds[~np.isfinite(speeds) | (speeds < lo - 1e-9) | (speeds > hi + 1e-9)]
     if bad.size:
         raise UsageError(f"target speed {bad[0]:g} m/s is outside the supported range {lo:g}-{hi:g} m/s")
@@ -95,6 +100,9 @@ def run_policy(policy, targets: np.ndarray, seconds: float, env_cfg: EnvConfig |
 def evaluate(policy, speeds=PAPER_SPEEDS, seconds: float = 50.0) -> dict:
     speeds = check_speeds(speeds, policy.config.env.command.speed_range)
     seconds = check_seconds(seconds)
+    if seconds * speeds.size > MAX_TARGET_SECONDS:
+        raise UsageError(f"{speeds.size} targets x {seconds:g} s is more than {MAX_TARGET_SECONDS:g} simulated "
+                         "seconds in one evaluation; use fewer targets or shorter runs")
     s = run_policy(policy, speeds, seconds)
     rows = []
     for i, v in enumerate(speeds):

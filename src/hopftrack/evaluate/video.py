@@ -5,7 +5,8 @@ MuJoCo picks its OpenGL backend from ``MUJOCO_GL`` once, when ``mujoco`` is firs
 unset it tries EGL (GPU or Mesa's software EGL) in a child process, then OSMesa, and sets
 ``MUJOCO_GL`` (and ``PYOPENGL_PLATFORM``) to the first that can create a renderer. The CLI does
 this before its lazy imports. The MP4 (H.264, yuv420p) is written by imageio's ffmpeg to
-``<name>.tmp.mp4`` and moved into place with ``os.replace``.
+``<name>.tmp.mp4`` and moved into place with ``os.replace``. The frames come from
+:class:`hopftrack.render.FrameRenderer`, which the Gymnasium env's ``rgb_array`` mode uses too.
 """
 
 from __future__ import annotations
@@ -65,18 +66,14 @@ def frame_steps(steps: int, dt: float, fps: int) -> list[int]:
 def render_video(model, qpos, path: str, dt: float, fps: int = 30, width: int = 640, height: int = 360,
                  camera: str = "track", shadows: bool = False) -> int:
     """Renders the (steps, nq) qpos trajectory (one row per control step of ``dt``) and writes
-    an MP4 at ``fps``. Returns the number of frames written. Shadows are off by default: with
-    Mesa's software renderer they make a frame ~2.5x slower (floor reflections stay on)."""
+    an MP4 at ``fps``. Returns the number of frames written. The frames come from
+    :class:`hopftrack.render.FrameRenderer` (shadows off by default: with Mesa's software
+    renderer they make a frame ~2.5x slower; floor reflections stay on)."""
     import imageio.v2 as imageio
-    import mujoco
 
-    try:
-        renderer = mujoco.Renderer(model, height=height, width=width)
-    except Exception as exc:  # no GL context: say so in one line
-        msg = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
-        raise UsageError(f"--video: cannot create an offscreen renderer "
-                         f"(MUJOCO_GL={os.environ.get('MUJOCO_GL', '')!r}: {msg[:160]})") from None
-    data = mujoco.MjData(model)
+    from hopftrack.render import FrameRenderer
+
+    renderer = FrameRenderer(model, width=width, height=height, camera=camera, shadows=shadows, what="--video")
     root, ext = os.path.splitext(path)
     tmp = f"{root}.tmp{ext}"
     n = 0
@@ -85,15 +82,15 @@ def render_video(model, qpos, path: str, dt: float, fps: int = 30, width: int = 
                                     pixelformat="yuv420p", macro_block_size=8)
         try:
             for k in frame_steps(len(qpos), dt, fps):
-                data.qpos[:] = qpos[k]
-                mujoco.mj_forward(model, data)
-                renderer.update_scene(data, camera=camera)
-                renderer.scene.flags[mujoco.mjtRndFlag.mjRND_SHADOW] = shadows
-                writer.append_data(renderer.render())
+                writer.append_data(renderer.render(qpos[k]))
                 n += 1
         finally:
             writer.close()
         os.replace(tmp, path)
+    except OSError as exc:  # no space left, a folder removed meanwhile, ...: one line (exit 2)
+        from hopftrack.files import WriteError
+
+        raise WriteError(f"cannot write {path!r}: {exc.strerror or exc}") from None
     finally:
         renderer.close()
         if os.path.exists(tmp):

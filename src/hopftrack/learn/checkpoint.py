@@ -13,9 +13,6 @@ from __future__ import annotations
 
 import json
 import os
-import pickle
-import zipfile
-
 import torch
 
 from hopftrack.errors import UsageError
@@ -50,8 +47,7 @@ def load_checkpoint(path: str) -> dict:
         raise UsageError(f"checkpoint {path!r} does not exist; pass the path of a checkpoint.pt")
     try:
         data = torch.load(path, map_location="cpu", weights_only=True)
-    except (pickle.UnpicklingError, zipfile.BadZipFile, RuntimeError, EOFError, ValueError, OSError,
-            AttributeError, TypeError, UnicodeDecodeError) as exc:
+    except Exception as exc:  # the restricted unpickler fails on foreign bytes in many ways (KeyError, ...)
         msg = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
         raise UsageError(f"checkpoint {path!r} is corrupt, truncated or not a hopftrack checkpoint ({msg[:120]})") from None
     if not isinstance(data, dict) or data.get("format") != FORMAT:
