@@ -13,7 +13,13 @@ outside are clipped) and reward: the tables below are appended from their one so
 Episodes: v_T drawn uniformly from ``speed_range`` (0.2-1.2 m/s) at reset unless
 ``reset(options={"target_speed": v})`` fixes it; ``terminated`` on a fall or a broken (NaN /
 exploding) simulation, ``truncated`` after ``episode_length`` (1000) steps. The env counts the
-steps itself: the registration adds no ``TimeLimit``.
+steps itself; the registration's ``max_episode_steps`` (1000) makes ``gymnasium.make`` add a
+``TimeLimit`` that truncates on that same step (``hopftrack.env``).
+
+Rendering (``render_mode``): ``"rgb_array"`` returns uint8 (height, width, 3) frames (default
+640x360, the ``track`` camera) from :class:`hopftrack.render.FrameRenderer` (EGL / OSMesa
+headless); ``"human"`` shows MuJoCo's viewer in real time and needs a display. One frame per
+control step: ``metadata["render_fps"]`` = 100.
 """
 
 from __future__ import annotations
@@ -34,8 +40,12 @@ from hopftrack.env import observation as _observation
 
 __doc__ = (__doc__ + "\n" + _observation.__doc__.split("\n", 2)[2]
            + "\n" + _locomotion.__doc__[_locomotion.__doc__.index("Reward"):])
+from hopftrack.env import EPISODE_STEPS
 from hopftrack.env.observation import ACTION_DIM, OBS_DIM
 from hopftrack.errors import UsageError
+from hopftrack.render import DEFAULT_CAMERA, FrameRenderer, Viewer, available_render_modes, check_frame_size, \
+    display_problem
+from hopftrack.robot import CONTROL_DT
 
 try:  # gymnasium >= 1.1
     from gymnasium.vector import AutoresetMode
@@ -47,6 +57,48 @@ except ImportError:  # pragma: no cover - older gymnasium
 #: Per-env scalar entries of ``LocomotionEnv.step``'s info passed through to the gym infos.
 _SCALAR_INFO = ("v_robot", "v_target", "v_ref", "amplitude", "period", "tracking_error",
                 "yaw", "roll", "pitch", "fell", "time_outs")
+
+
+#: One rendered frame per control step (100 Hz): RecordVideo's videos play in real time.
+RENDER_FPS = int(round(1.0 / CONTROL_DT))
+
+
+def episode_steps(cfg) -> int:
+    """The configured episode length (``episode.length``, or ``episode_length`` before the
+    configuration got sections)."""
+    episode = getattr(cfg, "episode", None)
+    return int(episode.length if episode is not None and hasattr(episode, "length") else cfg.episode_length)
+
+
+def _drop_default_time_limit(options: dict) -> dict:
+    """``gymnasium.make_vec`` passes the registered ``max_episode_steps`` (1000) to the vector
+    entry point, which would override an episode length given otherwise; that default value is
+    dropped here, any other value still sets the episode length."""
+    if options.get("max_episode_steps") == EPISODE_STEPS:
+        del options["max_episode_steps"]
+    return options
+
+
+def _check_render_mode(cls, render_mode) -> None:
+    modes = cls.metadata["render_modes"]
+    if render_mode is not None and render_mode not in modes:
+        raise UsageError(f"render_mode {render_mode!r}: {cls.__name__} renders "
+                         f"{' or '.join(map(repr, modes))} (or None)")
+
+
+def _check_view(env: LocomotionEnv, render_mode: str, width: int, height: int, camera_name: str) -> None:
+    """UsageError (and the env closed) for a frame size or camera the model cannot render."""
+    model = env.robot.model
+    try:
+        check_frame_size(model, width, height, f"render_mode={render_mode!r}")
+        try:
+            model.camera(camera_name)
+        except KeyError:
+            raise UsageError(f"camera_name {camera_name!r}: no such camera in the robot's model "
+                             f"({', '.join(model.camera(i).name for i in range(model.ncam))})") from None
+    except UsageError:
+        env.close()
+        raise
 
 
 def single_observation_space() -> spaces.Box:
@@ -104,19 +156,56 @@ class Go1SpeedEnv(gymnasium.Env):
     ``amplitude`` (A_h', rad), ``period`` (T', s), ``tracking_error`` (|v_R - v_T|), ``yaw``,
     ``roll``, ``pitch``, ``foot_contact`` (4,), ``fell``, ``time_outs``, ``nan_reset``.
     The layout, action and reward tables are in the module docstring and ``docs/env.md``.
+
+    ``render_mode``: ``"rgb_array"``: ``render()`` returns the current state as uint8
+    (``height``, ``width``, 3) seen from ``camera_name`` (default 640x360, ``track``; at most the
+    model's 1280x720 offscreen buffer); on the step that ends an episode it shows the state the
+    episode ended in, like the returned observation. ``"human"``: MuJoCo's viewer, updated by
+    every ``reset`` and ``step`` in real time (100 Hz); without a display the constructor raises
+    a one-line UsageError. The class's ``metadata["render_modes"]`` lists both; an instance's
+    lists ``"human"`` only where a display opens (so ``check_env`` tries only what works here).
     """
 
-    metadata = {"render_modes": [], "render_fps": 100}
+    metadata = {"render_modes": ["rgb_array", "human"], "render_fps": RENDER_FPS}
 
-    def __init__(self, config: EnvConfig | None = None, render_mode: str | None = None, **options):
-        if render_mode is not None:
-            raise UsageError(f"render_mode {render_mode!r}: Go1SpeedEnv does not render")
+    def __init__(self, config: EnvConfig | None = None, render_mode: str | None = None, width: int = 640,
+                 height: int = 360, camera_name: str = DEFAULT_CAMERA, **options):
+        _check_render_mode(type(self), render_mode)
+        if render_mode == "human" and display_problem():
+            raise UsageError(f"{display_problem()}: render_mode='human' needs one (MuJoCo's viewer); "
+                             "use render_mode='rgb_array' for frames")
         options.setdefault("nthread", 1)
         self.config = _make_config(config, 1, options)
         self.env = LocomotionEnv(self.config)
         self.observation_space = single_observation_space()
         self.action_space = single_action_space()
-        self.render_mode = None
+        self.render_mode = render_mode
+        self.metadata = {**type(self).metadata, "render_modes": available_render_modes()}
+        self.width, self.height, self.camera_name = int(width), int(height), camera_name
+        self._renderer: FrameRenderer | None = None
+        self._viewer: Viewer | None = None
+        self._shown_qpos = None  # the state an episode ended in, while the env shows it
+        self._before_reset = None
+        if render_mode is not None:
+            _check_view(self.env, render_mode, self.width, self.height, camera_name)
+            self._keep_final_state()
+
+    @property
+    def max_episode_steps(self) -> int:
+        """Steps after which the env truncates (the configured episode length)."""
+        return episode_steps(self.config)
+
+    def _keep_final_state(self) -> None:
+        """LocomotionEnv resets an ended episode inside ``step``; to render the state the episode
+        ended in (as the returned observation is), the qpos is kept just before the reset."""
+        physics = self.env.physics
+        set_state = physics.set_state
+
+        def keep_then_set(rows, qpos, qvel):
+            self._before_reset = physics.qpos[0].copy()
+            set_state(rows, qpos, qvel)
+
+        physics.set_state = keep_then_set
 
     @property
     def mirror(self):
@@ -128,21 +217,55 @@ class Go1SpeedEnv(gymnasium.Env):
         self.env.rng = self.np_random  # one generator: gymnasium's seeding drives the env
         _target_speed_option(self.env, options)
         obs = self.env.reset_all()
+        self._shown_qpos = None
+        if self.render_mode == "human":
+            self.render()
         return obs[0], {"v_target": float(self.env.target_speed[0])}
 
     def step(self, action):
+        self._before_reset = None
         obs, reward, terminated, truncated, info = self.env.step(np.asarray(action, float).reshape(1, ACTION_DIM))
         term, trunc = bool(terminated[0]), bool(truncated[0])
+        self._shown_qpos = None
         if term or trunc:  # LocomotionEnv already began the next episode: report the last obs
             obs = info["final_obs"]
+            self._shown_qpos = self._before_reset
         out = {"reward_terms": {k: float(v[0]) for k, v in info["reward_terms"].items()}}
         for k in _SCALAR_INFO:
             out[k] = info[k][0].item()
         out["foot_contact"] = info["foot_contact"][0].copy()
         out["nan_reset"] = bool(info["nan_resets"] > 0)
+        if self.render_mode == "human":
+            self.render()
         return obs[0], float(reward[0]), term, trunc, out
 
+    def render(self):
+        """``rgb_array``: the frame (uint8, (height, width, 3)); ``human``: updates the viewer
+        (sleeping to keep real time) and returns None; no render_mode: warns, returns None."""
+        if self.render_mode is None:
+            gymnasium.logger.warn("Go1SpeedEnv.render() without a render_mode: pass render_mode='rgb_array' "
+                                  "or 'human' to gymnasium.make")
+            return None
+        qpos = self.env.physics.qpos[0] if self._shown_qpos is None else self._shown_qpos
+        model = self.env.robot.model
+        if self.render_mode == "rgb_array":
+            if self._renderer is None:
+                self._renderer = FrameRenderer(model, self.width, self.height, self.camera_name,
+                                               what="render_mode='rgb_array'")
+            return self._renderer.render(qpos)
+        if self._viewer is None:
+            self._viewer = Viewer(model, camera=self.camera_name, what="render_mode='human'")
+        if self._viewer.show(qpos):  # False once the user has closed the window
+            self._viewer.pace(1.0 / self.metadata["render_fps"])
+        return None
+
     def close(self):
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None
+        if self._viewer is not None:
+            self._viewer.close()
+            self._viewer = None
         self.env.close()
 
 
@@ -162,22 +285,32 @@ class Go1SpeedVectorEnv(gymnasium.vector.VectorEnv):
     ``reset(seed=None, options=None)``: ``seed`` an int; ``options={"target_speed": v}`` with
     ``v`` a scalar or one speed per env fixes v_T (also across autoresets) until the next reset
     without it.
+
+    ``render_mode="rgb_array"``: ``render()`` returns a tuple of N frames (as ``SyncVectorEnv``
+    does), each the current state of one env (after same-step autoreset: the new episode's
+    first, like the returned observation); ``width``, ``height``, ``camera_name`` as for
+    :class:`Go1SpeedEnv`. ``max_episode_steps`` (which ``gymnasium.make_vec`` passes) sets the
+    episode length unless it is the registered default 1000 (then the configured length holds).
     """
 
-    metadata = {"autoreset_mode": _SAME_STEP, "render_modes": []}
+    metadata = {"autoreset_mode": _SAME_STEP, "render_modes": ["rgb_array"], "render_fps": RENDER_FPS}
 
     def __init__(self, num_envs: int = 16, config: EnvConfig | None = None,
-                 render_mode: str | None = None, **options):
-        if render_mode is not None:
-            raise UsageError(f"render_mode {render_mode!r}: Go1SpeedVectorEnv does not render")
-        self.config = _make_config(config, int(num_envs), options)
+                 render_mode: str | None = None, width: int = 640, height: int = 360,
+                 camera_name: str = DEFAULT_CAMERA, **options):
+        _check_render_mode(type(self), render_mode)
+        self.config = _make_config(config, int(num_envs), _drop_default_time_limit(options))
         self.env = LocomotionEnv(self.config)
         self.num_envs = self.config.num_envs
         self.single_observation_space = single_observation_space()
         self.single_action_space = single_action_space()
         self.observation_space = batch_space(self.single_observation_space, self.num_envs)
         self.action_space = batch_space(self.single_action_space, self.num_envs)
-        self.render_mode = None
+        self.render_mode = render_mode
+        self.width, self.height, self.camera_name = int(width), int(height), camera_name
+        self._renderer: FrameRenderer | None = None
+        if render_mode is not None:
+            _check_view(self.env, render_mode, self.width, self.height, camera_name)
         self._all = np.ones(self.num_envs, dtype=bool)
 
     @property
@@ -212,6 +345,19 @@ class Go1SpeedVectorEnv(gymnasium.vector.VectorEnv):
             infos["final_obs"], infos["_final_obs"] = final, mask
         return obs, reward, terminated, truncated, infos
 
+    def render(self):
+        """``rgb_array``: a tuple of one frame per env; no render_mode: warns, returns None."""
+        if self.render_mode is None:
+            gymnasium.logger.warn("Go1SpeedVectorEnv.render() without a render_mode: pass render_mode='rgb_array'")
+            return None
+        if self._renderer is None:
+            self._renderer = FrameRenderer(self.env.robot.model, self.width, self.height, self.camera_name,
+                                           what="render_mode='rgb_array'")
+        return tuple(self._renderer.render(q) for q in self.env.physics.qpos)
+
     def close_extras(self, **kwargs):
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None
         self.env.close()
 
