@@ -1,34 +1,97 @@
 """``hopftrack play``: the policy walking in MuJoCo's interactive viewer, speed set from the keyboard.
 
-Keys (in the viewer window): up / down arrow: target speed +- 0.1 m/s (clipped to 0.2-1.2);
-R: reset the robot. The simulation runs in real time (100 Hz control), one env; a fall resets it.
-Needs a display: on Linux without DISPLAY or WAYLAND_DISPLAY it says so in one line (exit 2).
+Keys (in the viewer window): up / down arrow: target speed +- 0.1 m/s (clipped to the policy's
+speed range, 0.2-1.2); R: reset the robot. The simulation runs in real time (100 Hz control), one
+env; a fall resets it. The top-left overlay shows the target speed, the measured forward speed
+(mean over the last second) and the TG's reference speed; both side panels start closed (the
+viewer's own keys open them again). Closing the window ends it (exit 0), so does Ctrl-C (one
+line, exit 130). Needs a display: it opens it first (``hopftrack.render.display_problem``), and
+where none opens (DISPLAY unset, or ``DISPLAY=:99`` with no X server) it says so in one line
+(exit 2).
 """
 
 from __future__ import annotations
 
-import os
+import math
+import signal
 import sys
+import threading
 import time
+from collections import deque
 
 from hopftrack.errors import UsageError
+from hopftrack.render import display_problem
 
 KEY_UP, KEY_DOWN, KEY_R = 265, 264, 82  # GLFW key codes
 SPEED_STEP = 0.1
+MEAN_SECONDS = 1.0  # the measured speed on screen is the mean over this window
 
 
 def check_display() -> None:
-    if sys.platform.startswith("linux") and not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
-        raise UsageError("no display (DISPLAY / WAYLAND_DISPLAY unset): the viewer needs one; "
+    """UsageError (one line) unless a display opens here."""
+    problem = display_problem()
+    if problem:
+        raise UsageError(f"{problem}: the viewer needs one; "
                          "use `hopftrack demo --video out.mp4` for an offscreen video instead")
 
 
+def _speed(v: float | None) -> str:
+    return "-" if v is None or not math.isfinite(v) else f"{v:.2f} m/s"
+
+
+def overlay_text(target: float, measured: float | None, v_ref: float | None = None) -> tuple[str, str]:
+    """The viewer's overlay: (left column: labels, right column: values), lines matched."""
+    labels = ["target speed", f"measured ({MEAN_SECONDS:g} s mean)", "TG v_ref", "", "up/down: speed, R: reset"]
+    values = [_speed(target), _speed(measured), _speed(v_ref), "", ""]
+    return "\n".join(labels), "\n".join(values)
+
+
+class SpeedMeter:
+    """Mean of the last ``window`` samples (None before the first)."""
+
+    def __init__(self, window: int):
+        self._values: deque[float] = deque(maxlen=max(1, int(window)))
+
+    def add(self, v: float) -> None:
+        self._values.append(float(v))
+
+    def clear(self) -> None:
+        self._values.clear()
+
+    @property
+    def mean(self) -> float | None:
+        return sum(self._values) / len(self._values) if self._values else None
+
+
+class StopOnSigint:
+    """While active (``with``), SIGINT sets ``requested`` instead of raising KeyboardInterrupt,
+    so the loop can close the viewer and the env; a second SIGINT interrupts as usual. Only in
+    the main thread (elsewhere Python cannot install signal handlers; it does nothing)."""
+
+    def __init__(self):
+        self.requested = False
+        self._previous = None
+
+    def _handler(self, signum, frame):
+        self.requested = True
+        signal.signal(signal.SIGINT, signal.default_int_handler)
+
+    def __enter__(self):
+        if threading.current_thread() is threading.main_thread():
+            self._previous = signal.signal(signal.SIGINT, self._handler)
+        return self
+
+    def __exit__(self, *exc):
+        if self._previous is not None:
+            signal.signal(signal.SIGINT, self._previous)
+            self._previous = None
+
+
 def play(policy_path: str | None, speed: float = 0.6, seconds: float | None = None) -> int:
+    """Runs the viewer until the window closes (0), Ctrl-C (130) or ``seconds`` pass (0)."""
     check_display()
     import dataclasses
 
-    import mujoco
-    import mujoco.viewer
     import numpy as np
     import torch
 
@@ -36,6 +99,7 @@ def play(policy_path: str | None, speed: float = 0.6, seconds: float | None = No
     from hopftrack.env.locomotion import LocomotionEnv
     from hopftrack.evaluate.protocol import check_speeds
     from hopftrack.learn.policy import load_policy
+    from hopftrack.render import Viewer
 
     torch.set_num_threads(1)  # batch-1 inference (see demo.torch_threads)
     policy = load_policy(policy_path)
@@ -50,40 +114,40 @@ def play(policy_path: str | None, speed: float = 0.6, seconds: float | None = No
     env.set_target_speed([state["speed"]])
     obs = env.reset_all()
     model = env.robot.model
-    data = mujoco.MjData(model)
 
     def key_callback(key: int) -> None:
         if key in (KEY_UP, KEY_DOWN):
             state["speed"] = float(np.clip(state["speed"] + (SPEED_STEP if key == KEY_UP else -SPEED_STEP), lo, hi))
-            print(f"target speed {state['speed']:.1f} m/s", flush=True)
         elif key == KEY_R:
             state["reset"] = True
 
-    print(f"policy {policy.source}: up/down arrows change the target speed (now {state['speed']:.1f} m/s), "
-          "R resets, close the window to quit", flush=True)
+    meter = SpeedMeter(round(MEAN_SECONDS / env.dt))
     t_end = None if seconds is None else time.monotonic() + seconds
+    viewer = None
+    stop = StopOnSigint()
     try:
-        with mujoco.viewer.launch_passive(model, data, key_callback=key_callback) as viewer:
-            with viewer.lock():
-                viewer.cam.type = mujoco.mjtCamera.mjCAMERA_FIXED
-                viewer.cam.fixedcamid = model.camera("track").id
-            next_t = time.monotonic()
-            while viewer.is_running() and (t_end is None or time.monotonic() < t_end):
+        with stop:
+            viewer = Viewer(model, key_callback=key_callback)
+            print(f"policy {policy.source}: up/down arrows change the target speed (now {state['speed']:.1f} m/s), "
+                  "R resets; close the window or press Ctrl-C to quit", flush=True)
+            while viewer.is_running() and not stop.requested and (t_end is None or time.monotonic() < t_end):
                 if state["reset"]:
                     state["reset"] = False
                     obs = env.reset_all()
+                    meter.clear()
                 env.set_target_speed([state["speed"]])
-                obs, _, _, _, _ = env.step(policy(obs))
-                with viewer.lock():
-                    data.qpos[:] = env.physics.qpos[0]
-                    mujoco.mj_forward(model, data)
-                viewer.sync()
-                next_t += env.dt
-                delay = next_t - time.monotonic()
-                if delay > 0:
-                    time.sleep(delay)
+                obs, _, terminated, _, info = env.step(policy(obs))
+                if terminated[0]:  # a fall: the env has reset the robot
+                    meter.clear()
                 else:
-                    next_t = time.monotonic()
+                    meter.add(info["v_robot"][0])
+                viewer.show(env.physics.qpos[0], overlay_text(state["speed"], meter.mean, float(info["v_ref"][0])))
+                viewer.pace(env.dt)
     finally:
+        if viewer is not None:
+            viewer.close()
         env.close()
+    if stop.requested:
+        sys.stderr.write("hopftrack play: interrupted: viewer closed\n")
+        return 130
     return 0
