@@ -24,7 +24,6 @@ control step: ``metadata["render_fps"]`` = 100.
 
 from __future__ import annotations
 
-import dataclasses
 from typing import Any
 
 import gymnasium
@@ -35,11 +34,9 @@ from gymnasium.vector.utils import batch_space
 
 from hopftrack.env.config import EnvConfig
 from hopftrack.env.locomotion import LocomotionEnv
-from hopftrack.env import locomotion as _locomotion
-from hopftrack.env import observation as _observation
+from hopftrack.env.tables import env_tables
 
-__doc__ = (__doc__ + "\n" + _observation.__doc__.split("\n", 2)[2]
-           + "\n" + _locomotion.__doc__[_locomotion.__doc__.index("Reward"):])
+__doc__ = __doc__ + "\n" + env_tables()  # generated from the layouts and the reward registry
 from hopftrack.env import EPISODE_STEPS
 from hopftrack.env.observation import ACTION_DIM, OBS_DIM
 from hopftrack.errors import UsageError
@@ -109,19 +106,40 @@ def single_action_space() -> spaces.Box:
     return spaces.Box(-1.0, 1.0, (ACTION_DIM,), np.float32)
 
 
+#: Gymnasium-style keyword names for tree fields (the rest: a dotted path, or a unique leaf name).
+_ALIASES = {"max_episode_steps": "episode.length", "episode_length": "episode.length"}
+
+
 def _make_config(config: EnvConfig | None, num_envs: int, overrides: dict) -> EnvConfig:
-    """``config`` (default ``EnvConfig()``) with ``num_envs`` and any EnvConfig field overridden."""
+    """``config`` (default ``EnvConfig()``) with ``num_envs`` and the ``overrides`` applied.
+
+    Keys are dotted paths of the tree (``**{"tg.beta": 0.6}``), a leaf name that is unique in the
+    tree (``nthread``, ``c_gain``, ``beta``), ``max_episode_steps`` (``episode.length``) or
+    ``reward_mode`` (``"shaping"`` / ``"original"``, i.e. ``reward.shaping``)."""
+    from hopftrack.config import leaf_fields
+
     cfg = config if config is not None else EnvConfig()
-    if "max_episode_steps" in overrides:  # gymnasium's name for the episode length
-        steps = overrides.pop("max_episode_steps")
-        if steps is not None:
-            overrides["episode_length"] = int(steps)
-    fields = {f.name for f in dataclasses.fields(EnvConfig)}
-    unknown = sorted(set(overrides) - fields)
-    if unknown:
-        raise UsageError(f"unknown environment option(s) {', '.join(unknown)}; "
-                         f"EnvConfig has {', '.join(sorted(fields))}")
-    return dataclasses.replace(cfg, num_envs=num_envs, **overrides).validate()
+    leaves = [p for p, _ in leaf_fields(EnvConfig)]
+    by_name: dict[str, list[str]] = {}
+    for p in leaves:
+        by_name.setdefault(p.rsplit(".", 1)[-1], []).append(p)
+    changes: dict = {"num_envs": num_envs}
+    for key, value in overrides.items():
+        if key == "reward_mode":
+            if value not in ("shaping", "original"):
+                raise UsageError(f"reward_mode {value!r}: choose shaping or original")
+            key, value = "reward.shaping", value == "shaping"
+        if key in _ALIASES:
+            if value is None:
+                continue
+            key = _ALIASES[key]
+        if key not in leaves:
+            if len(by_name.get(key, [])) != 1:
+                raise UsageError(f"unknown environment option {key!r}; give a field of the env config tree, "
+                                 f"one of {', '.join(leaves)}")
+            key = by_name[key][0]
+        changes[key] = value
+    return cfg.replace(**changes)
 
 
 def _target_speed_option(env: LocomotionEnv, options: dict | None) -> None:

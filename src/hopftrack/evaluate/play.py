@@ -90,27 +90,19 @@ class StopOnSigint:
 def play(policy_path: str | None, speed: float = 0.6, seconds: float | None = None) -> int:
     """Runs the viewer until the window closes (0), Ctrl-C (130) or ``seconds`` pass (0)."""
     check_display()
-    import dataclasses
-
     import numpy as np
     import torch
 
-    from hopftrack.env.config import EnvConfig
-    from hopftrack.env.locomotion import LocomotionEnv
     from hopftrack.evaluate.protocol import check_speeds
     from hopftrack.learn.policy import load_policy
     from hopftrack.render import Viewer
 
     torch.set_num_threads(1)  # batch-1 inference (see demo.torch_threads)
     policy = load_policy(policy_path)
-    lo, hi = 0.2, 1.2
+    lo, hi = policy.config.env.command.speed_range
     state = {"speed": float(check_speeds([speed])[0]), "reset": False}
-    tc = policy.config
-    cfg = dataclasses.replace(
-        EnvConfig(reward_mode="shaping" if tc.shaping else "original", scaling=tc.scaling,
-                  residual_scale=tc.residual_scale, c_from=tc.c_from),
-        num_envs=1, episode_length=10 ** 9, init_joint_noise=0.0, nthread=1)
-    env = LocomotionEnv(cfg)
+    env = policy.make_env(**{"num_envs": 1, "episode.length": 10 ** 9, "episode.init_joint_noise": 0.0,
+                             "physics.nthread": 1})
     env.set_target_speed([state["speed"]])
     obs = env.reset_all()
     model = env.robot.model
