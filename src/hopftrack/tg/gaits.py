@@ -2,6 +2,9 @@
 
 A new gait is a new row, not new code. The offset is the fraction of the period by which a
 leg lags FR; the oscillator state that realises it is :func:`initial_state`.
+
+Imports nothing but NumPy: ``hopftrack export --out`` copies this file into the exported
+controller (``hopftrack_runtime/``), so the robot runs the same equations (tests/test_deploy.py).
 """
 
 from __future__ import annotations
@@ -32,8 +35,12 @@ def phase_angle(cycle_fraction, beta):
     return np.where(c < beta, np.pi * c / beta, np.pi + np.pi * (c - beta) / (1.0 - beta))
 
 
-def initial_state(gait: str, amplitude, beta):
-    """Oscillator states (x, z) on the limit cycle for the gait, shape (..., 4) each."""
-    theta = phase_angle(gait_offsets(gait), beta)
+def initial_state(gait, amplitude, beta):
+    """Oscillator states (x, z) on the limit cycle for the gait, shape (..., 4) each.
+
+    ``gait``: a name of :data:`GAITS` or the four phase offsets themselves (an exported
+    controller carries the offsets, not the table)."""
+    offsets = gait_offsets(gait) if isinstance(gait, str) else np.asarray(gait, dtype=np.float64)
+    theta = phase_angle(offsets, beta)
     amplitude = np.asarray(amplitude, dtype=np.float64)[..., None]
     return amplitude * np.cos(theta), amplitude * np.sin(theta)

@@ -8,7 +8,7 @@ from pydantic import Field, field_validator
 from hopftrack.config import Section
 from hopftrack.errors import UsageError
 from hopftrack.tg.gaits import gait_offsets, initial_state
-from hopftrack.tg.hopf import ALPHA, SHARPNESS, hopf_step, joint_signals, stance
+from hopftrack.tg.hopf import ALPHA, SHARPNESS, hopf_step, joint_offsets, stance
 from hopftrack.tg.params import SCALINGS, TGScaling
 
 
@@ -93,11 +93,8 @@ class HopfTG:
 
     def joint_offsets(self, thigh_sign: float, knee_sign: float) -> np.ndarray:
         """Joint offsets (num_envs, 12) in canonical order: ab/ad 0, thigh, knee."""
-        thigh, knee = joint_signals(self.x, self.z, self.amplitude[:, None], self.config.knee_amplitude)
-        out = np.zeros((self.num_envs, 4, 3))
-        out[:, :, 1] = thigh_sign * thigh
-        out[:, :, 2] = knee_sign * knee
-        return out.reshape(self.num_envs, 12)
+        return joint_offsets(self.x, self.z, self.amplitude[:, None], self.config.knee_amplitude,
+                             thigh_sign, knee_sign)
 
     def phase_features(self) -> np.ndarray:
         """(num_envs, 8): cos and sin of each leg's oscillator angle, legs in canonical order."""

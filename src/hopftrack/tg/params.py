@@ -1,4 +1,9 @@
-"""TG parameters: the policy's affine scaling and the computable reference speed."""
+"""TG parameters: the policy's affine scaling and the computable reference speed.
+
+Imports nothing but NumPy (and the standard library): ``hopftrack export --out`` copies this
+file into the exported controller (``hopftrack_runtime/``), so the robot runs the same equations
+(tests/test_deploy.py).
+"""
 
 from __future__ import annotations
 
