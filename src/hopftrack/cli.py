@@ -183,14 +183,36 @@ def cmd_eval(args) -> int:
     from hopftrack.learn.policy import load_policy
 
     speeds = parse_speeds(args.speeds)
-    seconds = check_seconds(args.seconds)
-    for flag in ("json", "markdown"):
+    seconds = check_seconds(args.seconds if args.seconds is not None else (20.0 if args.suite else 50.0))
+    for flag, suffix in (("json", None), ("markdown", None), ("plot", ".png")):
         if getattr(args, flag):
-            writable_file(getattr(args, flag), f"--{flag}")
+            writable_file(getattr(args, flag), f"--{flag}", suffix)
+    if args.plot and not args.suite:
+        raise UsageError("--plot is the robustness suite's bar chart: add --suite robust")
     policy = load_policy(args.policy)
-    result = evaluate(policy, speeds, seconds)
-    table = markdown_table(result)
-    print(f"policy {policy.source} ({policy.config.method}), {seconds:g} s per target")
+    robot = None
+    if args.robot:
+        robot = load_robot_from_args(args, policy.config.env.physics)
+        for change in robot.changes:
+            print(f"--robot: {change}", file=sys.stderr)
+    if args.suite:
+        from hopftrack.evaluate.robustness import plot_suite, robustness_suite, suite_table
+
+        def progress(c):
+            print(f"  {c['condition']:<24} tracking error {c['tracking_error']:.3f} m/s, falls {c['falls']}"
+                  + (f", recovery max {c['recovery_max_s']:.2f} s" if c.get("recovery_max_s") is not None else ""),
+                  file=sys.stderr, flush=True)
+
+        print(f"policy {policy.source} ({policy.config.method}): robustness suite, {seconds:g} s per target",
+              file=sys.stderr)
+        result = robustness_suite(policy, speeds, seconds, robot=robot, progress=progress)
+        table = suite_table(result)
+        if args.plot:
+            plot_suite({policy.source: result}, args.plot)
+    else:
+        result = evaluate(policy, speeds, seconds, robot=robot)
+        table = markdown_table(result)
+        print(f"policy {policy.source} ({policy.config.method}), {seconds:g} s per target")
     print(table, end="")
     if args.json:
         atomic_write_text(args.json, json.dumps(result, indent=1))
@@ -337,9 +359,14 @@ def build_parser() -> argparse.ArgumentParser:
     ev = sub.add_parser("eval", help="evaluate a policy with the paper's protocol")
     ev.add_argument("--policy", default=None, help=policy_help)
     ev.add_argument("--speeds", default="0.2,0.4,0.6,0.8,1.0,1.2", help="comma-separated target speeds (m/s)")
-    ev.add_argument("--seconds", type=float, default=50.0, help="seconds per target (paper: 50)")
+    ev.add_argument("--seconds", type=float, default=None, help="seconds per target (default: 50, the paper's; "
+                                                                 "20 with --suite)")
+    ev.add_argument("--suite", choices=["robust"], default=None,
+                    help="robust: the protocol under friction, payload, servo gains, latency, noise and pushes")
     ev.add_argument("--json", default=None, help="write the results as JSON here")
     ev.add_argument("--markdown", default=None, help="write the table as Markdown here")
+    ev.add_argument("--plot", default=None, help="with --suite: write the per-condition bar chart (PNG) here")
+    _robot_args(ev)
     ev.set_defaults(func=cmd_eval)
 
     ab = sub.add_parser("ablate", help="train and evaluate the four methods x seeds on Ray")

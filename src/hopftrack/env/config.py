@@ -2,10 +2,10 @@
 
 ``EnvConfig`` = ``physics`` (robot servos, timestep, threads) -> ``tg`` (the trajectory
 generator, ``hopftrack.tg``) -> ``action`` (residuals) -> ``command`` (target speeds) ->
-``reward`` (``hopftrack.env.rewards``) -> ``episode`` (length, resets, falls). Every field's
-default, bounds and help are written once, here or in the section's own module; docs/env.md's
-table of them is generated (``python -m hopftrack.docs``). A randomisation section goes beside
-these when the env gets one.
+``reward`` (``hopftrack.env.rewards``) -> ``episode`` (length, resets, falls), and
+``randomization`` (``hopftrack.env.randomization``: dynamics, latency, noise, pushes; off by
+default). Every field's default, bounds and help are written once, here or in the section's
+own module; docs/env.md's table of them is generated (``python -m hopftrack.docs``).
 """
 
 from __future__ import annotations
@@ -13,6 +13,7 @@ from __future__ import annotations
 from pydantic import Field, field_validator
 
 from hopftrack.config import Section
+from hopftrack.env.randomization import RandomizationConfig
 from hopftrack.env.rewards import RewardConfig
 from hopftrack.env.termination import FallCriteria
 from hopftrack.robot.model import DEFAULT_KD, DEFAULT_KP, DEFAULT_TIMESTEP
@@ -94,3 +95,4 @@ class EnvConfig(Section):
     command: CommandConfig = CommandConfig()
     reward: RewardConfig = RewardConfig()
     episode: EpisodeConfig = EpisodeConfig()
+    randomization: RandomizationConfig = RandomizationConfig()

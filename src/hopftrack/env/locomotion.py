@@ -31,6 +31,7 @@ from hopftrack.env.metrics import tracking_error
 from hopftrack.env.mirror import MirrorMaps
 from hopftrack.env.observation import ACTION, ACTION_DIM, OBS_DIM, obs_slices
 from hopftrack.env.physics import BatchedPhysics
+from hopftrack.env.randomization import Randomizer
 from hopftrack.env.rewards import RewardInputs, reward_terms, total_reward
 from hopftrack.env.state import RobotState, wrap_angle
 from hopftrack.env.termination import fallen
@@ -97,14 +98,18 @@ class LocomotionEnv:
         self.prev_prev_actions = np.zeros((n, ACTION_DIM))
         self.nan_resets = 0
         self._target_override: np.ndarray | None = None
+        rc = config.randomization
+        self.randomizer = Randomizer(rc, self.physics, self.robot, self.dt) if rc.active else None
+        self._fresh = np.ones(n, bool)  # envs reset since their last step (latency buffer restarts)
         self.reset_all()
 
     # ---------------------------------------------------------------------------- resets
     def reset_all(self, seed: int | None = None) -> np.ndarray:
+        """Resets every env; returns the actor's observation (:meth:`policy_observation`)."""
         if seed is not None:
             self.rng = np.random.default_rng(seed)
         self._reset(np.arange(self.num_envs))
-        return self.observation()
+        return self.policy_observation(self.observation())
 
     def set_target_speed(self, speed, envs=None) -> None:
         """Commands a target speed (m/s) for the given envs (default all), now and at resets."""
@@ -141,6 +146,9 @@ class LocomotionEnv:
         mask = np.zeros(self.num_envs, bool)
         mask[envs] = True
         self.tg.reset(self.amplitude, mask)
+        if self.randomizer is not None:
+            self.randomizer.resample(envs, self.rng, self.episode_length)
+            self._fresh[envs] = True
 
     # ---------------------------------------------------------------------------- state
     def get_state(self) -> dict[str, np.ndarray | str]:
@@ -150,6 +158,8 @@ class LocomotionEnv:
                      "tg": self.tg.get_state()}
         out |= {k: getattr(self, k).copy() for k in self.STATE_ARRAYS}
         out["rng"] = json.dumps(self.rng.bit_generator.state)
+        if self.randomizer is not None:
+            out |= self.randomizer.get_state() | {"fresh": self._fresh.copy()}
         return out
 
     def set_state(self, s: dict) -> None:
@@ -161,6 +171,9 @@ class LocomotionEnv:
         for k in self.STATE_ARRAYS:
             getattr(self, k)[:] = a(s[k])
         self.rng.bit_generator.state = json.loads(s["rng"])
+        if self.randomizer is not None:
+            self.randomizer.set_state(s, a)
+            self._fresh[:] = a(s["fresh"])
 
     # ---------------------------------------------------------------------------- observation
     def reference_speed(self) -> np.ndarray:
@@ -186,6 +199,10 @@ class LocomotionEnv:
         obs[:, s["prev_action"]] = self.actions
         return obs
 
+    def policy_observation(self, obs: np.ndarray) -> np.ndarray:
+        """What the actor sees: ``obs`` with the randomisation's sensor noise (if any)."""
+        return obs if self.randomizer is None else self.randomizer.noisy(obs, self.rng)
+
     # ---------------------------------------------------------------------------- step stages
     def _apply_action(self, action: np.ndarray) -> np.ndarray:
         """Clips the action, steps the TG with its parameters; returns the joint targets."""
@@ -197,12 +214,18 @@ class LocomotionEnv:
         self.period[:] = self.scaling.period(a[:, ACTION["tg_period"]][:, 0])
         self.tg.step(self.amplitude, self.period, self.dt)
         offsets = self.tg.joint_offsets(self.robot.thigh_sign, self.robot.knee_sign)
-        return joint_targets(self.robot, offsets, a[:, ACTION["residual"]], self.cfg.action.residual_scale,
-                             self._joint_range)
+        q = joint_targets(self.robot, offsets, a[:, ACTION["residual"]], self.cfg.action.residual_scale,
+                          self._joint_range)
+        if self.randomizer is not None:  # latency: the targets of a few steps ago reach the servos
+            q = self.randomizer.delay(q, self._fresh)
+            self._fresh[:] = False
+        return q
 
     def _simulate(self, targets: np.ndarray) -> np.ndarray:
         """Runs the physics one control step; returns the envs whose simulation broke."""
         t_before = self.physics.time.copy()
+        if self.randomizer is not None:
+            self.randomizer.push(self.episode_length, self.state.rpy[:, 2], self.state, self.rng)
         self.physics.step(targets)
         self.episode_length += 1
         # MuJoCo itself resets an MjData whose qpos/qvel/qacc went bad (mj_resetData: time back
@@ -273,7 +296,11 @@ class LocomotionEnv:
         self.nan_resets += int(broken.sum())
         self._update_commands(terminated | truncated)
         self._auto_reset(terminated | truncated, info)
-        return self.observation(), reward, terminated, truncated, info
+        obs = self.observation()
+        if self.randomizer is not None:
+            info["critic_obs"] = obs  # the clean observation, for an asymmetric critic
+            info["pushes"] = self.randomizer.pushes.copy()
+        return self.policy_observation(obs), reward, terminated, truncated, info
 
     def close(self) -> None:
         self.physics.close()

@@ -34,3 +34,27 @@ def run_metrics(v_robot, v_target, yaw, roll, pitch) -> dict[str, float]:
         "max_pitch": float(np.max(np.abs(pitch))),
         "max_yaw_deviation": float(np.max(np.abs(yaw))),
     }
+
+
+def running_mean(v, window: int) -> np.ndarray:
+    """Trailing mean over ``window`` samples (shorter at the start)."""
+    v = np.asarray(v, float)
+    c = np.cumsum(np.r_[0.0, v])
+    idx = np.arange(1, v.size + 1)
+    lo = np.maximum(idx - window, 0)
+    return (c[idx] - c[lo]) / (idx - lo)
+
+
+def recovery_time(v_robot, v_target, push_step: int, dt: float, window_s: float = 0.3, tol: float = 0.05,
+                  alive=None) -> float | None:
+    """Seconds from a push (applied before step ``push_step``) until the ``window_s`` running mean
+    of ``v_robot`` is back within ``tol`` of ``v_target`` over a window that lies wholly after the
+    push; None if it never is (or the robot falls first)."""
+    v = np.asarray(v_robot, float)[push_step:]
+    if alive is not None:
+        a = np.asarray(alive, bool)[push_step:]
+        v = v[: int(np.argmin(a)) if not a.all() else v.size]
+    w = max(1, int(round(window_s / dt)))
+    m = running_mean(v, w)[w - 1:]
+    ok = np.flatnonzero(np.abs(m - v_target) <= tol)
+    return None if ok.size == 0 else float((ok[0] + w) * dt)

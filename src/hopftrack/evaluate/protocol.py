@@ -66,7 +66,7 @@ def parse_speeds(text, flag: str = "--speeds") -> np.ndarray:
 
 
 def run_policy(policy, targets: np.ndarray, seconds: float, env_cfg: EnvConfig | None = None,
-               schedule=None, seed: int = 0, on_step=None):
+               schedule=None, seed: int = 0, on_step=None, robot=None):
     """Runs the policy on one env per row of ``targets``; ``schedule(t_seconds) -> speeds`` (optional)
     changes the command during the run; ``on_step(k, env)`` (optional) is called after each step
     (e.g. to record ``env.physics.qpos`` for a video). Returns the time series (dict of (steps, N) arrays)."""
@@ -74,13 +74,15 @@ def run_policy(policy, targets: np.ndarray, seconds: float, env_cfg: EnvConfig |
     steps = int(round(seconds * CONTROL_HZ))
     base = env_cfg or policy.config.env
     cfg = base.replace(**{"num_envs": n, "episode.length": steps + 1, "episode.init_joint_noise": 0.0})
-    env = make_env(cfg, seed=seed)
+    env = make_env(cfg, seed=seed, robot=robot)
     env.set_target_speed(targets)
     obs = env.reset_all()
     keys = ("v_robot", "v_target", "v_ref", "amplitude", "period", "yaw", "roll", "pitch", "tracking_error")
     series = {k: np.zeros((steps, n)) for k in keys}
     series["foot_contact"] = np.zeros((steps, n, 4))
     series["alive"] = np.zeros((steps, n), bool)
+    if env.randomizer is not None:
+        series["pushes"] = np.zeros((steps, n), np.int64)
     alive = np.ones(n, bool)
     for k in range(steps):
         if schedule is not None:
@@ -91,19 +93,21 @@ def run_policy(policy, targets: np.ndarray, seconds: float, env_cfg: EnvConfig |
             series[key][k] = info[key]
         series["foot_contact"][k] = info["foot_contact"]
         series["alive"][k] = alive
+        if "pushes" in series:
+            series["pushes"][k] = info["pushes"]
         if on_step is not None:
             on_step(k, env)
     env.close()
     return series
 
 
-def evaluate(policy, speeds=PAPER_SPEEDS, seconds: float = 50.0) -> dict:
+def evaluate(policy, speeds=PAPER_SPEEDS, seconds: float = 50.0, robot=None) -> dict:
     speeds = check_speeds(speeds, policy.config.env.command.speed_range)
     seconds = check_seconds(seconds)
     if seconds * speeds.size > MAX_TARGET_SECONDS:
         raise UsageError(f"{speeds.size} targets x {seconds:g} s is more than {MAX_TARGET_SECONDS:g} simulated "
                          "seconds in one evaluation; use fewer targets or shorter runs")
-    s = run_policy(policy, speeds, seconds)
+    s = run_policy(policy, speeds, seconds, robot=robot)
     rows = []
     for i, v in enumerate(speeds):
         a = s["alive"][:, i]

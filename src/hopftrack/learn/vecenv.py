@@ -29,12 +29,15 @@ class RslRlVecEnv(VecEnv):
     def episode_length_buf(self, value: torch.Tensor) -> None:
         self.env.episode_length[:] = np.asarray(value.cpu(), dtype=np.int64)
 
-    def _td(self, obs: np.ndarray) -> TensorDict:
+    def _td(self, obs: np.ndarray, critic_obs: np.ndarray | None = None) -> TensorDict:
+        """The actor's observation, and the critic's (the clean one when the env adds sensor noise)."""
         t = torch.as_tensor(obs, dtype=torch.float32, device=self.device)
-        return TensorDict({"policy": t, "critic": t}, batch_size=[self.num_envs])
+        c = t if critic_obs is None else torch.as_tensor(critic_obs, dtype=torch.float32, device=self.device)
+        return TensorDict({"policy": t, "critic": c}, batch_size=[self.num_envs])
 
     def get_observations(self) -> TensorDict:
-        return self._td(self.env.observation())
+        clean = self.env.observation()
+        return self._td(self.env.policy_observation(clean), clean)
 
     def step(self, actions: torch.Tensor):
         obs, reward, terminated, truncated, info = self.env.step(actions.detach().cpu().numpy())
@@ -44,7 +47,7 @@ class RslRlVecEnv(VecEnv):
         }
         rew = torch.as_tensor(reward, dtype=torch.float32, device=self.device)
         dones = torch.as_tensor(terminated | truncated, device=self.device)
-        return self._td(obs), rew, dones, extras
+        return self._td(obs, info.get("critic_obs")), rew, dones, extras
 
 
 def mirror_augmentation(env: RslRlVecEnv = None, obs: TensorDict | None = None, actions: torch.Tensor | None = None):

@@ -45,6 +45,11 @@ DEFAULT_KD = 2.5
 #: Physics: MuJoCo timestep (s) and substeps per 100 Hz control step; docs/robot.md measures it.
 DEFAULT_TIMESTEP = 0.005
 CONTROL_DT = 0.01
+#: The rest of our physics settings, applied to any MJCF by ``load_robot`` (and what go1.xml holds):
+#: integrator, reflected rotor inertia (armature, kg m^2) and joint damping (N m s / rad) per joint.
+INTEGRATOR = mujoco.mjtIntegrator.mjINT_IMPLICITFAST
+ARMATURE = {"hip": 0.00403, "thigh": 0.00403, "calf": 0.00906}
+JOINT_DAMPING = 0.05
 
 
 class RobotError(UsageError):
@@ -73,6 +78,7 @@ class Robot:
     trunk_body: int
     home_qpos: np.ndarray  # (nq,) standing state
     standing_height: float
+    changes: tuple[str, ...] = ()  # what load_robot changed in the file to apply our physics settings
 
     # ---- mirror maps (left <-> right), the only place they are defined -------------------
     @property
@@ -193,11 +199,11 @@ def load_robot(
     spec = _parse(path)
     trunk, bodies, act_names = _find_parts(spec, path, joint_map)
     _add_sensors(spec, trunk, bodies, act_names)
-    spec.option.timestep = timestep
+    changes = _apply_physics(spec, joint_map, timestep)
     model = spec.compile()
     jid = [model.joint(joint_map[n]).id for n in JOINT_NAMES]
     aid = np.array([model.actuator(a).id for a in act_names])
-    _set_servo_gains(model, aid, kp, kd)
+    changes += _set_servo_gains(model, aid, kp, kd)
     if nominal is None:
         nominal = np.tile([0.0, theta0, -2.0 * theta0], 4)
         nominal[[0, 6]] = 0.1  # right legs
@@ -212,6 +218,7 @@ def load_robot(
         thigh_sign=-1.0, knee_sign=-1.0, kp=float(kp), kd=float(kd),
         substeps=int(round(CONTROL_DT / timestep)), qpos_adr=qpos_adr.copy(), qvel_adr=model.jnt_dofadr[jid].copy(),
         actuator=aid, sensor=_sensor_slices(model), trunk_body=trunk_id, home_qpos=home, standing_height=height,
+        changes=tuple(changes),
     )
 
 
@@ -256,12 +263,42 @@ def _find_parts(spec: mujoco.MjSpec, path: str, joint_map: dict) -> tuple[str, d
     return free[0].parent.name, bodies, act_names
 
 
-def _set_servo_gains(model: mujoco.MjModel, aid: np.ndarray, kp: float, kd: float) -> None:
-    """Position servos: force = kp (ctrl - q) - kd qdot."""
+def _apply_physics(spec: mujoco.MjSpec, joint_map: dict, timestep: float) -> list[str]:
+    """Our timestep, integrator, armature and joint damping; returns what differed in the file."""
+    changes = []
+    if abs(spec.option.timestep - timestep) > 1e-12:
+        changes.append(f"timestep {spec.option.timestep:g} -> {timestep:g} s")
+    spec.option.timestep = timestep
+    if spec.option.integrator != INTEGRATOR:
+        name = lambda i: mujoco.mjtIntegrator(i).name.removeprefix("mjINT_")  # noqa: E731
+        changes.append(f"integrator {name(spec.option.integrator)} -> {name(INTEGRATOR)}")
+        spec.option.integrator = INTEGRATOR
+    joints = {j.name: j for j in spec.joints}
+    for n in JOINT_NAMES:
+        j, part = joints[joint_map[n]], n.split("_")[1]
+        arm = float(np.ravel(j.armature)[0]) if np.size(j.armature) else 0.0
+        if abs(arm - ARMATURE[part]) > 1e-9:
+            changes.append(f"{n} armature {arm:g} -> {ARMATURE[part]:g}")
+            j.armature = ARMATURE[part]
+        damp = float(np.ravel(j.damping)[0])
+        if abs(damp - JOINT_DAMPING) > 1e-9:
+            changes.append(f"{n} damping {damp:g} -> {JOINT_DAMPING:g}")
+            j.damping = np.full_like(np.asarray(j.damping, float), JOINT_DAMPING) if np.ndim(j.damping) else JOINT_DAMPING
+    return changes
+
+
+def _set_servo_gains(model: mujoco.MjModel, aid: np.ndarray, kp: float, kd: float) -> list[str]:
+    """Position servos: force = kp (ctrl - q) - kd qdot. Returns what differed in the file."""
+    changes = []
+    old_kp, old_kd = model.actuator_gainprm[aid, 0], -model.actuator_biasprm[aid, 2]
+    if not np.allclose(old_kp, kp) or not np.allclose(old_kd, kd):
+        changes.append(f"servo gains kp {np.unique(np.round(old_kp, 3)).tolist()} -> {kp:g}, "
+                       f"kd {np.unique(np.round(old_kd, 3)).tolist()} -> {kd:g}")
     model.actuator_gainprm[aid, 0] = kp
     model.actuator_biasprm[aid, 0] = 0.0
     model.actuator_biasprm[aid, 1] = -kp
     model.actuator_biasprm[aid, 2] = -kd
+    return changes
 
 
 def _sensor_slices(model: mujoco.MjModel) -> dict[str, slice]:

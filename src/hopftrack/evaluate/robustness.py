@@ -1,0 +1,139 @@
+"""``hopftrack eval --suite robust``: the protocol under changed dynamics, latency, noise and pushes.
+
+Each condition is a set of ``env.randomization`` overrides with degenerate ranges (a fixed
+value), applied to the env the policy was trained in; every condition runs the protocol's six
+target speeds for ``seconds`` (20 s by default) from standing, deterministic policy. Per
+condition: the tracking error (mean over speeds; the metrics stop at a fall), falls, and for the
+push conditions the recovery time after each push (``hopftrack.env.metrics.recovery_time``:
+until the 0.3 s running mean of v_x is back within 0.05 m/s of the target). Pushes come every
+5 s (at 5, 10, 15 s), each in a random sign along the named axis (seeded).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from hopftrack.env.config import CONTROL_HZ
+from hopftrack.env.metrics import recovery_time, run_metrics
+from hopftrack.evaluate.protocol import PAPER_SPEEDS, check_seconds, run_policy
+
+
+def _fixed(name, value):
+    return {f"randomization.{name}": value}
+
+
+def _push(speed, direction):
+    return {"randomization.push_velocity": [speed, speed], "randomization.push_interval": [5.0, 5.0],
+            "randomization.push_direction": direction}
+
+
+#: (name, env overrides). Nominal friction is the MJCF's 0.8.
+CONDITIONS: tuple[tuple[str, dict], ...] = (
+    ("nominal", {}),
+    ("friction 0.4", _fixed("friction", [0.4, 0.4])),
+    ("friction 1.2", _fixed("friction", [1.2, 1.2])),
+    ("payload +3 kg", _fixed("payload", [3.0, 3.0])),
+    ("kp, kd x 0.85", _fixed("kp_scale", [0.85, 0.85]) | _fixed("kd_scale", [0.85, 0.85])),
+    ("kp, kd x 1.15", _fixed("kp_scale", [1.15, 1.15]) | _fixed("kd_scale", [1.15, 1.15])),
+    ("latency 10 ms", _fixed("latency_steps", [1, 1])),
+    ("latency 20 ms", _fixed("latency_steps", [2, 2])),
+    ("observation noise x 1", _fixed("obs_noise", 1.0)),
+    ("push 0.5 m/s sideways", _push(0.5, "lateral")),
+    ("push 1.0 m/s sideways", _push(1.0, "lateral")),
+    ("push 0.5 m/s fore-aft", _push(0.5, "longitudinal")),
+    ("push 1.0 m/s fore-aft", _push(1.0, "longitudinal")),
+)
+
+
+def run_condition(policy, overrides: dict, speeds, seconds: float, seed: int = 0, robot=None) -> dict:
+    cfg = policy.env_config(**overrides)
+    s = run_policy(policy, np.asarray(speeds, float), seconds, env_cfg=cfg, seed=seed, robot=robot)
+    rows = []
+    dt = 1.0 / CONTROL_HZ
+    for i, v in enumerate(speeds):
+        alive = s["alive"][:, i]
+        a = alive if alive.any() else np.ones_like(alive)
+        row = {"target": float(v),
+               **run_metrics(s["v_robot"][a, i], v, s["yaw"][a, i], s["roll"][a, i], s["pitch"][a, i]),
+               "fell": bool(not alive[-1])}
+        if "pushes" in s:
+            steps = np.flatnonzero(np.diff(s["pushes"][:, i], prepend=0) > 0)
+            rec = [recovery_time(s["v_robot"][:, i], v, k, dt, alive=alive) for k in steps]
+            row["push_steps"] = steps.tolist()
+            row["recovery_s"] = [None if r is None else float(r) for r in rec]
+        rows.append(row)
+    out = {"tracking_error": float(np.mean([r["tracking_error"] for r in rows])),
+           "falls": int(sum(r["fell"] for r in rows)), "speeds": rows}
+    rec = [x for r in rows for x in r.get("recovery_s", [])]
+    if rec:
+        ok = [x for x in rec if x is not None]
+        out["recovery_max_s"] = None if len(ok) < len(rec) else float(max(ok))
+        out["recovery_mean_s"] = float(np.mean(ok)) if ok else None
+        out["unrecovered"] = len(rec) - len(ok)
+    return out
+
+
+def robustness_suite(policy, speeds=PAPER_SPEEDS, seconds: float = 20.0, seed: int = 0, robot=None,
+                     conditions=CONDITIONS, progress=None) -> dict:
+    seconds = check_seconds(seconds)
+    results = []
+    for name, overrides in conditions:
+        r = run_condition(policy, overrides, speeds, seconds, seed, robot)
+        results.append({"condition": name, "overrides": overrides, **r})
+        if progress:
+            progress(results[-1])
+    errs = [r["tracking_error"] for r in results]
+    return {"policy": policy.source, "method": policy.config.method, "seconds": seconds,
+            "speeds": [float(v) for v in speeds], "conditions": results,
+            "tracking_error_mean": float(np.mean(errs)), "tracking_error_max": float(np.max(errs)),
+            "falls": int(sum(r["falls"] for r in results)),
+            "recovery_max_s": max((r.get("recovery_max_s") or 0.0 for r in results), default=0.0)
+            if all(r.get("unrecovered", 0) == 0 for r in results) else None}
+
+
+def _fmt(x, f="{:.3f}"):
+    return "-" if x is None else f.format(x)
+
+
+def suite_table(result: dict) -> str:
+    head = " | ".join(f"{v:g}" for v in result["speeds"])
+    lines = [f"| condition | tracking error (m/s) | {head} | falls | recovery max (s) |",
+             "|---|---|" + "---|" * len(result["speeds"]) + "---|---|"]
+    for c in result["conditions"]:
+        per = " | ".join(f"{r['tracking_error']:.3f}{' F' if r['fell'] else ''}" for r in c["speeds"])
+        rec = "" if "recovery_mean_s" not in c else (_fmt(c.get("recovery_max_s"), "{:.2f}")
+                                                       + (f" ({c['unrecovered']} not)" if c["unrecovered"] else ""))
+        lines.append(f"| {c['condition']} | {c['tracking_error']:.3f} | {per} | {c['falls']} | {rec} |")
+    lines.append(f"| **mean** | **{result['tracking_error_mean']:.3f}** (max {result['tracking_error_max']:.3f}) | "
+                 + " | " * (len(result["speeds"]) - 1) + f" | {result['falls']} | |")
+    return "\n".join(lines) + "\n"
+
+
+def plot_suite(results: dict[str, dict], path: str) -> str:
+    """Bars of the tracking error per condition, one colour per policy (``results``: label -> suite)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from hopftrack.files import atomic_savefig
+
+    names = [c["condition"] for c in next(iter(results.values()))["conditions"]]
+    fig, ax = plt.subplots(figsize=(11, 4.2))
+    w = 0.8 / len(results)
+    for j, (label, res) in enumerate(results.items()):
+        errs = [c["tracking_error"] for c in res["conditions"]]
+        x = np.arange(len(names)) + (j - (len(results) - 1) / 2) * w
+        ax.bar(x, errs, w, label=f"{label} (mean {res['tracking_error_mean']:.3f})")
+        for xi, c in zip(x, res["conditions"]):
+            if c["falls"]:
+                ax.text(xi, c["tracking_error"], f"{c['falls']}F", ha="center", va="bottom", fontsize=7, color="red")
+    ax.axhline(0.05, color="k", ls=":", lw=1, label="0.05 m/s")
+    ax.set_xticks(np.arange(len(names)), names, rotation=30, ha="right", fontsize=8)
+    ax.set_ylabel("tracking error (m/s)")
+    ax.set_title(f"Robustness suite: {len(names)} conditions x 6 speeds (F: falls)")
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    atomic_savefig(fig, path)
+    plt.close(fig)
+    return path

@@ -1,0 +1,180 @@
+"""Randomised dynamics, latency, noise and pushes (env.randomization), the robustness suite,
+and load_robot applying our physics settings to another MJCF."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from hopftrack.env.config import EnvConfig
+from hopftrack.env.locomotion import make_env
+from hopftrack.env.metrics import recovery_time, running_mean
+
+R = "randomization."
+
+
+def env_with(**changes):
+    base = {"num_envs": 4, "physics.nthread": 1}
+    return make_env(EnvConfig().replace(**(base | {R + k: v for k, v in changes.items()})), seed=3)
+
+
+def zero_action(env):
+    return np.zeros((env.num_envs, 14))
+
+
+def test_off_by_default_and_then_bit_identical_to_no_randomization():
+    a, b = make_env(EnvConfig().replace(num_envs=3, **{"physics.nthread": 1})), env_with()
+    assert a.randomizer is None and b.randomizer is None
+    a.close(), b.close()
+
+
+def test_dynamics_are_drawn_per_env_and_per_episode():
+    env = env_with(friction=[0.4, 1.2], payload=[0.0, 3.0], kp_scale=[0.8, 1.2], kd_scale=[0.5, 0.6],
+                   motor_strength=[0.9, 1.1], com_offset=0.02)
+    rz, models = env.randomizer, env.physics._models
+    assert len({id(m) for m in models}) == 4  # one model per env
+    m0 = env.robot.model
+    for i, m in enumerate(models):
+        assert m.geom_friction[rz.floor, 0] == pytest.approx(rz.p["friction"][i])
+        assert 0.4 <= m.geom_friction[rz.floor, 0] <= 1.2
+        assert m.body_mass[rz.trunk] == pytest.approx(m0.body_mass[rz.trunk] + rz.p["payload"][i])
+        np.testing.assert_allclose(m.actuator_gainprm[rz.act, 0], env.robot.kp * rz.p["kp"][i])
+        np.testing.assert_allclose(-m.actuator_biasprm[rz.act, 2], env.robot.kd * rz.p["kd"][i])
+        assert np.all(np.abs(m.body_ipos[rz.trunk, :2] - m0.body_ipos[rz.trunk, :2]) <= 0.02 + 1e-12)
+    assert np.unique(np.round(rz.p["friction"], 6)).size == 4  # different per env
+    before = rz.p["payload"].copy()
+    env._reset(np.array([1]))
+    assert rz.p["payload"][1] != before[1] and np.array_equal(rz.p["payload"][[0, 2, 3]], before[[0, 2, 3]])
+    env.close()
+
+
+def test_latency_applies_the_targets_of_earlier_steps():
+    env = env_with(latency_steps=[2, 2])
+    rng = np.random.default_rng(0)
+    computed, applied = [], []
+    for k in range(6):
+        a = rng.uniform(-1, 1, (4, 14))
+        q = env._apply_action(a)  # what reaches the servos
+        applied.append(q.copy())
+        computed.append(env.randomizer.history[:, 0].copy())
+        env._simulate(q)
+    for k in range(2, 6):
+        np.testing.assert_array_equal(applied[k], computed[k - 2])
+    np.testing.assert_array_equal(applied[0], computed[0])  # a fresh episode starts undelayed
+    env.close()
+
+
+def test_pushes_add_the_velocity_in_the_heading_frame_at_the_interval():
+    env = env_with(push_velocity=[1.0, 1.0], push_interval=[0.5, 0.5], push_direction="lateral")
+    fv = env.state.free_v
+    for k in range(50):  # pushes come when 0.5 s (50 steps) have passed: before the 51st step
+        env.step(zero_action(env))
+    v_before = env.physics.qvel[:, fv:fv + 2].copy()
+    assert env.randomizer.pushes.sum() == 0
+    env.randomizer.push(env.episode_length, env.state.rpy[:, 2], env.state, env.rng)
+    dv = env.physics.qvel[:, fv:fv + 2] - v_before
+    np.testing.assert_allclose(np.hypot(dv[:, 0], dv[:, 1]), 1.0, atol=1e-12)
+    yaw = env.state.rpy[:, 2]
+    along = np.abs(dv[:, 0] * np.cos(yaw) + dv[:, 1] * np.sin(yaw))
+    assert np.all(along < 1e-9)  # sideways in the trunk's heading frame
+    assert np.all(env.randomizer.pushes == 1)
+    env.close()
+
+
+def test_noise_reaches_the_actor_only_and_at_the_configured_scale():
+    from hopftrack.env.observation import obs_slices
+    from hopftrack.env.randomization import NOISE_SCALES
+
+    env = make_env(EnvConfig().replace(num_envs=256, **{"physics.nthread": 1, R + "obs_noise": 1.0}), seed=1)
+    obs, _, _, _, info = env.step(np.zeros((256, 14)))
+    clean = info["critic_obs"]
+    np.testing.assert_array_equal(clean, env.observation())
+    d = obs - clean
+    s = obs_slices()
+    for name, scale in NOISE_SCALES.items():
+        assert np.std(d[:, s[name]]) == pytest.approx(scale, rel=0.1), name
+    assert np.all(d[:, s["target_speed"]] == 0) and np.all(d[:, s["prev_action"]] == 0)
+    env.close()
+
+
+def test_state_round_trip_with_randomization_continues_exactly():
+    kw = dict(friction=[0.4, 1.2], payload=[0.0, 2.0], latency_steps=[0, 2], obs_noise=0.5,
+              push_velocity=[0.3, 0.8], push_interval=[0.2, 0.4])
+    a, b = env_with(**kw), env_with(**kw)
+    rng = np.random.default_rng(0)
+    for _ in range(30):
+        a.step(rng.uniform(-1, 1, (4, 14)))
+    b.set_state(a.get_state())
+    acts = rng.uniform(-1, 1, (40, 4, 14))
+    for act in acts:
+        oa, ra, *_ = a.step(act)
+        ob, rb, *_ = b.step(act)
+        np.testing.assert_array_equal(oa, ob)
+        np.testing.assert_array_equal(ra, rb)
+    a.close(), b.close()
+
+
+def test_bad_randomization_values_are_refused():
+    from hopftrack.config import ConfigError
+
+    for k, v in (("friction", [1.0, 0.5]), ("payload", [0, 50]), ("latency_steps", [0, 9]),
+                 ("obs_noise", -1), ("push_direction", "up"), ("kp_scale", [0, 1])):
+        with pytest.raises(ConfigError, match=f"randomization.{k}"):
+            EnvConfig.build({"randomization": {k: v}})
+
+
+def test_recovery_time_by_hand():
+    dt = 0.01
+    v = np.r_[np.full(100, 0.5), np.full(50, 1.5), np.full(200, 0.5)]  # a push at step 100, back at 150
+    assert running_mean(np.arange(5.0), 2).tolist() == [0.0, 0.5, 1.5, 2.5, 3.5]
+    t = recovery_time(v, 0.5, 100, dt)
+    # the 30-sample mean is within 0.05 of 0.5 once at most 1 of its samples is 1.5: the window
+    # [149, 178] ends 79 samples after the push (sample 100 is the first after it): 0.79 s
+    assert t == pytest.approx(0.79, abs=1e-9)
+    assert recovery_time(np.full(100, 1.0), 0.5, 10, dt) is None
+    alive = np.r_[np.ones(120, bool), np.zeros(230, bool)]
+    assert recovery_time(v, 0.5, 100, dt, alive=alive) is None  # fell before recovering
+
+
+def test_suite_cli_writes_json_markdown_and_plot(cli, tmp_path, tiny_policy, monkeypatch):
+    from hopftrack.evaluate import robustness
+
+    monkeypatch.setattr(robustness, "CONDITIONS", robustness.CONDITIONS[:1] + robustness.CONDITIONS[-1:])
+    monkeypatch.setattr(robustness.robustness_suite, "__defaults__",
+                        (robustness.PAPER_SPEEDS, 20.0, 0, None, robustness.CONDITIONS[:1] + robustness.CONDITIONS[-1:], None))
+    r = cli("eval", "--policy", tiny_policy, "--suite", "robust", "--seconds", "0.6", "--speeds", "0.4,1.0",
+            "--json", tmp_path / "s.json", "--markdown", tmp_path / "s.md", "--plot", tmp_path / "s.png")
+    assert r.returncode == 0, r.stderr
+    res = json.loads((tmp_path / "s.json").read_text())
+    assert [c["condition"] for c in res["conditions"]] == ["nominal", "push 1.0 m/s fore-aft"]
+    assert "| nominal |" in (tmp_path / "s.md").read_text()
+    assert (tmp_path / "s.png").read_bytes()[:4] == b"\x89PNG"
+
+
+def test_suite_conditions_are_valid_env_configs():
+    from hopftrack.evaluate.robustness import CONDITIONS
+
+    names = [n for n, _ in CONDITIONS]
+    assert len(set(names)) == len(names) >= 13
+    for _, overrides in CONDITIONS:
+        EnvConfig().replace(**overrides)
+
+
+def test_load_robot_applies_our_physics_to_another_mjcf_and_says_what_changed(tmp_path):
+    from hopftrack.robot import default_xml, load_robot
+
+    text = open(default_xml()).read()
+    text = text.replace('integrator="implicitfast"', 'integrator="Euler"').replace('armature="0.00906"', 'armature="0"')
+    text = text.replace('timestep="0.005"', 'timestep="0.002"')
+    p = tmp_path / "other.xml"
+    p.write_text(text)
+    r = load_robot(p)
+    joined = " | ".join(r.changes)
+    assert "integrator EULER -> IMPLICITFAST" in joined and "timestep 0.002 -> 0.005 s" in joined
+    assert "FR_calf armature 0 -> 0.00906" in joined and "FR_thigh armature" not in joined
+    ours = load_robot()
+    assert ours.changes == ()
+    np.testing.assert_allclose(r.model.dof_armature, ours.model.dof_armature)
+    assert r.model.opt.integrator == ours.model.opt.integrator
