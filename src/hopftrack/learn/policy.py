@@ -48,10 +48,19 @@ def _resolve(path: str) -> str:
 
 def load_policy(path: str | None = None) -> Policy:
     """``path``: a policy folder (policy.safetensors + config.json), a run folder (its
-    ``policy/``), or a ``checkpoint.pt``. None: the shipped default policy."""
+    ``policy/``), a ``checkpoint.pt``, or an export folder (``hopftrack export --out``: run with
+    ONNX Runtime, ``hopftrack.deploy.policy``). None: the shipped default policy."""
     from hopftrack.env.observation import ACTION_DIM, OBS_DIM
 
     path = _resolve(DEFAULT_POLICY if path is None else path)
+    if os.path.isdir(path) and any(os.path.exists(os.path.join(path, f))
+                                   for f in ("controller.json", "actor.onnx", "hopftrack_runtime")):
+        from hopftrack.deploy.policy import load_exported
+
+        return load_exported(path)
+    if os.path.isfile(path) and path.lower().endswith(".onnx"):
+        raise UsageError(f"{path!r} is a bare ONNX actor: it lacks the TG and observation settings a policy "
+                         "needs; pass the folder of `hopftrack export --out DIR` (or the policy itself)")
     if os.path.isdir(path):
         state, meta = load_policy_files(path)
         where = os.path.join(path, "config.json")
