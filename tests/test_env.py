@@ -248,7 +248,8 @@ def test_gym_env_reset_options_step_and_final_obs():
     assert obs[S["target_speed"]][0] == 0.5
     # without the option, v_T is drawn again
     speeds = {float(env.reset()[0][S["target_speed"]][0]) for _ in range(3)}
-    assert len(speeds) == 3 and all(0.2 <= v <= 1.2 for v in speeds)
+    lo, hi = env.unwrapped.config.command.speed_range
+    assert len(speeds) == 3 and all(lo <= v <= hi for v in speeds)
     with pytest.raises(UsageError, match="outside the supported range"):
         env.reset(options={"target_speed": 3.0})
     with pytest.raises(UsageError, match="unknown reset option"):
@@ -360,9 +361,14 @@ def test_target_speed_range_and_config_validation(robot):
     env = make_env(robot)
     env.set_target_speed(0.7)
     np.testing.assert_array_equal(env.target_speed, 0.7)
-    for bad in (1.5, 0.1, -0.5, np.nan):
-        with pytest.raises(UsageError, match=r"outside the supported range 0\.2-1\.2 m/s"):
+    for bad in (1.6, -0.1, -0.5, np.nan):
+        with pytest.raises(UsageError, match=r"outside the supported range 0-1\.5 m/s"):
             env.set_target_speed(bad)
+    env.set_target_speed(0.0)  # standing still is a target
+    paper = make_env(robot, speed_range=(0.2, 1.2))
+    with pytest.raises(UsageError, match=r"outside the supported range 0\.2-1\.2 m/s"):
+        paper.set_target_speed(0.1)
+    paper.close()
     env.close()
     with pytest.raises(UsageError, match="unknown key 'reward_mode'"):
         EnvConfig.build({"reward_mode": "fancy"})

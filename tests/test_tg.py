@@ -1,5 +1,7 @@
 """The Hopf TG against the paper's equations: limit cycle, stance fraction, signals."""
 
+import json
+
 import numpy as np
 import pytest
 
@@ -8,6 +10,9 @@ from hopftrack.tg import HopfTG, TGConfig, reference_speed, initial_state, phase
 from hopftrack.tg.generator import TGError
 
 DT = 0.01
+
+#: the paper's form of the oscillator (radius A_h), which these tests check against its equations
+PAPER = dict(oscillator="amplitude", knee_lift_ramp=0.0)
 
 
 def _run(tg, amps, periods):
@@ -32,7 +37,7 @@ def _measure(xs, zs):
 
 @pytest.mark.parametrize("amp,period,beta", [(0.1, 1.0, 0.5), (0.2, 0.4, 0.5), (0.3, 0.3, 0.6), (0.35, 0.25, 0.4)])
 def test_limit_cycle_amplitude_period_stance(amp, period, beta):
-    tg = HopfTG(1, TGConfig(beta=beta))
+    tg = HopfTG(1, TGConfig(beta=beta, **PAPER))
     tg.reset(amp)
     xs, zs = _run(tg, [amp] * 1500, [period] * 1500)
     r_mean, r_min, r_max, T, b = _measure(xs[300:], zs[300:])
@@ -42,7 +47,7 @@ def test_limit_cycle_amplitude_period_stance(amp, period, beta):
 
 
 def test_limit_cycle_tracks_parameters_that_change_during_the_run():
-    tg = HopfTG(1, TGConfig(beta=0.5))
+    tg = HopfTG(1, TGConfig(beta=0.5, **PAPER))
     tg.reset(0.1)
     # 3 s at (0.1, 0.5), then a ramp over 1 s to (0.3, 0.3), then 4 s there
     amps = np.r_[np.full(300, 0.1), np.linspace(0.1, 0.3, 100), np.full(400, 0.3)]
@@ -59,7 +64,7 @@ def test_limit_cycle_tracks_parameters_that_change_during_the_run():
 
 
 def test_limit_cycle_holds_when_parameters_change_every_control_step():
-    tg = HopfTG(1, TGConfig(beta=0.5))
+    tg = HopfTG(1, TGConfig(beta=0.5, **PAPER))
     tg.reset(0.2)
     n = 1200
     amps = np.where(np.arange(n) % 2 == 0, 0.19, 0.21)  # jitter every control step
@@ -71,7 +76,7 @@ def test_limit_cycle_holds_when_parameters_change_every_control_step():
 
 
 def test_knee_offset_is_zero_in_stance_and_flexes_in_swing(robot):
-    tg = HopfTG(1, TGConfig(knee_amplitude=0.4))
+    tg = HopfTG(1, TGConfig(knee_amplitude=0.4, **PAPER))
     tg.reset(0.25)
     knee_stance, knee_swing = [], []
     for _ in range(200):
@@ -116,7 +121,7 @@ def test_stance_sweeps_the_foot_backward_by_the_stride_of_v_ref(robot):
     """Forward kinematics of our model: over one stance the foot moves backward (-x) by
     S = 4 l cos(theta0) sin(A_h), the stride that v_ref = S / (beta T) is built on."""
     amp, period, beta = 0.3, 0.4, 0.5
-    tg = HopfTG(1, TGConfig(beta=beta))
+    tg = HopfTG(1, TGConfig(beta=beta, **PAPER))
     tg.reset(amp)
     xs = []
     in_stance = []
@@ -145,7 +150,63 @@ def test_bad_tg_config_is_refused(kwargs):
 
 @pytest.mark.parametrize("amp,period", [(-0.1, 0.4), (0.0, 0.4), (0.2, 0.0), (0.2, -1.0), (np.nan, 0.4)])
 def test_bad_tg_parameters_are_refused(amp, period):
-    tg = HopfTG(1)
+    tg = HopfTG(1, TGConfig(**PAPER))
     tg.reset(0.2)
     with pytest.raises(TGError):
         tg.step(amp, period, DT)
+
+
+# ------------------------------------------------------------------------------- the unit-radius form
+def test_unit_oscillator_gives_the_papers_signals_on_the_limit_cycle():
+    """The paper's radius-A_h oscillator is the unit one scaled by A_h (with alpha A_h^2 and the
+    sharpness a A_h that the scaling implies): same states, same joint signals."""
+    from hopftrack.tg.hopf import joint_signals
+
+    for amp in (0.1, 0.3):
+        paper = HopfTG(1, TGConfig(oscillator="amplitude", knee_lift_ramp=0.0))
+        unit = HopfTG(1, TGConfig(oscillator="unit", knee_lift_ramp=0.0, sharpness=200.0 * amp,
+                                  alpha=100.0 * amp ** 2))
+        paper.reset(amp)
+        unit.reset(amp)
+        for _ in range(150):
+            paper.step(amp, 0.35, DT)
+            unit.step(amp, 0.35, DT)
+        np.testing.assert_allclose(unit.x * amp, paper.x, atol=1e-12)
+        tp, kp = joint_signals(paper.x, paper.z, amp, 0.4)
+        tu, ku = joint_signals(unit.x, unit.z, amp, 0.4, unit=True)
+        np.testing.assert_allclose(tu, tp, atol=1e-12)
+        np.testing.assert_allclose(ku, kp, atol=1e-12)
+
+
+def test_unit_oscillator_stands_at_zero_amplitude_and_keeps_its_phase():
+    from hopftrack.tg.hopf import lift_scale
+
+    tg = HopfTG(2, TGConfig())
+    tg.reset(0.0)
+    for _ in range(100):
+        tg.step(np.array([0.0, 0.025]), 0.3, DT)
+    offsets = tg.joint_offsets(-1.0, -1.0).reshape(2, 4, 3)
+    assert np.all(offsets[0] == 0.0)  # A_h' = 0: no thigh sweep, no knee lift: four feet down
+    assert np.all(tg.stance()[0] == 1.0)  # and the TG expects every foot on the ground
+    np.testing.assert_allclose(np.hypot(tg.x, tg.z), 1.0, atol=1e-3)  # the phase runs on
+    assert lift_scale(0.025, 0.05) == pytest.approx(0.5)
+    assert np.abs(offsets[1, :, 2]).max() <= 0.5 * 0.4 + 1e-12  # half the knee lift at half the ramp
+    assert set(np.round(tg.stance()[1], 6)) <= {0.5, 1.0}  # in swing: half expected on the ground
+
+
+def test_negative_amplitude_is_refused_zero_only_with_the_unit_form():
+    with pytest.raises(UsageError):
+        HopfTG(1, TGConfig(oscillator="amplitude")).reset(0.0)
+    with pytest.raises(UsageError):
+        HopfTG(1, TGConfig()).reset(-0.1)
+
+
+def test_saved_configs_without_the_new_fields_keep_the_form_they_were_trained_with():
+    from hopftrack.learn.config import from_saved
+    from hopftrack.learn.policy import load_policy
+
+    cfg = load_policy().config  # saved before tg.oscillator existed
+    assert (cfg.env.tg.oscillator, cfg.env.tg.knee_lift_ramp, cfg.env.tg.scaling) == ("amplitude", 0.0, "go1")
+    assert cfg.env.command.speed_range == (0.2, 1.2)
+    new = from_saved(json.loads(cfg.replace(**{"env.tg.oscillator": "unit"}).to_json()), "x")
+    assert new.env.tg.oscillator == "unit"  # a stored value is kept

@@ -41,7 +41,8 @@ def add_config_flags(p: argparse.ArgumentParser, cls, prefix: str = "", skip=(),
         if typing.get_origin(field.annotation) is tuple:
             _SEQUENCE_FIELDS.add(full)
         g.add_argument(*flags, dest=CFG + full, default=argparse.SUPPRESS, metavar=type_name(field.annotation),
-                       help=f"{field.description or ''} (default: {json.dumps(default_of(field))})".replace("%", "%%"))
+                       help=f"{' '.join((field.description or '').split())} (default: {json.dumps(default_of(field))})"
+                       .replace("%", "%%"))
 
 
 _SEQUENCE_FIELDS: set[str] = set()  # tuple-typed fields: a single value is a sequence of one
@@ -183,19 +184,26 @@ def cmd_eval(args) -> int:
     from hopftrack.learn.policy import load_policy
 
     speeds = parse_speeds(args.speeds)
-    seconds = check_seconds(args.seconds if args.seconds is not None else (20.0 if args.suite else 50.0))
+    seconds = check_seconds(args.seconds if args.seconds is not None else (20.0 if args.suite == "robust" else 50.0))
     for flag, suffix in (("json", None), ("markdown", None), ("plot", ".png")):
         if getattr(args, flag):
             writable_file(getattr(args, flag), f"--{flag}", suffix)
     if args.plot and not args.suite:
-        raise UsageError("--plot is the robustness suite's bar chart: add --suite robust")
+        raise UsageError("--plot belongs to a suite: add --suite robust or --suite range")
     policy = load_policy(args.policy)
     robot = None
     if args.robot:
         robot = load_robot_from_args(args, policy.config.env.physics)
         for change in robot.changes:
             print(f"--robot: {change}", file=sys.stderr)
-    if args.suite:
+    if args.suite == "range":
+        from hopftrack.evaluate.speed_range import plot_range, range_suite, range_table
+
+        result = range_suite(policy, seconds, robot=robot)
+        table = range_table(result)
+        if args.plot:
+            plot_range(result, args.plot)
+    elif args.suite:
         from hopftrack.evaluate.robustness import plot_suite, robustness_suite, suite_table
 
         def progress(c):
@@ -254,6 +262,13 @@ def cmd_ablate(args) -> int:
     return 0
 
 
+# ------------------------------------------------------------------------------------ sweep
+def cmd_sweep(args) -> int:
+    from hopftrack.experiments.sweep import run_from_args
+
+    return run_from_args(args, config_overrides(args))
+
+
 # ------------------------------------------------------------------------------------ demo, play, export
 def cmd_demo(args) -> int:
     from hopftrack.evaluate.video import check_video_path, select_gl_backend
@@ -263,9 +278,10 @@ def cmd_demo(args) -> int:
     from hopftrack.evaluate.protocol import MAX_SECONDS
 
     _demo.check_seconds(args.seconds_per_step, args.eval_seconds)
-    profile = _demo.parse_profile(args.profile)
-    if args.seconds_per_step * len(profile) > MAX_SECONDS:
-        raise UsageError(f"--profile of {len(profile)} speeds x --seconds-per-step {args.seconds_per_step:g} s "
+    profile = None if args.profile is None else _demo.parse_profile(args.profile)
+    n = len(_demo.DEFAULT_PROFILE) if profile is None else len(profile)
+    if args.seconds_per_step * n > MAX_SECONDS:
+        raise UsageError(f"--profile of {n} speeds x --seconds-per-step {args.seconds_per_step:g} s "
                          f"is longer than {MAX_SECONDS:g} s")
     _demo.check_out(args.out)
     if args.video:
@@ -361,11 +377,12 @@ def build_parser() -> argparse.ArgumentParser:
     ev.add_argument("--speeds", default="0.2,0.4,0.6,0.8,1.0,1.2", help="comma-separated target speeds (m/s)")
     ev.add_argument("--seconds", type=float, default=None, help="seconds per target (default: 50, the paper's; "
                                                                  "20 with --suite)")
-    ev.add_argument("--suite", choices=["robust"], default=None,
-                    help="robust: the protocol under friction, payload, servo gains, latency, noise and pushes")
+    ev.add_argument("--suite", choices=["robust", "range"], default=None,
+                    help="robust: the protocol under friction, payload, servo gains, latency, noise and pushes; "
+                         "range: every target 0-1.5 m/s (the policy's range) and step responses")
     ev.add_argument("--json", default=None, help="write the results as JSON here")
     ev.add_argument("--markdown", default=None, help="write the table as Markdown here")
-    ev.add_argument("--plot", default=None, help="with --suite: write the per-condition bar chart (PNG) here")
+    ev.add_argument("--plot", default=None, help="with --suite: write the suite's plot (PNG) here")
     _robot_args(ev)
     ev.set_defaults(func=cmd_eval)
 
@@ -385,10 +402,19 @@ def build_parser() -> argparse.ArgumentParser:
     add_config_flags(ab, TrainConfig, skip=("method", "seed"))
     ab.set_defaults(func=cmd_ablate)
 
+    from hopftrack.experiments.sweep import add_arguments as sweep_arguments
+
+    sw = sub.add_parser("sweep", help="hyperparameter search on Ray Tune + Optuna, objective = tracking error "
+                                      "over seeds at --steps (docs/sweep.md)")
+    sweep_arguments(sw)
+    add_config_flags(sw, TrainConfig, skip=("seed",))
+    sw.set_defaults(func=cmd_sweep)
+
     de = sub.add_parser("demo", help="a policy following a speed profile, the evaluation protocol, plots (and a video)")
     de.add_argument("--policy", default=None, help=policy_help)
     de.add_argument("--out", default="out/demo", help="folder for the plots, eval.json and eval.md")
-    de.add_argument("--profile", default="0.2,0.6,1.2,0.4", help="comma-separated target speeds (m/s), in turn")
+    de.add_argument("--profile", default=None, help="comma-separated target speeds (m/s), in turn (default: "
+                                                    "0,0.6,1.5,0,0.3,1.0 within the policy's range: a start and a stop)")
     de.add_argument("--seconds-per-step", type=float, default=5.0, help="seconds each profile speed is held")
     de.add_argument("--eval-seconds", type=float, default=50.0, help="seconds per target in the evaluation (paper: 50)")
     de.add_argument("--video", default=None, help="also render the profile run to this MP4 (offscreen, 640x360, 30 fps)")

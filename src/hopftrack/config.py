@@ -163,14 +163,25 @@ def type_name(annotation) -> str:
     return text or str(annotation).replace("typing.", "")
 
 
+#: Named configurations shipped with the package (``--config robust``): src/hopftrack/configs/.
+PRESETS_DIR = os.path.join(os.path.dirname(__file__), "configs")
+
+
+def presets() -> list[str]:
+    return sorted(f[:-5] for f in os.listdir(PRESETS_DIR) if f.endswith(".json"))
+
+
 def load_config_text(text: str | None, flag: str = "--config") -> dict:
-    """``--config FILE|JSON``: a JSON object given inline or as a file path."""
+    """``--config NAME|FILE|JSON``: a shipped preset by name, a JSON file, or a JSON object."""
     if not text:
         return {}
     src = "inline JSON"
+    if text in presets():
+        text = os.path.join(PRESETS_DIR, f"{text}.json")
     if not text.lstrip().startswith("{"):
         if not os.path.isfile(text):
-            raise ConfigError(f"{flag} {text!r}: neither a JSON object nor an existing file")
+            raise ConfigError(f"{flag} {text!r}: neither a JSON object, an existing file, nor a preset "
+                              f"({', '.join(presets())})")
         src = text
         try:
             with open(text) as f:

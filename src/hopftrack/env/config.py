@@ -21,8 +21,9 @@ from hopftrack.tg import TGConfig
 
 #: Control rate of the policy and the TG (Hz): the one place it is written.
 CONTROL_HZ = 100
-#: Target speeds the shipped tooling supports (m/s): the one place the range is written.
-SPEED_RANGE = (0.2, 1.2)
+#: Target speeds the shipped tooling supports (m/s): the one place the range is written
+#: (0: stand still). The paper's range is 0.2-1.2.
+SPEED_RANGE = (0.0, 1.5)
 
 
 class PhysicsConfig(Section):
@@ -64,6 +65,8 @@ class CommandConfig(Section):
     """range v_T is drawn from, uniformly (m/s)"""
     resample_steps: int = Field(0, ge=0, le=10 ** 9)
     """> 0: draw a new v_T every this many control steps mid-episode"""
+    zero_probability: float = Field(0.0, ge=0.0, le=1.0)
+    """share of the draws that are v_T = 0 (stand still) instead of uniform in speed_range"""
 
     @field_validator("speed_range")
     @classmethod

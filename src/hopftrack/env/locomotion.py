@@ -121,8 +121,11 @@ class LocomotionEnv:
         self.target_speed[envs] = speed
 
     def _draw_targets(self, envs: np.ndarray) -> np.ndarray:
-        lo, hi = self.cfg.command.speed_range
+        c = self.cfg.command
+        lo, hi = c.speed_range
         v = self.rng.uniform(lo, hi, size=envs.size)
+        if c.zero_probability > 0:  # standing still is a command of its own, not a rare draw
+            v = np.where(self.rng.uniform(size=envs.size) < c.zero_probability, 0.0, v)
         if self._target_override is not None:
             fixed = self._target_override[envs]
             v = np.where(np.isnan(fixed), v, fixed)

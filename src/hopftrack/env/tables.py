@@ -35,7 +35,7 @@ def config_table(cls=None, prefix: str = "") -> str:
     rows = ["| field | type | default | meaning |", "|---|---|---|---|"]
     for path, f in leaf_fields(cls):
         rows.append(f"| `{prefix}{path}` | {_md(type_name(f.annotation))} | `{json.dumps(default_of(f))}` | "
-                    f"{_md(f.description or '')} |")
+                    f"{_md(' '.join((f.description or '').split()))} |")
     return "\n".join(rows) + "\n"
 
 

@@ -24,7 +24,9 @@ import numpy as np
 from hopftrack.errors import UsageError
 from hopftrack.files import check_out_dir, writable_dir
 
-DEFAULT_PROFILE = (0.2, 0.6, 1.2, 0.4)
+#: Start from standing, walk, run, stop, start again: the targets outside the policy's range are
+#: left out (a policy trained on the paper's 0.2-1.2 m/s gets 0.6, 1.2, 0.3, 1.0).
+DEFAULT_PROFILE = (0.0, 0.6, 1.5, 0.0, 0.3, 1.0)
 DEFAULT_SECONDS_PER_STEP = 5.0
 DEFAULT_EVAL_SECONDS = 50.0
 VIDEO_FPS = 30
@@ -137,7 +139,7 @@ def _gait_window(profile, seconds_per_step: float):
     return (i + 1) * seconds_per_step - window, window, float(profile[i])
 
 
-def run_demo(policy_path: str | None, out: str, profile=DEFAULT_PROFILE,
+def run_demo(policy_path: str | None, out: str, profile=None,
              seconds_per_step: float = DEFAULT_SECONDS_PER_STEP, eval_seconds: float = DEFAULT_EVAL_SECONDS,
              video: str | None = None, echo=print) -> dict:
     """The whole demo (inputs already validated by the caller or validated here)."""
@@ -153,11 +155,21 @@ def _run_demo(policy_path, out, profile, seconds_per_step, eval_seconds, video, 
     from hopftrack.files import atomic_write_text
     from hopftrack.learn.policy import load_policy
 
-    profile = parse_profile(profile)
+    if profile is not None:
+        profile = parse_profile(profile)
     check_seconds(seconds_per_step, eval_seconds)
     check_out(out)
     t0 = time.perf_counter()
     policy = load_policy(policy_path)
+    lo, hi = policy.config.env.command.speed_range
+    if profile is None:
+        profile = [v for v in DEFAULT_PROFILE if lo - 1e-9 <= v <= hi + 1e-9]
+    from hopftrack.evaluate.protocol import check_speeds
+
+    try:
+        profile = check_speeds(profile, (lo, hi))
+    except UsageError as exc:
+        raise UsageError(f"--profile: {exc} (this policy's range)") from None
     writable_dir(out, "--out")  # created only once the inputs are known to be good
     echo(f"policy {policy.source} ({policy.config.method})")
 

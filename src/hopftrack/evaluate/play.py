@@ -101,8 +101,11 @@ def play(policy_path: str | None, speed: float = 0.6, seconds: float | None = No
     policy = load_policy(policy_path)
     lo, hi = policy.config.env.command.speed_range
     state = {"speed": float(check_speeds([speed])[0]), "reset": False}
-    env = policy.make_env(**{"num_envs": 1, "episode.length": 10 ** 9, "episode.init_joint_noise": 0.0,
-                             "physics.nthread": 1})
+    from hopftrack.env.locomotion import make_env
+    from hopftrack.evaluate.protocol import evaluation_env
+
+    env = make_env(evaluation_env(policy, **{"num_envs": 1, "episode.length": 10 ** 9,
+                                             "episode.init_joint_noise": 0.0, "physics.nthread": 1}))
     env.set_target_speed([state["speed"]])
     obs = env.reset_all()
     model = env.robot.model

@@ -65,6 +65,12 @@ def parse_speeds(text, flag: str = "--speeds") -> np.ndarray:
         raise UsageError(f"{flag}: {exc}") from None
 
 
+def evaluation_env(policy, **changes) -> EnvConfig:
+    """The env the policy was trained in, without the training's randomisation (evaluations set
+    their own conditions), with ``changes`` (dotted paths) applied."""
+    return policy.config.env.replace(**({"randomization": {}} | changes))
+
+
 def run_policy(policy, targets: np.ndarray, seconds: float, env_cfg: EnvConfig | None = None,
                schedule=None, seed: int = 0, on_step=None, robot=None):
     """Runs the policy on one env per row of ``targets``; ``schedule(t_seconds) -> speeds`` (optional)
@@ -72,7 +78,7 @@ def run_policy(policy, targets: np.ndarray, seconds: float, env_cfg: EnvConfig |
     (e.g. to record ``env.physics.qpos`` for a video). Returns the time series (dict of (steps, N) arrays)."""
     n = len(targets)
     steps = int(round(seconds * CONTROL_HZ))
-    base = env_cfg or policy.config.env
+    base = env_cfg or evaluation_env(policy)
     cfg = base.replace(**{"num_envs": n, "episode.length": steps + 1, "episode.init_joint_noise": 0.0})
     env = make_env(cfg, seed=seed, robot=robot)
     env.set_target_speed(targets)

@@ -15,7 +15,7 @@ import numpy as np
 
 from hopftrack.env.config import CONTROL_HZ
 from hopftrack.env.metrics import recovery_time, run_metrics
-from hopftrack.evaluate.protocol import PAPER_SPEEDS, check_seconds, run_policy
+from hopftrack.evaluate.protocol import PAPER_SPEEDS, check_seconds, evaluation_env, run_policy
 
 
 def _fixed(name, value):
@@ -46,7 +46,7 @@ CONDITIONS: tuple[tuple[str, dict], ...] = (
 
 
 def run_condition(policy, overrides: dict, speeds, seconds: float, seed: int = 0, robot=None) -> dict:
-    cfg = policy.env_config(**overrides)
+    cfg = evaluation_env(policy, **overrides)
     s = run_policy(policy, np.asarray(speeds, float), seconds, env_cfg=cfg, seed=seed, robot=robot)
     rows = []
     dt = 1.0 / CONTROL_HZ

@@ -37,6 +37,10 @@ class PPOConfig(Section):
     """learning-rate schedule: adaptive (to desired_kl) or fixed"""
     desired_kl: float = Field(0.01, gt=0.0, le=10.0)
     """target KL divergence of the adaptive schedule"""
+    learning_rate_min: float = Field(1e-5, gt=0.0, lt=1.0)
+    """floor of the adaptive schedule's learning rate (rsl_rl's 1e-5)"""
+    learning_rate_max: float = Field(1e-2, gt=0.0, lt=1.0)
+    """ceiling of the adaptive schedule's learning rate (rsl_rl's 1e-2)"""
     gamma: float = Field(0.996, gt=0.0, le=1.0)
     """discount factor"""
     lam: float = Field(0.95, ge=0.0, le=1.0)
@@ -55,6 +59,13 @@ class PPOConfig(Section):
     """gradient-norm clip"""
     symmetry_alpha: float = Field(0.001, ge=0.0, le=100.0)
     """alpha of L = L_PPO + alpha L_sym (methods symmetry and full)"""
+
+    @model_validator(mode="after")
+    def _lr_bounds_ordered(self):
+        if self.learning_rate_min > self.learning_rate_max:
+            raise ValueError(f"ppo.learning_rate_min={self.learning_rate_min:g} must not exceed "
+                             f"ppo.learning_rate_max={self.learning_rate_max:g}")
+        return self
 
 
 class PolicyNetConfig(Section):
@@ -83,7 +94,7 @@ class RunnerConfig(Section):
     log_every: int = Field(1, ge=1, le=10 ** 9)
     """iterations between TensorBoard writes"""
     torch_threads: int | None = Field(None, ge=1, le=256)
-    """torch intra-op threads (null: torch's default)"""
+    """torch intra-op threads (null: auto, 1 while collecting rollouts and env.physics.nthread in the PPO update)"""
 
 
 class TrainConfig(Section):
@@ -176,11 +187,36 @@ def from_v1(flat: dict) -> dict:
     return tree
 
 
+#: Fields added (or whose default changed) after a config could be saved: a saved tree that lacks
+#: one gets the value that reproduces how it was trained, not today's default.
+LEGACY_VALUES = {
+    "env.tg.scaling": "go1",
+    "env.tg.oscillator": "amplitude",
+    "env.tg.knee_lift_ramp": 0.0,
+    "env.command.speed_range": [0.2, 1.2],
+    "env.command.zero_probability": 0.0,
+}
+
+
+def _with_legacy_values(tree: dict) -> dict:
+    from hopftrack.config import set_path
+
+    tree = deep_merge({}, tree)
+    for path, value in LEGACY_VALUES.items():
+        node = tree
+        for k in path.split(".")[:-1]:
+            node = node.get(k) if isinstance(node, dict) else None
+        if not isinstance(node, dict) or path.rsplit(".", 1)[-1] not in node:
+            set_path(tree, path, value)
+    return tree
+
+
 def from_saved(data: Any, what: str) -> TrainConfig:
     """The TrainConfig stored in a policy or checkpoint (tree, or flat v1), or one clear line."""
     if not isinstance(data, dict):
         raise ConfigError(f"{what}: the stored config is not a JSON object")
     tree = data if "env" in data or "ppo" in data else from_v1(data)
+    tree = _with_legacy_values(tree)
     try:
         return TrainConfig.build(tree)
     except ConfigError as exc:

@@ -55,26 +55,51 @@ def hopf_step(x, z, amplitude, period, beta, dt, substeps=4, alpha=ALPHA, a=SHAR
     return x, z
 
 
-def joint_signals(x, z, amplitude, knee_amplitude):
+def lift_scale(amplitude, lift_ramp):
+    """Share of the knee lift used at thigh amplitude ``A_h``: ``clip(A_h / lift_ramp, 0, 1)``
+    (1 when ``lift_ramp`` is 0): below ``lift_ramp`` the foot lift shrinks with the stride, so
+    ``A_h = 0`` stands on four feet instead of stepping in place."""
+    if lift_ramp <= 0:
+        return 1.0
+    return np.clip(np.asarray(amplitude, dtype=np.float64) / lift_ramp, 0.0, 1.0)
+
+
+def joint_signals(x, z, amplitude, knee_amplitude, unit: bool = False, lift_ramp: float = 0.0):
     """The TG's joint signals (before the robot's joint signs are applied).
 
-    ``S_thigh = x``; ``S_knee = 0`` in stance (z > 0) and ``(A_k / A_h) |z|`` in swing (z < 0):
-    a knee *flexion* that lifts the foot, peaking at ``A_k`` mid-swing. (The paper writes
-    ``-(A_k / A_h) z`` for z < 0, the same magnitude; the sign that flexes the knee is the
-    robot's ``knee_sign``.)
+    Paper form (``unit=False``, oscillator radius ``A_h``): ``S_thigh = x``; ``S_knee = 0`` in
+    stance (z > 0) and ``(A_k / A_h) |z|`` in swing (z < 0): a knee *flexion* that lifts the foot,
+    peaking at ``A_k`` mid-swing. (The paper writes ``-(A_k / A_h) z`` for z < 0, the same
+    magnitude; the sign that flexes the knee is the robot's ``knee_sign``.)
+
+    Unit form (``unit=True``, the oscillator on the unit circle, ``mu = 1``): ``S_thigh = A_h x``
+    and ``S_knee = A_k lift_scale(A_h) |z|`` in swing: the same signals on the limit cycle, and
+    still defined at ``A_h = 0`` (standing), where the paper's form divides by zero.
     """
-    return x, (knee_amplitude / amplitude) * np.maximum(-z, 0.0)
+    if not unit:
+        return x, (knee_amplitude / amplitude) * np.maximum(-z, 0.0)
+    return amplitude * x, knee_amplitude * lift_scale(amplitude, lift_ramp) * np.maximum(-z, 0.0)
 
 
-def joint_offsets(x, z, amplitude, knee_amplitude, thigh_sign, knee_sign):
+def joint_offsets(x, z, amplitude, knee_amplitude, thigh_sign, knee_sign, unit: bool = False,
+                  lift_ramp: float = 0.0):
     """Joint offsets (..., 12) in canonical order (per leg: ab/ad 0, thigh, knee) from the
     oscillator states ``x, z`` (..., 4) and ``A_h`` (broadcasting against them): the robot's
     signs applied to :func:`joint_signals`."""
-    thigh, knee = joint_signals(x, z, amplitude, knee_amplitude)
+    thigh, knee = joint_signals(x, z, amplitude, knee_amplitude, unit, lift_ramp)
     out = np.zeros(np.shape(x) + (3,))
     out[..., 1] = thigh_sign * thigh
     out[..., 2] = knee_sign * knee
     return out.reshape(np.shape(x)[:-1] + (3 * np.shape(x)[-1],))
+
+
+def expected_contact(z, amplitude, lift_ramp: float = 0.0):
+    """``I_phase`` of R_motion: 1 in stance; in swing ``1 - lift_scale(A_h)`` (0 for a full lift,
+    1 when the TG stands: the feet are expected on the ground)."""
+    st = stance(z)
+    if lift_ramp <= 0:
+        return st
+    return st + (1.0 - st) * (1.0 - lift_scale(amplitude, lift_ramp))
 
 
 def stance(z):
