@@ -59,6 +59,7 @@ def test_export_folder_holds_the_contract(tiny_policy, export_dir):
     from hopftrack.env.observation import ACTION_LAYOUT, OBS_LAYOUT
     from hopftrack.learn.policy import load_policy
     from hopftrack.robot import JOINT_NAMES
+    from hopftrack.tg import gait_offsets
 
     assert sorted(os.listdir(export_dir)) == ["actor.onnx", "controller.json", "hopftrack_runtime"]
     assert not [p for p in os.listdir(os.path.dirname(export_dir)) if ".tmp-" in p or ".old-" in p]
@@ -76,9 +77,11 @@ def test_export_folder_holds_the_contract(tiny_policy, export_dir):
     np.testing.assert_array_equal(spec["robot"]["joint_limits"]["lower"], r.nominal_joint_range()[0])
     np.testing.assert_array_equal(spec["robot"]["torque_limits"], r.torque_limit())
     assert (spec["robot"]["kp"], spec["robot"]["kd"]) == (cfg.physics.kp, cfg.physics.kd)
-    assert spec["tg"]["box"]["a0"] == cfg.tg.box.a0 and spec["tg"]["rk4_substeps"] == cfg.tg.rk4_substeps
-    assert spec["tg"]["phase_offsets"] == [0.0, 0.5, 0.5, 0.0]  # trot
-    assert spec["control"]["rate_hz"] == 100 and spec["command"]["speed_range"] == [0.2, 1.2]
+    box = cfg.tg.box
+    assert [spec["tg"]["box"][k] for k in ("a0", "a1", "t0", "t1")] == [box.a0, box.a1, box.t0, box.t1]
+    assert spec["tg"]["rk4_substeps"] == cfg.tg.rk4_substeps and spec["tg"]["beta"] == cfg.tg.beta
+    assert spec["tg"]["phase_offsets"] == list(gait_offsets(cfg.tg.gait))
+    assert spec["control"]["rate_hz"] == 100 and spec["command"]["speed_range"] == list(cfg.command.speed_range)
     assert spec["config"] == policy.config.to_dict()
     v = spec["verification"]
     assert v["onnx_vs_pytorch_max_abs_action"] <= 1e-5 and v["replay_max_abs_joint_target_rad"] <= 1e-4
@@ -130,18 +133,42 @@ def test_runtime_in_the_loop_reproduces_the_pytorch_policy(tiny_policy, export_d
     assert np.ptp(q_rt[:, 1]) > 0.1  # the TG is swinging the thigh, not a robot standing still
 
 
-def test_runtime_observation_and_targets_are_the_env_s_bit_for_bit(tiny_policy, export_dir):
+def _tg_variants():
+    from hopftrack.tg import TGConfig
+
+    out = [{}, {"tg.scaling": "paper", "tg.beta": 0.6, "tg.gait": "walk", "tg.knee_amplitude": 0.3}]
+    if "oscillator" in TGConfig.model_fields:  # both limit-cycle forms of HopfTG
+        out += [{"tg.oscillator": "amplitude", "tg.scaling": "go1"},
+                {"tg.oscillator": "unit", "tg.knee_lift_ramp": 0.3}]
+    return out
+
+
+@pytest.mark.parametrize("tg", _tg_variants(), ids=lambda d: ",".join(f"{k}={v}" for k, v in d.items()) or "policy")
+def test_runtime_observation_and_targets_are_the_env_s_bit_for_bit(tiny_policy, export_dir, tmp_path, tg):
     """Same actions (random, some outside [-1, 1], a NaN) -> the same joint targets, TG state and
-    observations (built from the sensor values alone), exactly."""
-    from hopftrack.deploy.export import sensors
+    observations (built from the sensor values alone), exactly; for the policy's TG settings and
+    others (the runtime reads them from controller.json)."""
+    from types import SimpleNamespace
+
+    from hopftrack.deploy.export import controller_spec, sensors
     from hopftrack.learn.policy import load_policy
 
-    env = _env(load_policy(tiny_policy))
+    policy = load_policy(tiny_policy)
+    folder = export_dir
+    if tg:
+        cfg = policy.config.replace(**{f"env.{k}": v for k, v in tg.items()})
+        policy = SimpleNamespace(config=cfg, source=tiny_policy, make_env=lambda **kw: _make(cfg, kw))
+        folder = str(tmp_path / "variant")
+        shutil.copytree(export_dir, folder)
+        with open(os.path.join(folder, "controller.json"), "w") as f:
+            json.dump(controller_spec(policy), f)
+    env = _env(policy)
     env.reset_all()
-    ctl = _runtime(export_dir).Controller(export_dir)
+    ctl = _runtime(folder).Controller(folder)
     ctl.reset(sensors(env))
     actions = np.random.default_rng(3).uniform(-1.3, 1.3, (300, 14)) * 0.3
-    actions[7, 2], actions[9, 12] = np.nan, 1.5
+    actions[7, 2], actions[9, 12], actions[11, 13] = np.nan, 1.5, -2.0
+    actions[20:40, 12] = 0.0  # the smallest amplitude of the box (0 in the go1_wide box)
     for a in actions:
         np.testing.assert_array_equal(ctl.observation(sensors(env), TARGET), env.observation()[0])
         q = env._apply_action(a[None])
@@ -150,6 +177,12 @@ def test_runtime_observation_and_targets_are_the_env_s_bit_for_bit(tiny_policy, 
     np.testing.assert_array_equal(ctl.x, env.tg.x[0])
     assert ctl.reference_speed() == env.reference_speed()[0]
     env.close()
+
+
+def _make(cfg, changes):
+    from hopftrack.env.locomotion import make_env
+
+    return make_env(cfg.env.replace(**changes))
 
 
 _ISOLATED = r"""
@@ -197,9 +230,9 @@ def test_runtime_checks_its_inputs_and_safety(export_dir):
     assert q.shape == (12,) and np.all(q >= ctl.lower) and np.all(q <= ctl.upper)
     assert ctl.observation(s, 5.0)[3] == 5.0 and ctl.steps == 1
     ctl.reset(s)
-    fast = ctl.step(s, 5.0)  # clipped to the supported 1.2 m/s
+    fast = ctl.step(s, 5.0)  # clipped to the policy's supported range
     ctl.reset(s)
-    np.testing.assert_array_equal(fast, ctl.step(s, 1.2))
+    np.testing.assert_array_equal(fast, ctl.step(s, ctl.speed_range[1]))
     with pytest.raises(rt.ControllerError, match="NaN"):
         ctl.step(s | {"joint_vel": [np.nan] * 12}, 0.6)
     with pytest.raises(rt.ControllerError, match="11 values, expected 12"):

@@ -106,11 +106,15 @@ def controller_spec(policy, robot=None) -> dict:
         "tg": {
             "alpha": tg.alpha, "sharpness": tg.sharpness, "beta": tg.beta, "rk4_substeps": tg.rk4_substeps,
             "knee_amplitude": tg.knee_amplitude, "gait": tg.gait, "phase_offsets": fl(gait_offsets(tg.gait)),
+            "oscillator": getattr(tg, "oscillator", "amplitude"),
+            "knee_lift_ramp": float(getattr(tg, "knee_lift_ramp", 0.0)),
             "legs": list(LEGS),
             "box": {"name": tg.scaling, "a0": box.a0, "a1": box.a1, "t0": box.t0, "t1": box.t1,
                     "amplitude": "A_h' = a0 + a1 |a_amp| (rad)", "period": "T' = t0 + t1 |a_per| (s)"},
             "reference_speed": "v_ref = 4 link_length cos(theta0) sin(A_h') / (beta T')",
-            "reset": "oscillators on the limit cycle of radius a0 at the gait's phase offsets, T' = t0",
+            "limit_cycle": "radius A_h' (oscillator 'amplitude', the paper's mu = A_h'^2) or 1 (oscillator 'unit': "
+                           "thigh signal A_h' x, knee lift scaled by clip(A_h' / knee_lift_ramp, 0, 1))",
+            "reset": "oscillators on the limit cycle at the gait's phase offsets, A_h' = a0, T' = t0",
         },
         "robot": {
             "joint_order": list(JOINT_NAMES),

@@ -89,6 +89,9 @@ class Controller:
             self.box = params.TGScaling(**{k: float(tg["box"][k]) for k in ("a0", "a1", "t0", "t1")})
             self.beta, self.alpha, self.sharpness = float(tg["beta"]), float(tg["alpha"]), float(tg["sharpness"])
             self.substeps, self.knee_amplitude = int(tg["rk4_substeps"]), float(tg["knee_amplitude"])
+            # limit-cycle radius: "amplitude" (the paper's, mu = A_h'^2) or "unit" (signals scaled by A_h')
+            self.unit = tg.get("oscillator", "amplitude") == "unit"
+            self.lift_ramp = float(tg.get("knee_lift_ramp", 0.0)) if self.unit else 0.0
             self.phase_offsets = np.asarray(tg["phase_offsets"], dtype=np.float64)
             self.nominal = np.asarray(robot["nominal_pose"], dtype=np.float64)
             self.lower = np.asarray(robot["joint_limits"]["lower"], dtype=np.float64)
@@ -131,6 +134,8 @@ class Controller:
                                   "the ones this runtime builds; use the runtime of the same export")
         self._obs = np.zeros(self.obs_dim)
         self._x32 = np.zeros((1, self.obs_dim), dtype=np.float32)
+        self._y32 = np.zeros((1, self.action_dim), dtype=np.float32)
+        self._binding = self._bind()
         self.reset()
 
     # ---------------------------------------------------------------------------- state
@@ -141,9 +146,13 @@ class Controller:
         self.action = np.zeros(self.action_dim)
         self.amplitude = float(self.box.amplitude(0.0))
         self.period = float(self.box.period(0.0))
-        self.x, self.z = gaits.initial_state(self.phase_offsets, self.amplitude, self.beta)
+        self.x, self.z = gaits.initial_state(self.phase_offsets, self._radius(), self.beta)
         self.yaw0 = 0.0 if sensors is None else float(np.asarray(sensors["rpy"], dtype=np.float64)[2])
         self.steps = 0
+
+    def _radius(self) -> float:
+        """Radius of the oscillators' limit cycle (``HopfTG``): 1 or A_h'."""
+        return 1.0 if self.unit else self.amplitude
 
     def reference_speed(self) -> float:
         """v_ref (m/s) of the TG parameters in use (those of the last action)."""
@@ -174,9 +183,28 @@ class Controller:
             raise ControllerError("a sensor value is NaN or infinite")
         return obs.copy()
 
+    def _bind(self):
+        """ONNX Runtime's I/O binding of two fixed buffers (a few us less per call than ``run``),
+        kept only if it gives ``run``'s answer on a test input."""
+        b = None
+        try:
+            b = self.session.io_binding()
+            b.bind_cpu_input(self._input, self._x32)
+            b.bind_output(self._output, "cpu", 0, np.float32, list(self._y32.shape), self._y32.ctypes.data)
+            self._x32[0] = np.linspace(-1.0, 1.0, self.obs_dim)
+            self.session.run_with_iobinding(b)
+            ok = np.array_equal(self._y32, self.session.run([self._output], {self._input: self._x32})[0])
+        except Exception:  # an ONNX Runtime without it: plain run()
+            ok = False
+        self._x32[:] = 0.0
+        return b if ok else None
+
     def policy(self, obs: np.ndarray) -> np.ndarray:
         """The raw actions (action_dim,) float64 of the ONNX actor for one observation."""
         self._x32[0] = obs
+        if self._binding is not None:
+            self.session.run_with_iobinding(self._binding)
+            return self._y32[0].astype(np.float64)
         return self.session.run([self._output], {self._input: self._x32})[0][0].astype(np.float64)
 
     def apply(self, action: np.ndarray) -> np.ndarray:
@@ -188,12 +216,16 @@ class Controller:
         self.period = float(self.box.period(a[self._per]))
         # One leg at a time on floats: on 4-element arrays NumPy's per-call overhead is twice the
         # arithmetic; the values are bitwise those of the array form the env runs (tested).
-        legs = [hopf.hopf_step(x, z, self.amplitude, self.period, self.beta, self.dt, self.substeps,
+        legs = [hopf.hopf_step(x, z, self._radius(), self.period, self.beta, self.dt, self.substeps,
                                self.alpha, self.sharpness) for x, z in zip(self.x.tolist(), self.z.tolist())]
         self.x = np.array([leg[0] for leg in legs], dtype=np.float64)
         self.z = np.array([leg[1] for leg in legs], dtype=np.float64)
-        offsets = hopf.joint_offsets(self.x, self.z, self.amplitude, self.knee_amplitude,
-                                     self.thigh_sign, self.knee_sign)
+        if self.unit:
+            offsets = hopf.joint_offsets(self.x, self.z, self.amplitude, self.knee_amplitude,
+                                         self.thigh_sign, self.knee_sign, True, self.lift_ramp)
+        else:
+            offsets = hopf.joint_offsets(self.x, self.z, self.amplitude, self.knee_amplitude,
+                                         self.thigh_sign, self.knee_sign)
         self.steps += 1
         return np.minimum(np.maximum(self.nominal + offsets + self.residual_scale * a[self._res], self.lower),
                           self.upper)
