@@ -1,6 +1,7 @@
 """Speed map of the TG alone (no policy) on our Go1: measured speed vs the computable v_ref.
 
-Sweeps (A_h', T') over our robot's box and the paper's, runs every setting open-loop for 10 s
+Sweeps (A_h', T') over the first shipped policy's box (go1, paper-form oscillator) and the paper's,
+the go1_wide box with the unit-radius oscillator from A_h' = 0 (standing), runs every setting open-loop for 10 s
 (scored on 2-10 s, through LocomotionEnv with a TG-only controller: hopftrack.evaluate.openloop),
 a physics-timestep study on a sub-grid, and a study of servo gains and knee lift over our box.
 Writes bench/results/tg_speed_map.json and bench/results/tg_speed_map.png.
@@ -77,12 +78,26 @@ def timestep_study(cfg: EnvConfig):
     return rows
 
 
+def wide_study():
+    """The go1_wide box with the unit-radius oscillator: A_h' from 0 (standing) to 0.40 rad."""
+    a = np.array([0.0, 0.01, 0.02, 0.03, 0.05, 0.08, 0.12, 0.2, 0.3, 0.4])
+    t = np.array([0.22, 0.3, 0.4, 0.5])
+    aa, tt = np.meshgrid(a, t, indexing="ij")
+    cfg = EnvConfig().replace(**{"tg.scaling": "go1_wide", "tg.oscillator": "unit"})
+    res = run_tg_alone(cfg, aa.ravel(), tt.ravel(), seconds=10.0)
+    return {"tg": cfg.tg.to_dict(), "points": [
+        {"amplitude": float(aa.ravel()[i]), "period": float(tt.ravel()[i]), "v_ref": float(res["v_ref"][i]),
+         "v_measured": float(res["v_measured"][i]), "fell": bool(res["fell"][i]),
+         "mean_abs_pitch": float(res["mean_abs_pitch"][i])} for i in range(aa.size)]}
+
+
 def gain_study():
     """Mean measured/v_ref over our box for other servo gains and knee lifts (A_k)."""
     rows = []
     for kp, kd, ak in ((40, 1.0, 0.4), (60, 1.5, 0.4), (80, 2.0, 0.4), (100, 2.5, 0.4),
                        (100, 2.5, 0.3), (100, 2.5, 0.5)):
-        r = sweep(EnvConfig().replace(**{"physics.kp": kp, "physics.kd": kd, "tg.knee_amplitude": ak}))
+        r = sweep(EnvConfig().replace(**{"physics.kp": kp, "physics.kd": kd, "tg.knee_amplitude": ak,
+                                         "tg.scaling": "go1", "tg.oscillator": "amplitude", "tg.knee_lift_ramp": 0.0}))
         rows.append({"kp": kp, "kd": kd, "knee_amplitude": ak, "ratio_mean": r["ratio_mean"],
                      "fraction_at_least_80pct": r["fraction_at_least_80pct"], "falls": r["falls"]})
     return rows
@@ -121,7 +136,7 @@ def plot(results, path):
 def main() -> int:
     os.makedirs(OUT, exist_ok=True)
     robot = load_robot()
-    cfg = EnvConfig()
+    cfg = EnvConfig().replace(**{"tg.scaling": "go1", "tg.oscillator": "amplitude", "tg.knee_lift_ramp": 0.0})
     results = {
         "robot": {"kp": robot.kp, "kd": robot.kd, "timestep": robot.timestep, "substeps": robot.substeps,
                   "theta0": robot.theta0, "l": robot.link_length},
@@ -131,6 +146,7 @@ def main() -> int:
         "paper": sweep(cfg.replace(**{"tg.scaling": "paper"})) | {"scaling": cfg.replace(**{"tg.scaling": "paper"}).tg.box.__dict__},
         "timestep_study": timestep_study(cfg),
         "gain_study": gain_study(),
+        "go1_wide_unit": wide_study(),
     }
     for name in ("go1", "paper"):
         r = results[name]
@@ -141,6 +157,10 @@ def main() -> int:
         print(f"dt {r['timestep']:.4f} x{r['substeps']}: max |dv| vs dt 0.002 = "
               f"{r['max_speed_diff_vs_0.002']:.3f} m/s, falls {r['falls']}, "
               f"{r['env_steps_per_s_1thread']:.0f} env steps/s (1 thread)")
+    for p in results["go1_wide_unit"]["points"]:
+        if p["period"] == 0.3:
+            print(f"go1_wide unit TG: A_h' {p['amplitude']:.2f} T' 0.30: {p['v_measured']:.3f} of v_ref "
+                  f"{p['v_ref']:.3f} m/s{' (fell)' if p['fell'] else ''}")
     for r in results["gain_study"]:
         ratio = "n/a" if r["ratio_mean"] is None else f"{r['ratio_mean']:.2f}"
         print(f"kp {r['kp']:>5.1f} kd {r['kd']:.1f} A_k {r['knee_amplitude']:.1f}: mean measured/v_ref {ratio}, "
