@@ -38,6 +38,7 @@ def rsl_rl_config(cfg: TrainConfig) -> dict:
     alg = {
         "class_name": PMTGPPO,
         "learning_rate": p.learning_rate, "schedule": p.schedule, "desired_kl": p.desired_kl,
+        "learning_rate_min": p.learning_rate_min, "learning_rate_max": p.learning_rate_max,
         "gamma": p.gamma, "lam": p.lam, "clip_param": p.clip_param,
         "num_learning_epochs": p.num_learning_epochs, "num_mini_batches": p.num_mini_batches,
         "entropy_coef": p.entropy_coef, "value_loss_coef": p.value_loss_coef,
@@ -62,7 +63,9 @@ def build_algorithm(cfg: TrainConfig, venv: RslRlVecEnv):
     from rsl_rl.algorithms import PPO
 
     with contextlib.redirect_stdout(io.StringIO()):  # rsl_rl prints the model summaries
-        return PPO.construct_algorithm(venv.get_observations(), venv, rsl_rl_config(cfg), "cpu")
+        alg = PPO.construct_algorithm(venv.get_observations(), venv, rsl_rl_config(cfg), "cpu")
+    fast_optimizer(alg.optimizer)
+    return alg
 
 
 class EpisodeStats:
@@ -126,6 +129,28 @@ def changed_fields(old: TrainConfig, new: TrainConfig) -> list[tuple[str, object
     return [(p, get(old, p), get(new, p)) for p, _ in leaf_fields(TrainConfig) if get(old, p) != get(new, p)]
 
 
+def torch_threads_for(cfg: TrainConfig) -> tuple[int, int]:
+    """(rollout collection, PPO update) torch intra-op threads of a run: ``runner.torch_threads``
+    for both when set; null (auto): 1 while collecting, when MuJoCo's threads step the envs and
+    torch's would only contend with them for the cores, and the env's physics threads (its CPU
+    share, default min(2, cpu count)) in the update. Measured in bench/train_throughput.py
+    (docs/training.md): auto beat 1/1 and 2/2 at 64 and at 256 envs."""
+    from hopftrack.env.physics import default_threads
+
+    n = cfg.runner.torch_threads
+    if n is not None:
+        return n, n
+    return 1, cfg.env.physics.nthread or default_threads()
+
+
+def fast_optimizer(optimizer: torch.optim.Optimizer) -> None:
+    """Adam's multi-tensor (foreach) step on CPU: the same floats (checked bit for bit), ~2x
+    faster for our small networks; also after a checkpoint's param_groups replaced ours."""
+    for g in optimizer.param_groups:
+        if "foreach" in g:
+            g["foreach"] = True
+
+
 class Trainer:
     def __init__(self, cfg: TrainConfig, out_dir: str, resume: bool = False, quiet: bool = False):
         """A new run of ``cfg`` in ``out_dir``, or (``resume``) the run there continued: its own
@@ -151,8 +176,8 @@ class Trainer:
         writable_dir(out_dir, "--out")
         torch.manual_seed(cfg.seed)
         np.random.seed(cfg.seed)
-        if cfg.runner.torch_threads is not None:  # several trials on one machine: no oversubscription
-            torch.set_num_threads(cfg.runner.torch_threads)
+        self.threads = torch_threads_for(cfg)  # (collection, update); see torch_threads_for
+        torch.set_num_threads(self.threads[0])
         self.env = make_env(cfg.env, seed=cfg.seed)
         self.venv = RslRlVecEnv(self.env)
         self.alg = build_algorithm(cfg, self.venv)
@@ -199,6 +224,7 @@ class Trainer:
         self.alg.learning_rate = ck["learning_rate"]
         for g in self.alg.optimizer.param_groups:
             g["lr"] = ck["learning_rate"]
+        fast_optimizer(self.alg.optimizer)
         self.iteration = int(ck["iteration"])
         self.history = history
 
@@ -239,6 +265,7 @@ class Trainer:
         alg.train_mode()
         while self.iteration < total:
             t0 = time.perf_counter()
+            torch.set_num_threads(self.threads[0])
             stats = EpisodeStats()
             with torch.inference_mode():
                 for _ in range(cfg.ppo.num_steps_per_env):
@@ -249,6 +276,7 @@ class Trainer:
                     self._count_episodes(rewards.numpy(), dones.numpy(), stats)
                 alg.compute_returns(obs)
             t1 = time.perf_counter()
+            torch.set_num_threads(self.threads[1])
             losses = alg.update()
             t2 = time.perf_counter()
             self.iteration += 1
