@@ -21,6 +21,19 @@ def symmetry_loss(actions: torch.Tensor, mirrored_obs_actions: torch.Tensor, mir
 
 
 class PaperSymmetry(Symmetry):
+    """The paper's mirror loss on each PPO mini-batch.
+
+    rsl_rl's extension runs the actor on the original *and* the mirrored observations, but the
+    PPO loss has just run it on the original ones (``PPO.update`` calls the actor with
+    ``stochastic_output=True`` right before the symmetry loss; the mean it computed, with its
+    graph, is ``actor.output_mean``). With ``reuse_ppo_forward`` (default) we take that mean and
+    run the actor on the mirrored half only: the same loss and gradients with one actor forward
+    and backward of the mini-batch less (the floats differ by rounding: summation order). Both
+    halves in *one* forward would need the PPO loss to see a batch of 2b samples, i.e. a rewrite
+    of ``PPO.update``. ``reuse_ppo_forward = False`` is rsl_rl's way (kept for the benchmark)."""
+
+    reuse_ppo_forward: bool = True
+
     def compute_loss(self, actor, batch, original_batch_size: int) -> torch.Tensor:
         """The paper's loss on the first ``original_batch_size`` samples and their mirrors.
 
@@ -29,6 +42,14 @@ class PaperSymmetry(Symmetry):
         ``augment_batch`` already appended the mirrored samples."""
         b = original_batch_size
         start = b
+        maps = self.env.env.mirror
+        ppo_mean = getattr(actor, "output_mean", None) if self.reuse_ppo_forward else None
+        if (ppo_mean is not None and not self.use_data_augmentation
+                and ppo_mean.shape[0] == batch.observations.batch_size[0]):
+            # the PPO loss's forward of this mini-batch gave pi(s) (with its graph): run psi_o(s) only
+            mirrored = actor(batch.observations[:b].detach().apply(maps.mirror_observation))
+            loss = symmetry_loss(ppo_mean[:b], mirrored, maps.mirror_action)
+            return loss if self.use_mirror_loss else loss.detach()
         if not self.use_data_augmentation:
             start = batch.observations.batch_size[0]
             batch.observations, _ = self.data_augmentation_func(env=self.env, obs=batch.observations, actions=None)
@@ -39,22 +60,53 @@ class PaperSymmetry(Symmetry):
 
 
 class PMTGPPO(PPO):
-    """PPO whose symmetry extension computes the paper's L1-sum mirror loss, and whose update
-    also reports the mean KL divergence it adapted the learning rate to (``losses["kl"]``)."""
+    """PPO whose symmetry extension computes the paper's L1-sum mirror loss, whose adaptive-KL
+    schedule keeps the learning rate in ``[learning_rate_min, learning_rate_max]`` (rsl_rl
+    hard-codes [1e-5, 1e-2] in ``PPO.update``), and whose update also reports the mean KL
+    divergence it adapted the learning rate to (``losses["kl"]``).
 
-    def __init__(self, *args, symmetry_cfg: dict | None = None, **kwargs):
+    rsl_rl computes the KL once per mini-batch through ``actor.get_kl_divergence`` and adapts
+    the rate right after; for the update we wrap that call: the wrapper records the KL, applies
+    rsl_rl's rule (lr / 1.5 when KL > 2 desired, x 1.5 when 0 < KL < desired / 2) within our
+    bounds, and hands rsl_rl a KL equal to the desired one, so that its own rule changes nothing.
+    With rsl_rl's bounds (the defaults) rsl_rl adapts the rate itself; our rule with those
+    bounds gives the same rates, float for float (tests/test_sweep.py)."""
+
+    #: the bounds rsl_rl's PPO.update hard-codes (None: always use our rule; tests)
+    RSL_RL_BOUNDS: tuple[float, float] | None = (1e-5, 1e-2)
+
+    def __init__(self, *args, symmetry_cfg: dict | None = None, learning_rate_min: float = 1e-5,
+                 learning_rate_max: float = 1e-2, **kwargs):
         super().__init__(*args, symmetry_cfg=symmetry_cfg, **kwargs)
+        if not 0.0 < learning_rate_min <= learning_rate_max:
+            raise ValueError(f"need 0 < learning_rate_min ({learning_rate_min}) <= learning_rate_max "
+                             f"({learning_rate_max})")
+        self.learning_rate_min = learning_rate_min
+        self.learning_rate_max = learning_rate_max
         if symmetry_cfg:
             self.symmetry = PaperSymmetry(**symmetry_cfg)
+
+    def adapt_learning_rate(self, kl_mean: torch.Tensor) -> None:
+        """rsl_rl's adaptive-KL rule (``PPO.update``) within our bounds."""
+        if kl_mean > self.desired_kl * 2.0:
+            self.learning_rate = max(self.learning_rate_min, self.learning_rate / 1.5)
+        elif kl_mean < self.desired_kl / 2.0 and kl_mean > 0.0:
+            self.learning_rate = min(self.learning_rate_max, self.learning_rate * 1.5)
 
     def update(self) -> dict:
         kls: list[float] = []
         kl_divergence = self.actor.get_kl_divergence
+        ours = (self.desired_kl is not None and self.schedule == "adaptive" and not self.is_multi_gpu
+                and (self.learning_rate_min, self.learning_rate_max) != self.RSL_RL_BOUNDS)
 
         def recorded(old, new):
             kl = kl_divergence(old, new)
-            kls.append(float(kl.mean()))
-            return kl
+            kl_mean = torch.mean(kl)
+            kls.append(float(kl_mean))
+            if not ours:
+                return kl
+            self.adapt_learning_rate(kl_mean)
+            return torch.full_like(kl, self.desired_kl)  # rsl_rl's rule then changes nothing
 
         self.actor.get_kl_divergence = recorded  # rsl_rl computes KL once per mini-batch
         try:
