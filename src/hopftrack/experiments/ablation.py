@@ -174,7 +174,9 @@ def run_ablation(out: str, trials: list[Trial], base: TrainConfig, eval_seconds:
 
         ncpu = os.cpu_count() or 1
         cpus = max(1, min(cpus_per_trial, ncpu))
-        threads = {"env.physics.nthread": cpus, "runner.torch_threads": cpus}
+        # a trial's CPU share: its physics threads; torch: 1, or the trainer's auto rule (1 thread
+        # collecting, `cpus` in the update: bench/train_throughput.py)
+        threads = {"env.physics.nthread": cpus, "runner.torch_threads": 1 if cpus == 1 else None}
         with _interrupts_raise():
             ray.init(address=address, num_cpus=None if address else ncpu, include_dashboard=False,
                      log_to_driver=False, ignore_reinit_error=True,
