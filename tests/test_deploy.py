@@ -333,3 +333,31 @@ def test_export_out_refuses_and_replaces(tiny_policy, export_dir, tmp_path, cli)
     (tmp_path / "empty").mkdir()
     assert cli("export", "--policy", tiny_policy, "--out", tmp_path / "empty").returncode == 0
     assert not [p for p in os.listdir(tmp_path) if ".tmp-" in p or ".old-" in p]
+
+
+def test_runtime_speed_error_averages_are_the_env_s(tiny_policy, export_dir, tmp_path):
+    """With env.observation.speed_error_ema on, the runtime keeps the same moving averages of the
+    speed error as the env (updated from every measurement after the first), bit for bit."""
+    from types import SimpleNamespace
+
+    from hopftrack.deploy.export import controller_spec, sensors
+    from hopftrack.learn.policy import load_policy
+
+    cfg = load_policy(tiny_policy).config.replace(**{"env.observation.speed_error_ema": [0.2, 1.0]})
+    policy = SimpleNamespace(config=cfg, source=tiny_policy, make_env=lambda **kw: _make(cfg, kw))
+    folder = str(tmp_path / "ema")
+    shutil.copytree(export_dir, folder)
+    with open(os.path.join(folder, "controller.json"), "w") as f:
+        json.dump(controller_spec(policy), f)
+    env = _env(policy)
+    assert env.obs_dim == 60
+    obs = env.reset_all()[0]
+    ctl = _runtime(folder).Controller(folder)
+    ctl.reset(sensors(env))
+    actions = np.random.default_rng(5).uniform(-1, 1, (200, 14)) * 0.4
+    for a in actions:
+        np.testing.assert_array_equal(ctl.observation(sensors(env), TARGET), obs)
+        ctl.apply(a)
+        obs = env.step(a[None])[0][0]
+    assert np.abs(obs[-2:]).max() > 0.01  # the averages moved
+    env.close()

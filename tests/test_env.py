@@ -451,3 +451,28 @@ def test_action_layout_and_joint_targets(robot):
     np.testing.assert_allclose(q[0], np.clip(robot.nominal + 0.1, lo, hi))
     q = joint_targets(robot, np.full((1, 12), 50.0), np.zeros((1, 12)), 0.1, (lo, hi))
     np.testing.assert_array_equal(q[0], hi)  # clipped to the joint range
+
+
+def test_speed_error_averages_channel(robot):
+    """env.observation.speed_error_ema: channels after the base layout, mirror-invariant, the
+    moving average of v_T - v_x by hand, zero at a reset."""
+    from hopftrack.env.observation import obs_slices
+
+    env = make_env(robot, **{"observation.speed_error_ema": (0.2, 1.0)})
+    assert env.obs_dim == OBS_DIM + 2
+    s = obs_slices(env.obs_layout)
+    obs = env.reset_all()
+    assert np.all(obs[:, s["speed_error_ema"]] == 0)
+    m = env.mirror
+    x = np.random.default_rng(0).normal(size=(3, env.obs_dim))
+    np.testing.assert_array_equal(m.mirror_observation(m.mirror_observation(x)), x)
+    np.testing.assert_array_equal(m.mirror_observation(x)[:, -2:], x[:, -2:])  # kept under the mirror
+    ema = np.zeros((2, 2))
+    for k in range(30):
+        obs, _, term, trunc, info = env.step(smooth_action(k, 2))
+        err = info["v_target"] - info["v_robot"]
+        ema = ema + (0.01 / np.array([0.2, 1.0])) * (err[:, None] - ema)
+        np.testing.assert_allclose(obs[:, s["speed_error_ema"]], ema, atol=1e-12)
+    env._reset(np.array([0]))
+    assert np.all(env.observation()[0, s["speed_error_ema"]] == 0)
+    env.close()

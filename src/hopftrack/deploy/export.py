@@ -60,9 +60,10 @@ SENSOR_DOC = {
 def runtime_sources() -> dict[str, str]:
     """File name in ``hopftrack_runtime/`` -> the source file in this package it is a copy of."""
     from hopftrack.deploy import runtime
+    from hopftrack.env import features
     from hopftrack.tg import gaits, hopf, params
 
-    return {f"{m.__name__.rsplit('.', 1)[1]}.py": m.__file__ for m in (runtime, hopf, gaits, params)}
+    return {f"{m.__name__.rsplit('.', 1)[1]}.py": m.__file__ for m in (runtime, hopf, gaits, params, features)}
 
 
 def _layout(layout) -> list[dict]:
@@ -79,7 +80,7 @@ def controller_spec(policy, robot=None) -> dict:
     from hopftrack.deploy.runtime import FORMAT
     from hopftrack.env.config import CONTROL_HZ
     from hopftrack.env.locomotion import robot_for
-    from hopftrack.env.observation import ACTION_DIM, ACTION_LAYOUT, OBS_DIM, OBS_LAYOUT
+    from hopftrack.env.observation import ACTION_DIM, ACTION_LAYOUT, obs_dim, obs_layout
     from hopftrack.evaluate.onnx_export import OPSET
     from hopftrack.robot import JOINT_NAMES, LEGS
     from hopftrack.tg import gait_offsets
@@ -97,9 +98,11 @@ def controller_spec(policy, robot=None) -> dict:
         "control": {"rate_hz": CONTROL_HZ, "dt": 1.0 / CONTROL_HZ,
                     "note": "call step() once per control period; hold its targets until the next call"},
         "onnx": {"file": ACTOR_FILE, "input": "obs", "output": "actions", "dtype": "float32",
-                 "input_shape": ["batch", OBS_DIM], "output_shape": ["batch", ACTION_DIM], "opset": OPSET,
+                 "input_shape": ["batch", obs_dim(env.observation)], "output_shape": ["batch", ACTION_DIM],
+                 "opset": OPSET,
                  "contains": "observation normaliser (training statistics) -> MLP -> action mean; not clipped"},
-        "observation": {"size": OBS_DIM, "layout": _layout(OBS_LAYOUT)},
+        "observation": {"size": obs_dim(env.observation), "layout": _layout(obs_layout(env.observation)),
+                        "speed_error_ema_taus": [float(t) for t in env.observation.speed_error_ema]},
         "action": {"size": ACTION_DIM, "layout": _layout(ACTION_LAYOUT), "clip": [-1.0, 1.0],
                    "nan": "becomes 0 before clipping"},
         "sensors": {k: {"size": n, "unit": u, "meaning": m} for k, (n, u, m) in SENSOR_DOC.items()},
@@ -195,8 +198,12 @@ def replay_difference(policy, controller, seconds: float = REPLAY_SECONDS, targe
     (one env, standing start) and the runtime is fed that run's sensors step by step."""
     from hopftrack.env.config import CONTROL_HZ
 
-    env = policy.make_env(**{"num_envs": 1, "episode.length": 10 ** 6, "episode.init_joint_noise": 0.0,
-                             "physics.nthread": 1})
+    from hopftrack.env.locomotion import make_env
+    from hopftrack.evaluate.protocol import evaluation_env
+
+    # the nominal env (no training randomisation: the runtime is fed the true sensor values)
+    env = make_env(evaluation_env(policy, **{"num_envs": 1, "episode.length": 10 ** 6,
+                                             "episode.init_joint_noise": 0.0, "physics.nthread": 1}))
     try:
         env.set_target_speed([target])
         obs = env.reset_all()

@@ -32,7 +32,7 @@ class ExportedPolicy(Policy):
 def load_exported(folder: str) -> ExportedPolicy:
     """The export folder as a policy, or one UsageError line saying what is wrong with it."""
     from hopftrack.deploy.runtime import ControllerError, load_spec
-    from hopftrack.env.observation import ACTION_DIM, OBS_DIM
+    from hopftrack.env.observation import ACTION_DIM, obs_dim
     from hopftrack.learn.config import from_saved
 
     try:
@@ -47,10 +47,10 @@ def load_exported(folder: str) -> ExportedPolicy:
         tree = spec["config"]
     except (KeyError, TypeError) as exc:
         raise UsageError(f"{where!r} lacks {exc}; export the policy again") from None
-    if sizes != (OBS_DIM, ACTION_DIM):
-        raise UsageError(f"{where!r}: observation/action sizes {sizes} do not match this hopftrack "
-                         f"({OBS_DIM}, {ACTION_DIM})")
     cfg = from_saved(tree, where)
+    want = (obs_dim(cfg.env.observation), ACTION_DIM)
+    if sizes != want:
+        raise UsageError(f"{where!r}: observation/action sizes {sizes} do not match its config {want}")
     if not os.path.isfile(model):
         raise UsageError(f"export {folder!r} has no {onnx['file']}; export the policy again")
     import onnxruntime as ort

@@ -33,9 +33,10 @@ import os
 import numpy as np
 
 if __name__ == "hopftrack.deploy.runtime":  # the source, inside the hopftrack package
+    from hopftrack.env import features
     from hopftrack.tg import gaits, hopf, params
 else:  # an export folder: the copies beside this file
-    from . import gaits, hopf, params
+    from . import features, gaits, hopf, params
 
 FORMAT = "hopftrack-controller-v1"
 SPEC_FILE = "controller.json"
@@ -43,6 +44,8 @@ SPEC_FILE = "controller.json"
 SENSORS = {"base_linvel": 3, "base_height": 1, "rpy": 3, "base_angvel": 3, "joint_pos": 12, "joint_vel": 12}
 #: The observation parts this runtime builds (the sensors, the command, the TG, the last action).
 OBS_PARTS = (*SENSORS, "target_speed", "reference_speed", "phase_cos", "phase_sin", "prev_action")
+#: Optional parts (``env.observation``): the moving averages of the speed error.
+OPTIONAL_PARTS = ("speed_error_ema",)
 
 
 class ControllerError(ValueError):
@@ -101,6 +104,7 @@ class Controller:
             self.residual_scale = float(spec["action_to_targets"]["residual_scale"])
             self.speed_range = tuple(float(v) for v in spec["command"]["speed_range"])
             self.fall = {k: float(v) for k, v in spec["safety"]["fall"].items()}
+            self.ema_taus = tuple(float(t) for t in spec["observation"].get("speed_error_ema_taus", ()))
             onnx = spec["onnx"]
         except (KeyError, TypeError, ValueError) as exc:
             raise ControllerError(f"{os.path.join(folder, SPEC_FILE)!r} is incomplete or malformed "
@@ -128,7 +132,7 @@ class Controller:
         for name, n in self.obs_layout:
             self._slices[name] = slice(start, start + n)
             start += n
-        unknown = [name for name in self._slices if name not in OBS_PARTS]
+        unknown = [name for name in self._slices if name not in OBS_PARTS + OPTIONAL_PARTS]
         if unknown or set(OBS_PARTS) - set(self._slices):
             raise ControllerError(f"the export's observation parts {[n for n, _ in self.obs_layout]} are not "
                                   "the ones this runtime builds; use the runtime of the same export")
@@ -148,6 +152,7 @@ class Controller:
         self.period = float(self.box.period(0.0))
         self.x, self.z = gaits.initial_state(self.phase_offsets, self._radius(), self.beta)
         self.yaw0 = 0.0 if sensors is None else float(np.asarray(sensors["rpy"], dtype=np.float64)[2])
+        self.speed_error_ema = np.zeros(len(self.ema_taus))
         self.steps = 0
 
     def _radius(self) -> float:
@@ -179,6 +184,11 @@ class Controller:
         obs[sl["phase_cos"]] = self.x / r
         obs[sl["phase_sin"]] = self.z / r
         obs[sl["prev_action"]] = self.action
+        if "speed_error_ema" in sl:  # as the env: updated from every measurement after the first
+            if self.steps > 0:
+                err = target_speed - float(obs[sl["base_linvel"].start])
+                self.speed_error_ema = features.ema_step(self.speed_error_ema, err, self.dt, self.ema_taus)
+            obs[sl["speed_error_ema"]] = self.speed_error_ema
         if not np.isfinite(obs).all():
             raise ControllerError("a sensor value is NaN or infinite")
         return obs.copy()

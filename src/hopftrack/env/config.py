@@ -77,6 +77,21 @@ class CommandConfig(Section):
         return v
 
 
+class ObservationConfig(Section):
+    """Optional observation channels (appended after the base layout; off by default)."""
+
+    speed_error_ema: tuple[float, ...] = Field((), max_length=4)
+    """time constants (s) of moving averages of the measured speed error v_T - v_x, one channel each
+    (e.g. [0.2, 1.0]: a filtered error and a persistent one); empty: none"""
+
+    @field_validator("speed_error_ema")
+    @classmethod
+    def _taus(cls, v):
+        if any(not 0.01 <= t <= 100.0 for t in v):
+            raise ValueError("every time constant must be in 0.01..100 s")
+        return v
+
+
 class EpisodeConfig(Section):
     """Episodes: length, the reset pose, falls."""
 
@@ -97,5 +112,6 @@ class EnvConfig(Section):
     action: ActionConfig = ActionConfig()
     command: CommandConfig = CommandConfig()
     reward: RewardConfig = RewardConfig()
+    observation: ObservationConfig = ObservationConfig()
     episode: EpisodeConfig = EpisodeConfig()
     randomization: RandomizationConfig = RandomizationConfig()

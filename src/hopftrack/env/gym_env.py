@@ -98,8 +98,8 @@ def _check_view(env: LocomotionEnv, render_mode: str, width: int, height: int, c
         raise
 
 
-def single_observation_space() -> spaces.Box:
-    return spaces.Box(-np.inf, np.inf, (OBS_DIM,), np.float64)
+def single_observation_space(dim: int = OBS_DIM) -> spaces.Box:
+    return spaces.Box(-np.inf, np.inf, (dim,), np.float64)
 
 
 def single_action_space() -> spaces.Box:
@@ -195,7 +195,7 @@ class Go1SpeedEnv(gymnasium.Env):
         options.setdefault("nthread", 1)
         self.config = _make_config(config, 1, options)
         self.env = LocomotionEnv(self.config)
-        self.observation_space = single_observation_space()
+        self.observation_space = single_observation_space(self.env.obs_dim)
         self.action_space = single_action_space()
         self.render_mode = render_mode
         self.metadata = {**type(self).metadata, "render_modes": available_render_modes()}
@@ -320,7 +320,7 @@ class Go1SpeedVectorEnv(gymnasium.vector.VectorEnv):
         self.config = _make_config(config, int(num_envs), _drop_default_time_limit(options))
         self.env = LocomotionEnv(self.config)
         self.num_envs = self.config.num_envs
-        self.single_observation_space = single_observation_space()
+        self.single_observation_space = single_observation_space(self.env.obs_dim)
         self.single_action_space = single_action_space()
         self.observation_space = batch_space(self.single_observation_space, self.num_envs)
         self.action_space = batch_space(self.single_action_space, self.num_envs)

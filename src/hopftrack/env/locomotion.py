@@ -29,7 +29,8 @@ import numpy as np
 from hopftrack.env.config import CONTROL_HZ, EnvConfig
 from hopftrack.env.metrics import tracking_error
 from hopftrack.env.mirror import MirrorMaps
-from hopftrack.env.observation import ACTION, ACTION_DIM, OBS_DIM, obs_slices
+from hopftrack.env.features import ema_step
+from hopftrack.env.observation import ACTION, ACTION_DIM, obs_dim, obs_layout, obs_slices
 from hopftrack.env.physics import BatchedPhysics
 from hopftrack.env.randomization import Randomizer
 from hopftrack.env.rewards import RewardInputs, reward_terms, total_reward
@@ -68,7 +69,6 @@ def check_target_speeds(speed, speed_range) -> np.ndarray:
 
 
 class LocomotionEnv:
-    obs_dim = OBS_DIM
     action_dim = ACTION_DIM
     #: per-env episode arrays that, with the physics and TG state and the generator, are the state
     STATE_ARRAYS = ("episode_length", "target_speed", "yaw0", "amplitude", "period", "actions",
@@ -82,9 +82,12 @@ class LocomotionEnv:
         self.physics = BatchedPhysics(self.robot, n, config.physics.nthread)
         self.state = RobotState(self.physics)
         self.tg = HopfTG(n, config.tg)
-        self.mirror = MirrorMaps(self.robot)
+        self.obs_layout = obs_layout(config.observation)
+        self.obs_dim = obs_dim(config.observation)
+        self.mirror = MirrorMaps(self.robot, self.obs_layout)
         self.dt = 1.0 / CONTROL_HZ
-        self._slices = obs_slices()
+        self._slices = obs_slices(self.obs_layout)
+        self._ema_taus = config.observation.speed_error_ema
         self._joint_range = self.robot.nominal_joint_range()
         self.rng = np.random.default_rng(seed)
         # per-env episode state
@@ -96,6 +99,7 @@ class LocomotionEnv:
         self.actions = np.zeros((n, ACTION_DIM))
         self.prev_actions = np.zeros((n, ACTION_DIM))
         self.prev_prev_actions = np.zeros((n, ACTION_DIM))
+        self.speed_error_ema = np.zeros((n, len(self._ema_taus)))
         self.nan_resets = 0
         self._target_override: np.ndarray | None = None
         rc = config.randomization
@@ -144,6 +148,7 @@ class LocomotionEnv:
         self.actions[envs] = 0.0
         self.prev_actions[envs] = 0.0
         self.prev_prev_actions[envs] = 0.0
+        self.speed_error_ema[envs] = 0.0
         self.amplitude[envs] = self.scaling.amplitude(0.0)
         self.period[envs] = self.scaling.period(0.0)
         mask = np.zeros(self.num_envs, bool)
@@ -154,12 +159,16 @@ class LocomotionEnv:
             self._fresh[envs] = True
 
     # ---------------------------------------------------------------------------- state
+    @property
+    def state_arrays(self) -> tuple[str, ...]:
+        return self.STATE_ARRAYS + (("speed_error_ema",) if self._ema_taus else ())
+
     def get_state(self) -> dict[str, np.ndarray | str]:
         """Everything that determines the future of the env (for checkpoints): physics rows,
         sensors, TG, the per-env episode arrays and the generator (JSON)."""
         out: dict = {"physics_state": self.physics.state.copy(), "sensordata": self.physics.sensordata.copy(),
                      "tg": self.tg.get_state()}
-        out |= {k: getattr(self, k).copy() for k in self.STATE_ARRAYS}
+        out |= {k: getattr(self, k).copy() for k in self.state_arrays}
         out["rng"] = json.dumps(self.rng.bit_generator.state)
         if self.randomizer is not None:
             out |= self.randomizer.get_state() | {"fresh": self._fresh.copy()}
@@ -171,7 +180,7 @@ class LocomotionEnv:
         self.physics.state[:] = a(s["physics_state"])
         self.physics.sensordata[:] = a(s["sensordata"])
         self.tg.set_state(a(s["tg"]))
-        for k in self.STATE_ARRAYS:
+        for k in self.state_arrays:
             getattr(self, k)[:] = a(s[k])
         self.rng.bit_generator.state = json.loads(s["rng"])
         if self.randomizer is not None:
@@ -185,7 +194,7 @@ class LocomotionEnv:
 
     def observation(self) -> np.ndarray:
         s, st = self._slices, self.state
-        obs = np.empty((self.num_envs, OBS_DIM))
+        obs = np.empty((self.num_envs, self.obs_dim))
         obs[:, s["base_linvel"]] = st.base_linvel
         obs[:, s["target_speed"]] = self.target_speed[:, None]
         obs[:, s["reference_speed"]] = self.reference_speed()[:, None]
@@ -200,6 +209,8 @@ class LocomotionEnv:
         obs[:, s["joint_pos"]] = st.joint_pos - self.robot.nominal
         obs[:, s["joint_vel"]] = st.joint_vel
         obs[:, s["prev_action"]] = self.actions
+        if self._ema_taus:
+            obs[:, s["speed_error_ema"]] = self.speed_error_ema
         return obs
 
     def policy_observation(self, obs: np.ndarray) -> np.ndarray:
@@ -300,10 +311,23 @@ class LocomotionEnv:
         self._update_commands(terminated | truncated)
         self._auto_reset(terminated | truncated, info)
         obs = self.observation()
+        noisy = self.policy_observation(obs)
+        if self._ema_taus:
+            self._update_speed_error(noisy, ~(terminated | truncated), (obs, noisy))
         if self.randomizer is not None:
             info["critic_obs"] = obs  # the clean observation, for an asymmetric critic
             info["pushes"] = self.randomizer.pushes.copy()
-        return self.policy_observation(obs), reward, terminated, truncated, info
+        return noisy, reward, terminated, truncated, info
+
+    def _update_speed_error(self, measured_obs: np.ndarray, envs: np.ndarray, outputs) -> None:
+        """Moves the speed-error averages toward v_T - v_x as the actor measures it (with the
+        sensor noise) in the envs that did not just begin an episode, and writes them into
+        ``outputs`` (the observations of this step)."""
+        s = self._slices
+        err = self.target_speed - measured_obs[:, s["base_linvel"].start]
+        self.speed_error_ema[envs] = ema_step(self.speed_error_ema[envs], err[envs], self.dt, self._ema_taus)
+        for o in outputs:
+            o[:, s["speed_error_ema"]] = self.speed_error_ema
 
     def close(self) -> None:
         self.physics.close()

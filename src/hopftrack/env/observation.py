@@ -21,6 +21,10 @@ OBS_LAYOUT = (
     ("joint_vel", 12, "joint velocities [rad/s]", "legs swapped, ab/ad negated"),
     ("prev_action", 14, "previous action", "as the action"),
 )
+#: Optional channels appended after OBS_LAYOUT (``env.observation``): name -> (meaning, mirror rule).
+EXTRA_CHANNELS = {
+    "speed_error_ema": ("moving averages of the measured v_T - v_x, one per time constant [m/s]", "kept"),
+}
 ACTION_LAYOUT = (
     ("residual", 12, "joint residuals, canonical joint order, x residual_scale [rad]", "legs swapped, ab/ad negated"),
     ("tg_amplitude", 1, "TG amplitude action: A_h' = a0 + a1 abs(a)", "kept"),
@@ -38,8 +42,22 @@ def layout_slices(layout) -> dict[str, slice]:
     return out
 
 
-def obs_slices() -> dict[str, slice]:
-    return layout_slices(OBS_LAYOUT)
+def obs_layout(observation=None) -> tuple:
+    """The layout of an env's observation: OBS_LAYOUT plus the channels ``observation``
+    (an ``ObservationConfig``) switches on."""
+    extra = ()
+    if observation is not None and observation.speed_error_ema:
+        what, mirror = EXTRA_CHANNELS["speed_error_ema"]
+        extra += (("speed_error_ema", len(observation.speed_error_ema), what, mirror),)
+    return OBS_LAYOUT + extra
+
+
+def obs_dim(observation=None) -> int:
+    return sum(row[1] for row in obs_layout(observation))
+
+
+def obs_slices(layout=OBS_LAYOUT) -> dict[str, slice]:
+    return layout_slices(layout)
 
 
 #: Slices of the action vector by name (``a[:, ACTION["tg_amplitude"]]``).
@@ -56,11 +74,13 @@ def action_mirror_map(robot: Robot) -> tuple[np.ndarray, np.ndarray]:
     return perm, sign
 
 
-def observation_mirror_map(robot: Robot) -> tuple[np.ndarray, np.ndarray]:
-    """(perm, sign) with ``psi_o(o) = o[perm] * sign``, built from OBS_LAYOUT and the robot."""
-    s = obs_slices()
-    perm = np.arange(OBS_DIM)
-    sign = np.ones(OBS_DIM)
+def observation_mirror_map(robot: Robot, layout=OBS_LAYOUT) -> tuple[np.ndarray, np.ndarray]:
+    """(perm, sign) with ``psi_o(o) = o[perm] * sign``, built from the layout and the robot
+    (the optional channels are forward-speed errors: kept)."""
+    s = obs_slices(layout)
+    n = sum(row[1] for row in layout)
+    perm = np.arange(n)
+    sign = np.ones(n)
     lin, ang, rpy = s["base_linvel"].start, s["base_angvel"].start, s["rpy"].start
     sign[[lin + 1, ang + 0, ang + 2, rpy + 0, rpy + 2]] = -1.0
     for name in ("phase_cos", "phase_sin"):

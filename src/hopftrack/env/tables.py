@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import json
 
-from hopftrack.env.observation import ACTION_LAYOUT, OBS_LAYOUT
+from hopftrack.env.observation import ACTION_LAYOUT, EXTRA_CHANNELS, OBS_LAYOUT
 from hopftrack.env.rewards import reward_table
 
 
@@ -23,6 +23,15 @@ def layout_table(layout, kind: str) -> str:
         idx = f"{i}" if n == 1 else f"{i}-{i + n - 1}"
         rows.append(f"| {idx} | {n} | `{name}`: {_md(what)} | {_md(mirror)} |")
         i += n
+    return "\n".join(rows) + "\n"
+
+
+def optional_channels_table() -> str:
+    """The channels ``env.observation`` can append after the base layout (in this order)."""
+    rows = ["", "Optional channels, appended in this order when `env.observation` switches them on:", "",
+            "| name | size | quantity | under left/right mirror |", "|---|---|---|---|"]
+    rows += [f"| `{name}` | one per `env.observation.{name}` entry | {_md(what)} | {_md(mirror)} |"
+             for name, (what, mirror) in EXTRA_CHANNELS.items()]
     return "\n".join(rows) + "\n"
 
 

@@ -101,9 +101,10 @@ def load_run_checkpoint(path: str) -> tuple[dict, str | None]:
 
 def policy_metadata(cfg, iteration: int) -> dict:
     """The ``config.json`` of a policy folder: the whole config tree and what the weights fit."""
-    from hopftrack.env.observation import ACTION_DIM, OBS_DIM
+    from hopftrack.env.observation import ACTION_DIM, obs_dim
 
-    return {"format": POLICY_FORMAT, "config": cfg.to_dict(), "obs_dim": OBS_DIM, "action_dim": ACTION_DIM,
+    return {"format": POLICY_FORMAT, "config": cfg.to_dict(), "obs_dim": obs_dim(cfg.env.observation),
+            "action_dim": ACTION_DIM,
             "iteration": iteration, "env_steps": iteration * cfg.samples_per_iteration}
 
 

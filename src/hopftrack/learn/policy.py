@@ -50,7 +50,7 @@ def load_policy(path: str | None = None) -> Policy:
     """``path``: a policy folder (policy.safetensors + config.json), a run folder (its
     ``policy/``), a ``checkpoint.pt``, or an export folder (``hopftrack export --out``: run with
     ONNX Runtime, ``hopftrack.deploy.policy``). None: the shipped default policy."""
-    from hopftrack.env.observation import ACTION_DIM, OBS_DIM
+    from hopftrack.env.observation import ACTION_DIM, obs_dim
 
     path = _resolve(DEFAULT_POLICY if path is None else path)
     if os.path.isdir(path) and any(os.path.exists(os.path.join(path, f))
@@ -68,7 +68,7 @@ def load_policy(path: str | None = None) -> Policy:
         if tree is None:
             raise UsageError(f"{where!r} lacks its 'config' part; it is not a hopftrack policy config")
         cfg = from_saved(tree, where)
-        for key, want in (("obs_dim", OBS_DIM), ("action_dim", ACTION_DIM)):
+        for key, want in (("obs_dim", obs_dim(cfg.env.observation)), ("action_dim", ACTION_DIM)):
             if key in meta and meta[key] != want:
                 raise UsageError(f"{where!r}: {key} {meta[key]!r} does not match this hopftrack ({want})")
     elif os.path.isfile(path):
@@ -77,7 +77,7 @@ def load_policy(path: str | None = None) -> Policy:
         state = ck["actor"]
     else:
         raise UsageError(f"policy {path!r} does not exist; pass a policy folder, a run folder or a checkpoint.pt")
-    actor = build_actor(cfg.policy, OBS_DIM, ACTION_DIM)
+    actor = build_actor(cfg.policy, obs_dim(cfg.env.observation), ACTION_DIM)
     try:
         actor.load_state_dict(state)
     except (RuntimeError, KeyError, TypeError) as exc:
