@@ -39,7 +39,7 @@ def test_tiny_training_runs_logs_and_checkpoints(tmp_path):
     wanted = {f"reward/{k}" for k in ("vel", "ori", "motion", "smooth", "balance", "torque", "total")}
     wanted |= {"tg/amplitude", "tg/period", "tg/v_ref", "track/tracking_error", "train/learning_rate",
                "loss/kl", "loss/value", "loss/symmetry", "loss/surrogate",
-               "Train/mean_reward", "Train/mean_episode_length"}
+               "Train/mean_reward", "Train/mean_episode_length", "hparam/tracking_error"}
     assert wanted <= tags, wanted - tags
     hist = json.loads((run / "history.json").read_text())
     assert len(hist) == 2 and {"reward", "tracking_error", "samples_per_s"} <= set(hist[0])

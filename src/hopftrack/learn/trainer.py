@@ -243,6 +243,22 @@ class Trainer:
         for k in ("samples_per_s", "collect_s", "update_s"):
             writer.add_scalar(f"perf/{k}", row[k], step)
 
+    def _log_hparams(self, writer) -> None:
+        """TensorBoard's HPARAMS tab: every leaf of the tree beside the run's final numbers."""
+        from hopftrack.config import leaf_fields
+
+        if not self.history:
+            return
+        hp = {}
+        for path, _ in leaf_fields(TrainConfig):
+            v = self.cfg
+            for k in path.split("."):
+                v = getattr(v, k)
+            hp[path] = v if isinstance(v, (int, float, str, bool)) else str(v)
+        last = self.history[-1]
+        writer.add_hparams(hp, {"hparam/tracking_error": last["tracking_error"], "hparam/reward": last["reward"]},
+                           run_name=".")
+
     def _count_episodes(self, reward: np.ndarray, done: np.ndarray, stats: "EpisodeStats") -> None:
         self._episode_return += reward
         self._episode_steps += 1
@@ -300,6 +316,7 @@ class Trainer:
                 save_policy(os.path.join(self.out_dir, "snapshots", f"{self.iteration * n:09d}"),
                             self.alg.actor.state_dict(), self.policy_config())
         bar.close()
+        self._log_hparams(writer)
         writer.close()
         return self.history[-1] if self.history else {}
 
