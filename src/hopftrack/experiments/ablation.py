@@ -224,5 +224,13 @@ def collect(out: str, methods, seeds: int) -> dict:
             "tracking_error_per_seed": te.tolist(), "yaw_deviation_per_seed": yd.tolist(),
             "train_wall_s": [e.get("train_wall_s") for e in evals],
             "curves": [[(h["env_steps"], h["tracking_error"], h["reward"]) for h in hist] for hist in hists],
+            "lr_floor_fraction_per_seed": [lr_floor_fraction(h) for h in hists],
         }
     return agg
+
+
+def lr_floor_fraction(history: list[dict], floor: float = 1e-5) -> float | None:
+    """Share of the iterations whose adaptive learning rate sat at (within 1 % of) the floor;
+    None for histories that did not record the learning rate."""
+    lrs = [h["learning_rate"] for h in history if "learning_rate" in h]
+    return None if not lrs else float(np.mean([lr <= floor * 1.01 for lr in lrs]))

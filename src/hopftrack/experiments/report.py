@@ -67,13 +67,18 @@ def plot_curves(agg: dict, path: str) -> None:
 
 
 def results_table(agg: dict) -> str:
-    lines = ["| method | tracking error (m/s), ours | yaw deviation (rad), ours | falls | tracking error, paper | yaw deviation, paper |",
-             "|---|---|---|---|---|---|"]
+    lines = ["| method | tracking error (m/s), ours | per seed | yaw deviation (rad), ours | falls | "
+             "iterations at the lr floor | tracking error, paper | yaw deviation, paper |",
+             "|---|---|---|---|---|---|---|---|"]
     for m in [m for m in ORDER if m in agg]:
         a = agg[m]
         p = PAPER[m]
-        lines.append(f"| {LABELS[m]} | {a['tracking_error_mean']:.3f} +- {a['tracking_error_std']:.3f} | "
-                     f"{a['yaw_deviation_mean']:.3f} +- {a['yaw_deviation_std']:.3f} | {a['falls']} | {p[0]:.3f} | {p[1]:.3f} |")
+        floor = [f for f in a.get("lr_floor_fraction_per_seed", []) if f is not None]
+        floor_txt = f"{100 * min(floor):.0f}-{100 * max(floor):.0f} %" if floor else "not recorded"
+        seeds = ", ".join(f"{v:.3f}" for v in a["tracking_error_per_seed"])
+        lines.append(f"| {LABELS[m]} | {a['tracking_error_mean']:.3f} +- {a['tracking_error_std']:.3f} | {seeds} | "
+                     f"{a['yaw_deviation_mean']:.3f} +- {a['yaw_deviation_std']:.3f} | {a['falls']} | {floor_txt} | "
+                     f"{p[0]:.3f} | {p[1]:.3f} |")
     return "\n".join(lines) + "\n"
 
 
