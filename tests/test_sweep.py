@@ -26,6 +26,8 @@ def test_sweep_on_local_ray_writes_results_and_a_rerun_resumes(cli, tmp_path):
     assert r.returncode == 0, r.stderr
     lines = [ln for ln in r.stdout.splitlines() if ln.startswith("trial ")]
     assert len(lines) == 3 and all("tracking error" in ln and "yaw" in ln for ln in lines)
+    per_seed = [ln for ln in r.stdout.splitlines() if ln.startswith("  trial ") and "seed 0 (1/2)" in ln]
+    assert len(per_seed) == 3  # a line as each trial's first seed is done
     res = json.loads((out / "sweep.json").read_text())
     assert res["trials_finished"] == 3 and not res["failed"] and not res["interrupted"]
     errors = [t["tracking_error"] for t in res["trials"]]

@@ -320,14 +320,17 @@ def summarise(seeds: list[dict]) -> dict:
 
 
 def sweep_trial(params: dict, base: dict, seeds: list[int], eval_seconds: float) -> None:
-    """The Tune function trainable: every seed in turn, one ``tune.report`` at the end."""
+    """The Tune function trainable: every seed in turn, a ``tune.report`` after each (the
+    summary of the seeds so far; the last one is the trial's result)."""
     from ray import tune
 
     from hopftrack.learn.config import TrainConfig
 
     cfg = TrainConfig.build(base)
-    rows = [run_seed(trial_config(cfg, params, s), eval_seconds) for s in seeds]
-    tune.report(summarise(rows))
+    rows = []
+    for s in seeds:
+        rows.append(run_seed(trial_config(cfg, params, s), eval_seconds))
+        tune.report(summarise(rows) | {"seeds_done": len(rows), "seeds_total": len(seeds)})
 
 
 # ------------------------------------------------------------------------------ the driver
@@ -351,6 +354,14 @@ def _callback(total: int, already: int):
     class Progress(Callback):
         def __init__(self):
             self.done = already
+
+        def on_trial_result(self, iteration, trials, trial, result, **info):
+            done, total_seeds = result.get("seeds_done"), result.get("seeds_total")
+            if done and total_seeds and done < total_seeds and result.get("seeds"):
+                s = result["seeds"][-1]
+                print(f"  trial {trial.trial_id}: seed {s['seed']} ({done}/{total_seeds}): tracking error "
+                      f"{s['tracking_error']:.3f} m/s, yaw {s['yaw_deviation']:.3f} rad, {s['train_wall_s']:.0f} s",
+                      file=sys.stdout, flush=True)
 
         def on_trial_complete(self, iteration, trials, trial, **info):
             m = trial.last_result or {}
