@@ -37,6 +37,7 @@ def test_sweep_on_local_ray_writes_results_and_a_rerun_resumes(cli, tmp_path):
         assert all(s["env_steps"] == 256 for s in t["seeds"])  # exactly --steps
         assert t["tracking_error"] == pytest.approx(sum(s["tracking_error"] for s in t["seeds"]) / 2)
         assert len(t["per_speed"]) == 6 and "yaw_deviation" in t
+        assert "runtime_resources" in t["code"]  # the worker ran the shipped package (runtime_env py_modules)
     base = TrainConfig.build({}, {"steps": 256, "env.num_envs": 16, "ppo.num_steps_per_env": 8,
                                   "ppo.num_learning_epochs": 2, "policy.hidden_dims": [32, 32]})
     space = plan_space(base, ["env.num_envs", "ppo.num_steps_per_env", "ppo.num_learning_epochs",

@@ -319,6 +319,13 @@ def summarise(seeds: list[dict]) -> dict:
             "seeds": seeds}
 
 
+def _code_path() -> str:
+    """Where the worker imported hopftrack from (the runtime_env's copy, not a checkout)."""
+    import hopftrack
+
+    return os.path.dirname(os.path.abspath(hopftrack.__file__))
+
+
 def sweep_trial(params: dict, base: dict, seeds: list[int], eval_seconds: float) -> None:
     """The Tune function trainable: every seed in turn, a ``tune.report`` after each (the
     summary of the seeds so far; the last one is the trial's result)."""
@@ -330,7 +337,7 @@ def sweep_trial(params: dict, base: dict, seeds: list[int], eval_seconds: float)
     rows = []
     for s in seeds:
         rows.append(run_seed(trial_config(cfg, params, s), eval_seconds))
-        tune.report(summarise(rows) | {"seeds_done": len(rows), "seeds_total": len(seeds)})
+        tune.report(summarise(rows) | {"seeds_done": len(rows), "seeds_total": len(seeds), "code": _code_path()})
 
 
 # ------------------------------------------------------------------------------ the driver
@@ -397,8 +404,12 @@ def importance(space: list[Param], rows: list[dict]) -> tuple[dict, str]:
         evaluator, name = optuna.importance.FanovaImportanceEvaluator(seed=0), "fANOVA (optuna, seed 0)"
     except ImportError:
         evaluator, name = optuna.importance.PedAnovaImportanceEvaluator(), "PED-ANOVA (optuna)"
+    import warnings
+
     try:
-        imp = optuna.importance.get_param_importances(study, evaluator=evaluator, params=[p.name for p in varied])
+        with warnings.catch_warnings():  # PED-ANOVA warns when few trials make its quantiles coincide
+            warnings.simplefilter("ignore")
+            imp = optuna.importance.get_param_importances(study, evaluator=evaluator, params=[p.name for p in varied])
     except (ValueError, RuntimeError, ZeroDivisionError) as exc:
         return {}, f"{name} failed: {exc}"
     return {k: float(v) for k, v in imp.items()}, name
@@ -592,7 +603,7 @@ def run_sweep(base, out: str, *, trials: int = 8, seeds: int = 3, names: list[st
             continue
         keep = {k: m[k] for k in ("tracking_error", "tracking_error_std", "tracking_error_worst_seed", "yaw_deviation",
                                   "worst_target_error", "per_speed", "speeds", "falls", "lr_at_floor", "env_steps",
-                                  "train_wall_s", "seeds") if k in m}
+                                  "train_wall_s", "seeds", "code") if k in m}
         rows.append({"trial_id": m.get("trial_id"), "params": params,
                      "overrides": overrides(params, base), **keep})
     rows.sort(key=lambda r: r[OBJECTIVE])
