@@ -580,7 +580,7 @@ def run_sweep(base, out: str, *, trials: int = 8, seeds: int = 3, names: list[st
                     tune_config=tune.TuneConfig(search_alg=ConcurrencyLimiter(searcher, max_concurrent=limit),
                                                 num_samples=trials, metric=OBJECTIVE, mode="min"),
                     run_config=tune.RunConfig(name="tune", storage_path=os.path.dirname(tune_dir), verbose=0,
-                                              failure_config=tune.FailureConfig(max_failures=1),
+                                              failure_config=tune.FailureConfig(max_failures=2),
                                               callbacks=[_callback(trials, 0)]),
                 )
                 print(f"sweep: {trials} trials x {seeds} seeds x {base.steps:,} steps of {base.method}, "
