@@ -140,20 +140,20 @@ def test_v1_policy_config_migrates_to_the_shipped_tree():
     with open(V1) as f:
         v1 = json.load(f)
     migrated = from_saved(v1["train"], V1)
-    assert migrated == load_policy().config  # the shipped config.json is the v2 form of the same run
+    assert migrated == load_policy("go1_full").config  # the shipped config.json is the v2 form of the same run
     assert migrated.env.reward.c_gain == 4.0 and migrated.env.tg.rk4_substeps == 2
 
 
 def test_old_policy_folder_keeps_loading(tmp_path):
     import shutil
 
-    from hopftrack.learn.policy import DEFAULT_POLICY, load_policy
+    from hopftrack.learn.policy import POLICIES_DIR, load_policy
 
     d = tmp_path / "old"
     d.mkdir()
-    shutil.copy(os.path.join(DEFAULT_POLICY, "policy.safetensors"), d)
+    shutil.copy(os.path.join(POLICIES_DIR, "go1_full", "policy.safetensors"), d)
     shutil.copy(V1, d / "config.json")
-    old, new = load_policy(str(d)), load_policy()
+    old, new = load_policy(str(d)), load_policy("go1_full")
     obs = np.random.default_rng(0).normal(size=(5, 58))
     np.testing.assert_array_equal(old(obs), new(obs))
 

@@ -205,7 +205,7 @@ def test_saved_configs_without_the_new_fields_keep_the_form_they_were_trained_wi
     from hopftrack.learn.config import from_saved
     from hopftrack.learn.policy import load_policy
 
-    cfg = load_policy().config  # saved before tg.oscillator existed
+    cfg = load_policy("go1_full").config  # saved before tg.oscillator existed
     assert (cfg.env.tg.oscillator, cfg.env.tg.knee_lift_ramp, cfg.env.tg.scaling) == ("amplitude", 0.0, "go1")
     assert cfg.env.command.speed_range == (0.2, 1.2)
     new = from_saved(json.loads(cfg.replace(**{"env.tg.oscillator": "unit"}).to_json()), "x")

@@ -39,7 +39,14 @@ class Policy:
         return make_env(self.env_config(**changes), seed=seed)
 
 
+def shipped_policies() -> list[str]:
+    """Names of the policies shipped in the package (``--policy NAME``)."""
+    return sorted(d for d in os.listdir(POLICIES_DIR) if os.path.isdir(os.path.join(POLICIES_DIR, d)))
+
+
 def _resolve(path: str) -> str:
+    if not os.path.exists(path) and os.sep not in path and path in shipped_policies():
+        path = os.path.join(POLICIES_DIR, path)  # a shipped policy by name
     if os.path.isdir(path) and not os.path.isfile(os.path.join(path, "policy.safetensors")) \
             and os.path.isdir(os.path.join(path, "policy")):
         return os.path.join(path, "policy")
