@@ -1,9 +1,28 @@
-"""Training throughput: samples/s of PPO training, split into collection and update,
-with the mirror-symmetry loss on (method full) and off (method shaping).
+"""Training throughput: samples/s of PPO training beside the physics limit, torch threads, the
+mirror loss's forward pass; every comparison interleaved in one process (same machine state).
 
-    .venv/bin/python bench/train_throughput.py [--iterations 30]
+    .venv/bin/python bench/train_throughput.py [--iterations 8] [--rounds 3] [--envs 64,256]
 
-Writes bench/results/train_throughput.json (key ``samples_per_second``: the full method).
+* **physics limit**: while the default configuration trains, every control step's physics input
+  (the MuJoCo states and joint targets of all envs) is recorded; the limit is the same work
+  replayed through ``BatchedPhysics.step`` (``mujoco.rollout``, same threads) and nothing else.
+  ``ratio_to_physics_limit`` = training samples/s / limit samples/s.
+* **torch threads** (collecting / updating): 1/1, 2/2, torch's default in both phases (when it
+  is not 1 or 2) and 1/2, under the env's physics threads (``env.physics.nthread`` default), at
+  each ``--envs``, method ``full``; ``auto_torch_threads`` says which of them the trainer's auto
+  rule (``runner.torch_threads`` null) picks here.
+* **mirror loss**: ``PaperSymmetry.reuse_ppo_forward`` on (one actor forward on the mirrored
+  half; the default) and off (rsl_rl's two-halves forward), and method ``shaping`` (no mirror loss).
+* **Adam**: the multi-tensor (foreach) step (the default, same floats) against the single-tensor one.
+* **before / after**: the old defaults (torch's default threads in both phases, two-halves
+  forward, single-tensor Adam) against today's (auto threads, reused forward, foreach Adam),
+  same rounds. ``after`` and the auto row of the threads comparison are the same configuration
+  in two trainers: their difference is the measurement's noise.
+
+Each variant is a Trainer of its own; the rounds visit the variants in turn (``--iterations``
+training iterations each, the first round's first iteration dropped as warm-up), and a variant's
+samples/s is its total samples over its total collection + update time. Writes
+bench/results/train_throughput.json (key ``samples_per_second``: the default configuration).
 """
 
 from __future__ import annotations
@@ -16,54 +35,198 @@ import tempfile
 import time
 
 import numpy as np
+import torch
 
-from hopftrack.learn.config import TrainConfig
-from hopftrack.learn.trainer import Trainer
+TORCH_DEFAULT_THREADS = torch.get_num_threads()  # before anything sets it
+
+from hopftrack.env.physics import BatchedPhysics  # noqa: E402
+from hopftrack.learn import ppo  # noqa: E402
+from hopftrack.learn.config import TrainConfig  # noqa: E402
+from hopftrack.learn.trainer import Trainer, torch_threads_for  # noqa: E402
+
+AUTO = "auto"
 
 OUT = os.path.join(os.path.dirname(__file__), "results")
 
 
-def measure(method: str, iterations: int) -> dict:
-    cfg = TrainConfig(method=method, steps=(iterations + 3) * 64 * 32, save_every=10**6)
-    with tempfile.TemporaryDirectory() as d:
-        t = Trainer(cfg, d, quiet=True)
-        t0 = time.perf_counter()
+class Variant:
+    """One Trainer, run a few iterations at a time with its own torch threads and mirror path."""
+
+    def __init__(self, name: str, tmp: str, method: str = "full", num_envs: int = 64, threads=AUTO,
+                 reuse: bool = True, foreach: bool = True, record_physics: bool = False):
+        """``threads``: AUTO (the trainer's rule) or (collecting, updating) torch threads."""
+        self.name, self.reuse = name, reuse
+        cfg = TrainConfig.build({}, {"method": method, "env.num_envs": num_envs, "runner.save_every": 10 ** 9,
+                                     "runner.torch_threads": None})
+        self.trainer = Trainer(cfg, os.path.join(tmp, name), quiet=True)
+        if threads != AUTO:
+            self.trainer.threads = tuple(threads)  # the trainer sets these before each phase
+        self.threads = self.trainer.threads
+        if not foreach:
+            for g in self.trainer.alg.optimizer.param_groups:
+                g["foreach"] = None  # torch's default on CPU: the single-tensor loop
+        self.foreach = foreach
+        self.collect = self.update = 0.0
+        self.samples = 0
+        self.recorded: list[tuple[np.ndarray, np.ndarray]] | None = [] if record_physics else None
+        if record_physics:
+            phys = self.trainer.env.physics
+            step = phys.step
+
+            def recording(targets):
+                self.recorded.append((phys.state.copy(), np.array(targets, copy=True)))
+                step(targets)
+
+            phys.step = recording
+
+    def run(self, iterations: int, warmup: int = 0) -> None:
+        t = self.trainer
+        ppo.PaperSymmetry.reuse_ppo_forward = self.reuse
+        spi = t.cfg.samples_per_iteration
+        t.cfg = t.cfg.replace(steps=(t.iteration + iterations) * spi)
+        start = len(t.history) + warmup
+        if self.recorded is not None:
+            del self.recorded[:]
         t.train()
-        wall = time.perf_counter() - t0
-        t.close()
-    h = t.history[3:]  # skip warm-up iterations
-    collect = float(np.sum([r["collect_s"] for r in h]))
-    update = float(np.sum([r["update_s"] for r in h]))
-    n = len(h) * cfg.samples_per_iteration
-    return {
-        "method": method, "symmetry_loss": cfg.symmetry, "iterations": len(h),
-        "samples": n, "num_envs": cfg.num_envs, "num_steps_per_env": cfg.num_steps_per_env,
-        "samples_per_second": n / (collect + update),
-        "collection_samples_per_second": n / collect,
-        "update_samples_per_second": n / update,
-        "collection_fraction": collect / (collect + update),
-        "wall_s_including_checkpoint": wall,
-    }
+        rows = t.history[start:]
+        self.collect += sum(r["collect_s"] for r in rows)
+        self.update += sum(r["update_s"] for r in rows)
+        self.samples += len(rows) * spi
+
+    def result(self) -> dict:
+        cfg = self.trainer.cfg
+        total = self.collect + self.update
+        return {"variant": self.name, "method": cfg.method, "num_envs": cfg.env.num_envs,
+                "num_steps_per_env": cfg.ppo.num_steps_per_env,
+                "torch_threads_collect": self.threads[0], "torch_threads_update": self.threads[1],
+                "physics_threads": self.trainer.env.physics.nthread, "reuse_ppo_forward": self.reuse,
+                "adam_foreach": self.foreach,
+                "samples": self.samples, "samples_per_second": self.samples / total,
+                "collection_samples_per_second": self.samples / self.collect,
+                "update_samples_per_second": self.samples / self.update,
+                "collection_fraction": self.collect / total,
+                "wall_s_for_800k": 800_000 * total / self.samples}
+
+    def close(self) -> None:
+        self.trainer.close()
+
+
+def physics_limit(v: Variant) -> dict:
+    """The recorded physics input of ``v``'s last run, replayed through BatchedPhysics alone."""
+    env = v.trainer.env
+    phys = BatchedPhysics(env.robot, env.num_envs, env.physics.nthread)
+    try:
+        for state, targets in v.recorded[:3]:  # warm-up
+            phys.state[:] = state
+            phys.step(targets)
+        t0 = time.perf_counter()
+        for state, targets in v.recorded:
+            phys.state[:] = state
+            phys.step(targets)
+        dt = time.perf_counter() - t0
+    finally:
+        phys.close()
+    n = len(v.recorded) * env.num_envs
+    return {"num_envs": env.num_envs, "physics_threads": phys.nthread, "control_steps": len(v.recorded),
+            "substeps": phys.substeps, "samples_per_second": n / dt}
 
 
 def main() -> int:
-    p = argparse.ArgumentParser()
-    p.add_argument("--iterations", type=int, default=30)
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--iterations", type=int, default=8, help="training iterations per variant per round (64 envs)")
+    p.add_argument("--rounds", type=int, default=3)
+    p.add_argument("--envs", default="64,256", help="env counts of the torch-threads comparison")
+    p.add_argument("--variants", default=None,
+                   help="comma-separated subset of the variants (e.g. after,full-64env-old-mirror) for a longer "
+                        "look at a few")
+    p.add_argument("--out", default=os.path.join(OUT, "train_throughput.json"))
     args = p.parse_args()
-    rows = [measure("full", args.iterations), measure("shaping", args.iterations)]
-    for r in rows:
-        print(f"{r['method']:8s} symmetry={str(r['symmetry_loss']):5s} {r['samples_per_second']:8.0f} samples/s "
-              f"(collection {r['collection_samples_per_second']:.0f}/s, update {r['update_samples_per_second']:.0f}/s, "
-              f"{100 * r['collection_fraction']:.0f} % collecting)")
-    res = {"samples_per_second": rows[0]["samples_per_second"], "runs": rows, "cpu_count": os.cpu_count(),
-           "load_average_at_end": os.getloadavg()}
-    os.makedirs(OUT, exist_ok=True)
-    path = os.path.join(OUT, "train_throughput.json")
+    envs = [int(e) for e in args.envs.split(",")]
+    auto = {n: torch_threads_for(TrainConfig.build({}, {"env.num_envs": n})) for n in envs}
+    d = TORCH_DEFAULT_THREADS
+    kinds = {"1-1": (1, 1), "2-2": (2, 2), f"{d}-{d}": (d, d), "1-2": (1, 2)}  # the default once only
+    with tempfile.TemporaryDirectory() as tmp:
+        vs: dict[str, Variant] = {}
+        for n in envs:
+            for k, th in kinds.items():
+                name = f"full-{n}env-{k}thr"
+                vs[name] = Variant(name, tmp, num_envs=n, threads=th, record_physics=k == "1-1")
+        vs["full-64env-old-mirror"] = Variant("full-64env-old-mirror", tmp, reuse=False)
+        vs["full-64env-adam-single"] = Variant("full-64env-adam-single", tmp, foreach=False)
+        vs["shaping-64env"] = Variant("shaping-64env", tmp, method="shaping")
+        vs["before"] = Variant("before", tmp, threads=(d, d), reuse=False, foreach=False)
+        vs["after"] = Variant("after", tmp)  # today's defaults
+        if args.variants:
+            keep = [v.strip() for v in args.variants.split(",")]
+            unknown = [k for k in keep if k not in vs]
+            if unknown:
+                raise SystemExit(f"unknown variant {unknown[0]!r}; choose from {', '.join(vs)}")
+            for k in [k for k in vs if k not in keep]:
+                vs.pop(k).close()
+        limits: dict[int, list[dict]] = {n: [] for n in envs}
+        for r in range(args.rounds):
+            for name, v in vs.items():
+                its = max(3, args.iterations * 64 // v.trainer.cfg.env.num_envs)
+                v.run(its, warmup=1 if r == 0 else 0)
+                if v.recorded is not None:
+                    limits[v.trainer.cfg.env.num_envs].append(physics_limit(v))
+            print(f"round {r + 1}/{args.rounds} done, load average {os.getloadavg()[0]:.2f}, "
+                  + ", ".join(f"{k} {v.samples / max(v.collect + v.update, 1e-9):.0f}" for k, v in vs.items()),
+                  flush=True)
+            res = summary(vs, limits, kinds, envs, auto, args, r + 1)
+            write(res, args.out)  # after every round: a cut-short run still leaves its numbers
+        for v in vs.values():
+            v.close()
+    for r in res["runs"]:
+        print(f"{r['variant']:24s} {r['samples_per_second']:7.0f} samples/s  (collect {r['collection_samples_per_second']:6.0f}/s, "
+              f"update {r['update_samples_per_second']:6.0f}/s, torch {r['torch_threads_collect']}/{r['torch_threads_update']}, "
+              f"{r['ratio_to_physics_limit'] or float('nan'):.2f} of the physics limit, 800k in {r['wall_s_for_800k']:.0f} s)")
+    for n, lim in res["physics_limit"].items():
+        print(f"physics limit at {n} envs ({lim['physics_threads']} threads): {lim['samples_per_second']:.0f} samples/s")
+    print("ratios: " + ", ".join(f"{k} {v:.2f}x" for k, v in (
+        ("before -> after", res["before_after"]["speedup"]), ("mirror forward reused", res["mirror_reuse_speedup"]),
+        ("foreach Adam", res["adam_foreach_speedup"]), ("same configuration twice", res["same_config_noise"]))
+        if v is not None))
+    print(f"wrote {args.out}")
+    return 0
+
+
+def summary(vs: dict, limits: dict, kinds: dict, envs: list, auto: dict, args, rounds_done: int) -> dict:
+    rows = {name: v.result() for name, v in vs.items()}
+    limit = {n: {**ls[0], "samples_per_second": float(np.median([x["samples_per_second"] for x in ls])),
+                 "rounds": [x["samples_per_second"] for x in ls]} for n, ls in limits.items() if ls}
+    for r in rows.values():
+        lim = limit.get(r["num_envs"])
+        r["ratio_to_physics_limit"] = r["samples_per_second"] / lim["samples_per_second"] if lim else None
+    sps = {name: r["samples_per_second"] for name, r in rows.items()}
+
+    def ratio(a, b):
+        return sps[a] / sps[b] if a in sps and b in sps else None
+
+    return {
+        "samples_per_second": sps.get("after"),
+        "before_after": {"before": rows.get("before"), "after": rows.get("after"), "speedup": ratio("after", "before")},
+        "physics_limit": limit,
+        "torch_threads": {n: {k: sps.get(f"full-{n}env-{k}thr") for k in kinds} for n in envs},
+        "torch_default_threads": TORCH_DEFAULT_THREADS, "auto_torch_threads": auto,
+        "note": "thread rows are collecting-updating torch threads; torch's default here is %d-%d; "
+                "auto picks %s" % (TORCH_DEFAULT_THREADS, TORCH_DEFAULT_THREADS,
+                                   {n: "-".join(map(str, a)) for n, a in auto.items()}),
+        "mirror_reuse_speedup": ratio("after", "full-64env-old-mirror"),
+        "adam_foreach_speedup": ratio("after", "full-64env-adam-single"),
+        "same_config_noise": ratio("after", "full-64env-1-1thr") if auto.get(64) == (1, 1) else None,
+        "runs": list(rows.values()),
+        "iterations_per_round": args.iterations, "rounds": args.rounds, "rounds_done": rounds_done,
+        "cpu_count": os.cpu_count(), "load_average": os.getloadavg(),
+        "command": "python bench/train_throughput.py " + " ".join(sys.argv[1:]),
+    }
+
+
+def write(res: dict, path: str) -> None:
+    os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
     with open(path + ".tmp", "w") as f:
         json.dump(res, f, indent=1)
     os.replace(path + ".tmp", path)
-    print(f"wrote {path}")
-    return 0
 
 
 if __name__ == "__main__":

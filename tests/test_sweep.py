@@ -205,7 +205,9 @@ def test_torch_threads_auto_rule():
     from hopftrack.learn.trainer import torch_threads_for
 
     assert torch_threads_for(tiny_config(**{"runner.torch_threads": 3})) == (3, 3)
-    assert torch_threads_for(tiny_config(**{"runner.torch_threads": None, "env.physics.nthread": 2})) == (1, 2)
+    spare = max(1, (os.cpu_count() or 1) - 1)  # auto leaves a core to the rest (1 update thread on 2 cores)
+    assert torch_threads_for(tiny_config(**{"runner.torch_threads": None, "env.physics.nthread": 2})) == (1, min(2, spare))
+    assert torch_threads_for(tiny_config(**{"runner.torch_threads": None, "env.physics.nthread": 64})) == (1, min(64, spare))
     assert torch_threads_for(tiny_config(**{"runner.torch_threads": None, "env.physics.nthread": 1})) == (1, 1)
 
 

@@ -94,7 +94,7 @@ class RunnerConfig(Section):
     log_every: int = Field(1, ge=1, le=10 ** 9)
     """iterations between TensorBoard writes"""
     torch_threads: int | None = Field(None, ge=1, le=256)
-    """torch intra-op threads (null: auto, 1 while collecting rollouts and env.physics.nthread in the PPO update)"""
+    """torch intra-op threads (null: auto, 1 while collecting rollouts and env.physics.nthread, at most cpu count - 1, in the PPO update)"""
 
 
 class TrainConfig(Section):

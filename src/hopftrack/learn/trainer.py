@@ -131,16 +131,18 @@ def changed_fields(old: TrainConfig, new: TrainConfig) -> list[tuple[str, object
 
 def torch_threads_for(cfg: TrainConfig) -> tuple[int, int]:
     """(rollout collection, PPO update) torch intra-op threads of a run: ``runner.torch_threads``
-    for both when set; null (auto): 1 while collecting, when MuJoCo's threads step the envs and
-    torch's would only contend with them for the cores, and the env's physics threads (its CPU
-    share, default min(2, cpu count)) in the update. Measured in bench/train_throughput.py
-    (docs/training.md): auto beat 1/1 and 2/2 at 64 and at 256 envs."""
+    for both when set; null (auto): 1 while collecting (MuJoCo's threads step the envs then;
+    torch's would only contend with them), and in the update the env's physics threads (the
+    run's CPU share), but at most cpu count - 1. Measured on 2 cores (bench/train_throughput.py,
+    docs/training.md): while another process holds a core, 2 torch threads in either phase made
+    training 12-30x slower (each of the update's thousands of parallel regions waits for a time
+    slice) and 1 / 1 did not care, so on 2 cores auto is 1 and 1."""
     from hopftrack.env.physics import default_threads
 
     n = cfg.runner.torch_threads
     if n is not None:
         return n, n
-    return 1, cfg.env.physics.nthread or default_threads()
+    return 1, max(1, min(cfg.env.physics.nthread or default_threads(), (os.cpu_count() or 1) - 1))
 
 
 def fast_optimizer(optimizer: torch.optim.Optimizer) -> None:
