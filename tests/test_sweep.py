@@ -89,6 +89,8 @@ def test_sweep_on_local_ray_writes_results_and_a_rerun_resumes(cli, tmp_path):
     ("--concurrency", "0"),
     ("--method", "magic"),
     ("--trials", "x"),
+    ("--address", "127.0.0.1:1"),  # nothing listens there
+    ("--address", "somewhere"),
 ])
 def test_sweep_bad_input_is_one_line_exit_2_nothing_created(args, cli, tmp_path):
     out = tmp_path / "sweep"

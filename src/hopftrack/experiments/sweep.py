@@ -495,6 +495,7 @@ def run_sweep(base, out: str, *, trials: int = 8, seeds: int = 3, names: list[st
     if not 0 <= search_seed <= 2 ** 31 - 1:
         raise UsageError(f"--search-seed {search_seed}: must be in 0..2147483647")
     eval_seconds = check_seconds(eval_seconds, "--eval-seconds")
+    check_address(address)
     check_out_dir(out)
     notes: list[str] = []
     space = plan_space(base, fixed_paths, names, notes)
@@ -525,8 +526,6 @@ def run_sweep(base, out: str, *, trials: int = 8, seeds: int = 3, names: list[st
     import hopftrack
     from hopftrack.learn.config import TrainConfig
 
-    writable_dir(out, "--out")
-    atomic_write_json(spec_path, spec | {"command": command})
     for n in notes:
         print(f"sweep: {n}", file=sys.stdout)
     cpus = max(1, cpus_per_trial)
@@ -554,6 +553,8 @@ def run_sweep(base, out: str, *, trials: int = 8, seeds: int = 3, names: list[st
             raise UsageError(f"--address {address!r}: cannot join a Ray cluster there "
                              f"({str(exc).splitlines()[0][:160] if str(exc) else type(exc).__name__})") from None
         try:
+            writable_dir(out, "--out")  # the first thing created, once Ray is there
+            atomic_write_json(spec_path, spec | {"command": command})
             _stop_gracefully_on(interrupted)
             trainable = tune.with_resources(
                 tune.with_parameters(sweep_trial, base=worker_base.to_dict(), seeds=seed_list,
@@ -626,6 +627,23 @@ def run_sweep(base, out: str, *, trials: int = 8, seeds: int = 3, names: list[st
               "command to resume", file=sys.stdout)
         raise KeyboardInterrupt
     return result
+
+
+def check_address(address: str | None) -> None:
+    """``--address``: None (a local cluster), ``auto``, ``HOST:PORT`` or ``ray://HOST:PORT``; an
+    explicit address must accept a TCP connection within 5 s (Ray itself retries for minutes)."""
+    import socket
+
+    if address is None or address == "auto":
+        return
+    target = address[len("ray://"):] if address.startswith("ray://") else address
+    host, sep, port = target.rpartition(":")
+    if not sep or not port.isdigit() or not 0 < int(port) < 65536:
+        raise UsageError(f"--address {address!r}: give auto, HOST:PORT or ray://HOST:PORT")
+    try:
+        socket.create_connection((host or "127.0.0.1", int(port)), timeout=5).close()
+    except OSError as exc:
+        raise UsageError(f"--address {address!r}: nothing answers there ({exc.strerror or exc})") from None
 
 
 def _stop_gracefully_on(flag: list) -> None:
