@@ -23,6 +23,8 @@ import tempfile
 
 import numpy as np
 
+from control_step import _shown  # noqa: E402  (bench/ is on sys.path when a bench script runs)
+
 RESULTS = os.path.join(os.path.dirname(os.path.abspath(__file__)), "results", "deploy_stop.json")
 
 
@@ -99,13 +101,6 @@ def main() -> int:
               f"peak torque {s['max_torque']:.1f} N m")
     print(f"wrote {args.out}")
     return 0
-
-
-def _shown(path: str) -> str:
-    """A path inside this repository relative to it (results are committed)."""
-    repo = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-    path = os.path.abspath(path)
-    return os.path.relpath(path, repo) if path.startswith(repo + os.sep) else path
 
 
 if __name__ == "__main__":

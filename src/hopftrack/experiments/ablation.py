@@ -96,21 +96,31 @@ def is_finished(out: str, t: Trial, cfg: TrainConfig | None = None) -> bool:
     return done and (cfg is None or stored_hash(out, t) == config_hash(cfg))
 
 
-def run_trial(out: str, trial: Trial, cfg: TrainConfig, eval_seconds: float) -> dict:
-    """Trains (or resumes) one trial and evaluates it; returns its eval result."""
+def train_and_evaluate(cfg: TrainConfig, run_dir: str, eval_seconds: float,
+                       resume: bool = False) -> tuple[dict, float, list[dict]]:
+    """Trains ``cfg`` into ``run_dir`` (or resumes it) and runs the paper's protocol on the
+    result: (protocol result, training wall time in s, the training history). The unit of work
+    of ablations and sweeps."""
     from hopftrack.evaluate.protocol import evaluate
     from hopftrack.learn.policy import load_policy
-    from hopftrack.learn.trainer import CHECKPOINT, Trainer
+    from hopftrack.learn.trainer import Trainer
 
-    d = trial_dir(out, trial)
     t0 = time.time()
-    trainer = Trainer(cfg, d, resume=os.path.isfile(os.path.join(d, CHECKPOINT)), quiet=True)
+    trainer = Trainer(cfg, run_dir, resume=resume, quiet=True)
     try:
         trainer.train()
     finally:
         trainer.close()
     train_s = time.time() - t0
-    result = evaluate(load_policy(d), seconds=eval_seconds)
+    return evaluate(load_policy(run_dir), seconds=eval_seconds), train_s, trainer.history
+
+
+def run_trial(out: str, trial: Trial, cfg: TrainConfig, eval_seconds: float) -> dict:
+    """Trains (or resumes) one trial and evaluates it; returns its eval result."""
+    from hopftrack.learn.trainer import CHECKPOINT
+
+    d = trial_dir(out, trial)
+    result, train_s, _ = train_and_evaluate(cfg, d, eval_seconds, resume=os.path.isfile(os.path.join(d, CHECKPOINT)))
     result |= {"trial": trial.name, "train_wall_s": train_s, "env_steps": cfg.iterations * cfg.samples_per_iteration,
                "config_hash": config_hash(cfg)}
     atomic_write_json(os.path.join(d, "eval.json"), result)
@@ -230,7 +240,7 @@ def collect(out: str, methods, seeds: int) -> dict:
 
 
 def lr_floor_fraction(history: list[dict], floor: float = 1e-5) -> float | None:
-    """Share of the iterations whose adaptive learning rate sat at (within 1 % of) the floor;
-    None for histories that did not record the learning rate."""
+    """Share of the iterations whose adaptive learning rate sat at the floor (``floor``, within
+    rounding); None for histories that did not record the learning rate."""
     lrs = [h["learning_rate"] for h in history if "learning_rate" in h]
-    return None if not lrs else float(np.mean([lr <= floor * 1.01 for lr in lrs]))
+    return None if not lrs else float(np.mean([lr <= floor * (1 + 1e-9) for lr in lrs]))

@@ -273,35 +273,21 @@ def check_space_configs(base, space: list[Param]) -> None:
 
 
 # ------------------------------------------------------------------------------ a trial (on a worker)
-def lr_floor_fraction(history: list[dict], floor: float) -> float:
-    if not history:
-        return 0.0
-    return sum(h["learning_rate"] <= floor * (1 + 1e-9) for h in history) / len(history)
-
 
 def run_seed(cfg, eval_seconds: float) -> dict:
     """Trains one seed in a temporary folder and evaluates it; the numbers only."""
     import tempfile
 
-    from hopftrack.evaluate.protocol import evaluate
-    from hopftrack.learn.policy import load_policy
-    from hopftrack.learn.trainer import Trainer
+    from hopftrack.experiments.ablation import lr_floor_fraction, train_and_evaluate
 
     with tempfile.TemporaryDirectory(prefix="hopftrack-sweep-") as d:
-        t0 = time.time()
-        trainer = Trainer(cfg, d, quiet=True)
-        try:
-            trainer.train()
-        finally:
-            trainer.close()
-        train_s = time.time() - t0
-        ev = evaluate(load_policy(d), seconds=eval_seconds)
+        ev, train_s, history = train_and_evaluate(cfg, d, eval_seconds)
     return {"seed": cfg.seed, "tracking_error": ev["tracking_error"], "yaw_deviation": ev["yaw_deviation"],
             "falls": ev["falls"], "per_speed": [r["tracking_error"] for r in ev["speeds"]],
             "speeds": [r["target"] for r in ev["speeds"]],
             "env_steps": cfg.iterations * cfg.samples_per_iteration, "train_wall_s": train_s,
-            "lr_at_floor": lr_floor_fraction(trainer.history, cfg.ppo.learning_rate_min),
-            "final_learning_rate": trainer.history[-1]["learning_rate"] if trainer.history else None}
+            "lr_at_floor": lr_floor_fraction(history, cfg.ppo.learning_rate_min) or 0.0,
+            "final_learning_rate": history[-1]["learning_rate"] if history else None}
 
 
 def summarise(seeds: list[dict]) -> dict:
