@@ -117,6 +117,8 @@ class Randomizer:
         depth = cfg.latency_steps[1] + 1
         self.history = np.zeros((n, depth, 12))  # joint targets, newest first
         self.pushes = np.zeros(n, dtype=np.int64)
+        s = obs_slices()  # the noisy channels are all in the base layout
+        self._noise = [(s[name], scale) for name, scale in NOISE_SCALES.items()]
 
     # ------------------------------------------------------------------ per-episode draws
     def resample(self, envs: np.ndarray, rng: np.random.Generator, episode_step: np.ndarray) -> None:
@@ -186,10 +188,8 @@ class Randomizer:
     def noisy(self, obs: np.ndarray, rng: np.random.Generator) -> np.ndarray:
         if self.cfg.obs_noise <= 0:
             return obs
-        s = obs_slices()
         out = obs.copy()
-        for name, scale in NOISE_SCALES.items():
-            sl = s[name]
+        for sl, scale in self._noise:
             out[:, sl] += rng.normal(0.0, scale * self.cfg.obs_noise, (obs.shape[0], sl.stop - sl.start))
         return out
 
