@@ -12,7 +12,7 @@ from hopftrack.experiments.report import write_report
 
 
 def test_two_trials_on_local_ray_then_rerun_skips_them(tmp_path):
-    base = tiny_config()
+    base = tiny_config(**{"runner.eval_every": 1, "runner.eval_seconds": 0.2})
     out = str(tmp_path / "abl")
     trials = plan(["full", "original"], 1)
     first = run_ablation(out, trials, base, eval_seconds=0.3, cpus_per_trial=1, progress=False)
@@ -36,6 +36,9 @@ def test_two_trials_on_local_ray_then_rerun_skips_them(tmp_path):
     text = md.read_text()
     assert "0.041" in table and "original PMTG" in table and "kept" in text and "old" not in text
     assert os.path.isfile(os.path.join(out, "per_speed.png")) and os.path.isfile(os.path.join(out, "learning_curves.png"))
+    # learning curves from the periodic evaluation: one point per iteration (eval_every 1)
+    assert [len(c) for c in agg["full"]["eval_curves"]] == [2] and "steps to <= 0.041" in table
+    assert agg["full"]["lr_floor_fraction_per_seed"][0] is not None
 
 
 def test_plan_refuses_unknown_methods_and_zero_seeds():

@@ -212,3 +212,46 @@ def test_paper_symmetry_compute_loss_slices_and_gradients(robot):
                         mirror_loss_coeff=0.0)
     batch = SimpleNamespace(observations=TensorDict({"policy": obs, "critic": obs}, batch_size=[6]))
     assert not off.compute_loss(actor, batch, b).requires_grad
+
+
+def test_periodic_evaluation_is_the_protocol_and_leaves_training_untouched(tmp_path):
+    """runner.eval_every: the last point equals the protocol run on the saved policy, and a run
+    with the evaluations trains exactly the weights of a run without them."""
+    import json
+
+    import torch
+    from conftest import tiny_config
+
+    from hopftrack.evaluate.protocol import evaluate
+    from hopftrack.learn.policy import load_policy
+    from hopftrack.learn.trainer import Trainer
+
+    def train(cfg, out):
+        t = Trainer(cfg, str(out), quiet=True)
+        try:
+            t.train()
+        finally:
+            t.close()
+        return t
+
+    plain = train(tiny_config(), tmp_path / "plain")
+    cfg = tiny_config(**{"runner.eval_every": 1, "runner.eval_speeds": [0.3, 0.9], "runner.eval_seconds": 0.5})
+    evald = train(cfg, tmp_path / "eval")
+    for a, b in zip(plain.alg.actor.state_dict().values(), evald.alg.actor.state_dict().values()):
+        assert torch.equal(a, b)
+    hist = json.load(open(tmp_path / "eval" / "history.json"))
+    assert [("eval_tracking_error" in h) for h in hist] == [True] * len(hist)
+    ref = evaluate(load_policy(str(tmp_path / "eval")), speeds=[0.3, 0.9], seconds=0.5)
+    assert hist[-1]["eval_tracking_error"] == pytest.approx(ref["tracking_error"], abs=1e-12)
+    assert hist[-1]["eval_per_speed"] == pytest.approx([s["tracking_error"] for s in ref["speeds"]], abs=1e-12)
+    assert all("eval_tracking_error" not in h for h in json.load(open(tmp_path / "plain" / "history.json")))
+
+
+def test_eval_speeds_must_be_commanded_speeds():
+    from conftest import tiny_config
+
+    from hopftrack.config import ConfigError
+
+    with pytest.raises(ConfigError, match="outside env.command.speed_range"):
+        tiny_config(**{"runner.eval_every": 5, "runner.eval_speeds": [1.4], "env.command.speed_range": [0.2, 1.2]})
+    tiny_config(**{"runner.eval_every": 0, "runner.eval_speeds": [1.4], "env.command.speed_range": [0.2, 1.2]})

@@ -213,7 +213,7 @@ def collect(out: str, methods, seeds: int) -> dict:
     """Aggregates eval.json and history.json of every trial: mean +- std over seeds."""
     agg = {}
     for m in methods:
-        evals, hists = [], []
+        evals, hists, floors = [], [], []
         for s in range(seeds):
             d = trial_dir(out, Trial(m, s))
             with open(os.path.join(d, "eval.json")) as f:
@@ -222,6 +222,8 @@ def collect(out: str, methods, seeds: int) -> dict:
             if os.path.isfile(hp):
                 with open(hp) as f:
                     hists.append(json.load(f))
+                floors.append(_lr_floor_of(d))
+        eval_curves = [eval_curve(h) for h in hists]
         te = np.array([e["tracking_error"] for e in evals])
         yd = np.array([e["yaw_deviation"] for e in evals])
         per_speed = np.array([[r["tracking_error"] for r in e["speeds"]] for e in evals])
@@ -234,9 +236,34 @@ def collect(out: str, methods, seeds: int) -> dict:
             "tracking_error_per_seed": te.tolist(), "yaw_deviation_per_seed": yd.tolist(),
             "train_wall_s": [e.get("train_wall_s") for e in evals],
             "curves": [[(h["env_steps"], h["tracking_error"], h["reward"]) for h in hist] for hist in hists],
-            "lr_floor_fraction_per_seed": [lr_floor_fraction(h) for h in hists],
+            "lr_floor_fraction_per_seed": [lr_floor_fraction(h, f) for h, f in zip(hists, floors)],
+            "eval_curves": eval_curves,
+            "steps_to_paper_error_per_seed": [steps_to(c, PAPER["full"][0]) for c in eval_curves],
         }
     return agg
+
+
+def _lr_floor_of(run_dir: str) -> float:
+    """The adaptive schedule's floor a run trained with (its config's ppo.learning_rate_min)."""
+    from hopftrack.learn.config import from_saved
+
+    try:
+        with open(os.path.join(run_dir, "config.json")) as f:
+            return from_saved(json.load(f), run_dir).ppo.learning_rate_min
+    except (OSError, ValueError, UsageError):
+        return 1e-5
+
+
+def eval_curve(history: list[dict]) -> list[tuple[int, float, float]]:
+    """(env steps, protocol tracking error, yaw deviation) of the periodic evaluations in a
+    training history (``runner.eval_every``); empty when the run had none."""
+    return [(h["env_steps"], h["eval_tracking_error"], h["eval_yaw_deviation"])
+            for h in history if "eval_tracking_error" in h]
+
+
+def steps_to(curve: list[tuple[int, float, float]], error: float) -> int | None:
+    """The first evaluated env step at which the tracking error was <= ``error`` (None: never)."""
+    return next((s for s, e, _ in curve if e <= error), None)
 
 
 def lr_floor_fraction(history: list[dict], floor: float = 1e-5) -> float | None:

@@ -36,31 +36,47 @@ def plot_per_speed(agg: dict, path: str) -> None:
     plt.close(fig)
 
 
+def _band(ax, steps, values, label, smooth: int = 1) -> None:
+    """Mean +- std over seeds (rows of ``values``), optionally a running mean over ``smooth`` points."""
+    kernel = np.ones(smooth) / smooth
+    mean = np.convolve(values.mean(0), kernel, mode="valid")
+    std = np.convolve(values.std(0), kernel, mode="valid")
+    s = steps[smooth - 1:]
+    ax.plot(s, mean, label=label)
+    ax.fill_between(s, mean - std, mean + std, alpha=0.2)
+
+
 def plot_curves(agg: dict, path: str) -> None:
+    """Learning curves, mean +- std over seeds: the periodic protocol evaluation (deterministic
+    policy; when the trials had ``runner.eval_every``) and the training batches' tracking error."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, ax = plt.subplots(figsize=(7, 4))
-    for m in [m for m in ORDER if m in agg]:
+    methods = [m for m in ORDER if m in agg]
+    has_eval = any(any(c) for m in methods for c in agg[m].get("eval_curves", []))
+    fig, axes = plt.subplots(1, 2 if has_eval else 1, figsize=(12 if has_eval else 7, 4), squeeze=False)
+    for m in methods:
         curves = [c for c in agg[m]["curves"] if c]
-        if not curves:
-            continue
-        n = min(len(c) for c in curves)
-        steps = np.array([p[0] for p in curves[0][:n]])
-        err = np.array([[p[1] for p in c[:n]] for c in curves])
-        k = max(1, n // 40)  # smooth over ~1/40 of the run
-        kernel = np.ones(k) / k
-        mean = np.convolve(err.mean(0), kernel, mode="valid")
-        std = np.convolve(err.std(0), kernel, mode="valid")
-        s = steps[k - 1:]
-        ax.plot(s, mean, label=m)
-        ax.fill_between(s, mean - std, mean + std, alpha=0.2)
-    ax.set_xlabel("environment steps")
-    ax.set_ylabel("training tracking error [m/s]")
-    ax.set_title("learning curves (mean +- std over seeds)")
-    ax.legend(fontsize=8)
+        if curves:
+            n = min(len(c) for c in curves)
+            _band(axes[0, -1], np.array([p[0] for p in curves[0][:n]]),
+                  np.array([[p[1] for p in c[:n]] for c in curves]), m, smooth=max(1, n // 40))
+        ev = [c for c in agg[m].get("eval_curves", []) if c]
+        if has_eval and ev:
+            n = min(len(c) for c in ev)
+            _band(axes[0, 0], np.array([p[0] for p in ev[0][:n]]), np.array([[p[1] for p in c[:n]] for c in ev]), m)
+    if has_eval:
+        axes[0, 0].axhline(PAPER["full"][0], color="k", lw=0.8, ls="--", label="paper, full (0.041)")
+        axes[0, 0].set_ylabel("protocol tracking error [m/s]")
+        axes[0, 0].set_title("periodic evaluation (mean +- std over seeds)")
+        axes[0, 0].set_yscale("log")
+    axes[0, -1].set_ylabel("training tracking error [m/s]")
+    axes[0, -1].set_title("training batches (mean +- std over seeds)")
+    for ax in axes[0]:
+        ax.set_xlabel("environment steps")
+        ax.legend(fontsize=8)
     fig.tight_layout()
     atomic_savefig(fig, path)
     plt.close(fig)
@@ -68,16 +84,20 @@ def plot_curves(agg: dict, path: str) -> None:
 
 def results_table(agg: dict) -> str:
     lines = ["| method | tracking error (m/s), ours | per seed | yaw deviation (rad), ours | falls | "
-             "iterations at the lr floor | tracking error, paper | yaw deviation, paper |",
-             "|---|---|---|---|---|---|---|---|"]
+             "iterations at the lr floor | steps to <= 0.041 | tracking error, paper | yaw deviation, paper |",
+             "|---|---|---|---|---|---|---|---|---|"]
     for m in [m for m in ORDER if m in agg]:
         a = agg[m]
         p = PAPER[m]
         floor = [f for f in a.get("lr_floor_fraction_per_seed", []) if f is not None]
         floor_txt = f"{100 * min(floor):.0f}-{100 * max(floor):.0f} %" if floor else "not recorded"
         seeds = ", ".join(f"{v:.3f}" for v in a["tracking_error_per_seed"])
+        reach = a.get("steps_to_paper_error_per_seed", [])
+        got = sorted(r for r in reach if r is not None)
+        reach_txt = (f"{len(got)}/{len(reach)} seeds" + (f", median {np.median(got) / 1e3:.0f}k" if got else "")
+                     if any(a.get("eval_curves", [])) else "not evaluated")
         lines.append(f"| {LABELS[m]} | {a['tracking_error_mean']:.3f} +- {a['tracking_error_std']:.3f} | {seeds} | "
-                     f"{a['yaw_deviation_mean']:.3f} +- {a['yaw_deviation_std']:.3f} | {a['falls']} | {floor_txt} | "
+                     f"{a['yaw_deviation_mean']:.3f} +- {a['yaw_deviation_std']:.3f} | {a['falls']} | {floor_txt} | {reach_txt} | "
                      f"{p[0]:.3f} | {p[1]:.3f} |")
     return "\n".join(lines) + "\n"
 

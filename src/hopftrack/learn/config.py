@@ -15,7 +15,7 @@ from typing import Any, Literal
 from pydantic import Field, field_validator, model_validator
 
 from hopftrack.config import ConfigError, Section, deep_merge
-from hopftrack.env.config import EnvConfig
+from hopftrack.env.config import SPEED_RANGE, EnvConfig
 
 #: method -> (shaping reward, mirror-symmetry loss)
 METHODS = {
@@ -95,6 +95,21 @@ class RunnerConfig(Section):
     """iterations between TensorBoard writes"""
     torch_threads: int | None = Field(None, ge=1, le=256)
     """torch intra-op threads (null: auto, 1 while collecting rollouts and env.physics.nthread, at most cpu count - 1, in the PPO update)"""
+    eval_every: int = Field(0, ge=0, le=10 ** 9)
+    """> 0: run the protocol (runner.eval_speeds x runner.eval_seconds, deterministic policy) every this many iterations and at the end, into history.json and TensorBoard (eval/*): learning curves"""
+    eval_speeds: tuple[float, ...] = Field((0.2, 0.6, 1.0), min_length=1, max_length=16)
+    """target speeds (m/s) of the periodic evaluation"""
+    eval_seconds: float = Field(10.0, ge=0.01, le=600.0)
+    """seconds per target of the periodic evaluation"""
+
+    @field_validator("eval_speeds")
+    @classmethod
+    def _speeds_in_range(cls, v: tuple[float, ...]) -> tuple[float, ...]:
+        lo, hi = SPEED_RANGE
+        bad = [x for x in v if not lo <= x <= hi]
+        if bad:
+            raise ValueError(f"target speed {bad[0]:g} is outside {lo:g}-{hi:g} m/s")
+        return v
 
 
 class TrainConfig(Section):
@@ -140,6 +155,15 @@ class TrainConfig(Section):
         if n % self.ppo.num_mini_batches:
             raise ValueError(f"ppo.num_mini_batches={self.ppo.num_mini_batches} must divide env.num_envs x "
                              f"ppo.num_steps_per_env = {n}")
+        return self
+
+    @model_validator(mode="after")
+    def _eval_speeds_commanded(self):
+        lo, hi = self.env.command.speed_range
+        bad = [v for v in self.runner.eval_speeds if not lo - 1e-9 <= v <= hi + 1e-9]
+        if self.runner.eval_every and bad:
+            raise ValueError(f"runner.eval_speeds holds {bad[0]:g} m/s, outside env.command.speed_range "
+                             f"{lo:g}-{hi:g} m/s that the policy is trained for; give speeds inside it")
         return self
 
     @property

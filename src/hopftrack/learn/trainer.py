@@ -233,6 +233,30 @@ class Trainer:
     def policy_config(self) -> dict:
         return policy_metadata(self.cfg, self.iteration)
 
+    def periodic_evaluation(self) -> dict:
+        """The protocol on the current actor (``runner.eval_speeds`` x ``runner.eval_seconds``,
+        deterministic, in the env the policy is evaluated in): the points of a learning curve.
+        A copy of the actor runs, so training's modules, RNG and env are untouched."""
+        from hopftrack.env.observation import ACTION_DIM, obs_dim
+        from hopftrack.evaluate.protocol import evaluate  # downstream of learn/: imported when asked
+        from hopftrack.learn.network import build_actor
+        from hopftrack.learn.policy import Policy
+
+        t0 = time.perf_counter()
+        r = self.cfg.runner
+        with torch.random.fork_rng(devices=[]):  # the copy's weight init must not draw from training's RNG
+            actor = build_actor(self.cfg.policy, obs_dim(self.cfg.env.observation), ACTION_DIM)
+        actor.load_state_dict(self.alg.actor.state_dict())
+        threads = torch.get_num_threads()
+        torch.set_num_threads(1)
+        try:
+            res = evaluate(Policy(actor, self.cfg, self.out_dir), speeds=r.eval_speeds, seconds=r.eval_seconds)
+        finally:
+            torch.set_num_threads(threads)
+        return {"eval_tracking_error": res["tracking_error"], "eval_yaw_deviation": res["yaw_deviation"],
+                "eval_falls": res["falls"], "eval_per_speed": [s["tracking_error"] for s in res["speeds"]],
+                "eval_s": time.perf_counter() - t0}
+
     # ------------------------------------------------------------------ the loop
     def _log(self, writer, step: int, means: dict, losses: dict, row: dict) -> None:
         for k, v in means.items():
@@ -312,6 +336,10 @@ class Trainer:
             bar.set_postfix(R=f"{m['reward/total']:.3f}", err=f"{m['track/tracking_error']:.3f}",
                             falls=m["episode/falls"], lr=f"{alg.learning_rate:.1e}",
                             sps=f"{row['samples_per_s']:.0f}")
+            if cfg.runner.eval_every and (self.iteration % cfg.runner.eval_every == 0 or self.iteration == total):
+                row |= self.periodic_evaluation()
+                for k in ("tracking_error", "yaw_deviation", "falls"):
+                    writer.add_scalar(f"eval/{k}", row[f"eval_{k}"], step)
             if self.iteration % cfg.runner.save_every == 0 or self.iteration == total:
                 self.save()
             if cfg.runner.snapshot_every and (self.iteration % cfg.runner.snapshot_every == 0 or self.iteration == total):
