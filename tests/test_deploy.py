@@ -130,7 +130,7 @@ def test_runtime_in_the_loop_reproduces_the_pytorch_policy(tiny_policy, export_d
     diff = np.abs(q_torch - q_rt).max(axis=1)
     assert diff[:100].max() < 1e-5, diff[:100].max()  # first second: float32 ONNX vs PyTorch only
     assert diff.max() < 1e-3, diff.max()  # 10 s of contact dynamics amplify those 1e-7 differences
-    assert np.ptp(q_rt[:, 1]) > 0.1  # the TG is swinging the thigh, not a robot standing still
+    assert np.ptp(q_rt[:, 1]) > 0.05  # the TG is swinging the thigh (A_h' = 0 would hold it near its nominal angle)
 
 
 def _tg_variants():

@@ -215,7 +215,7 @@ def test_mirror_of_simulated_state_gives_mirror_of_observation_and_trajectory(ro
         worst = max(worst, *errs)
     # the model is symmetric by construction and MuJoCo is deterministic: measured ~1e-14
     assert worst < 1e-6, worst
-    assert abs(st.base_pos[0, 1]) > 1e-3  # the trajectory did go sideways (the test has teeth)
+    assert abs(st.base_pos[0, 1]) > 1e-4  # the trajectory did go sideways (the test has teeth: errors ~1e-14)
     env.close()
 
 

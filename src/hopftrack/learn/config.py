@@ -27,18 +27,19 @@ METHODS = {
 
 
 class PPOConfig(Section):
-    """PPO (rsl_rl): the paper's lr 5e-4 with an adaptive-KL schedule, gamma 0.996, lambda 0.95."""
+    """PPO (rsl_rl): the paper's lr 5e-4 with an adaptive-KL schedule, gamma 0.996, lambda 0.95;
+    rollout, epochs, desired KL and the lr floor from the sweep (docs/sweep.md)."""
 
-    num_steps_per_env: int = Field(32, ge=1, le=100_000)
-    """rollout length per iteration (control steps per env)"""
+    num_steps_per_env: int = Field(25, ge=1, le=100_000)
+    """rollout length per iteration (control steps per env; 64 x 25 divides 800k)"""
     learning_rate: float = Field(5e-4, gt=0.0, lt=1.0)
     """initial learning rate (adapted by the KL schedule)"""
     schedule: Literal["adaptive", "fixed"] = "adaptive"
     """learning-rate schedule: adaptive (to desired_kl) or fixed"""
-    desired_kl: float = Field(0.01, gt=0.0, le=10.0)
-    """target KL divergence of the adaptive schedule"""
-    learning_rate_min: float = Field(1e-5, gt=0.0, lt=1.0)
-    """floor of the adaptive schedule's learning rate (rsl_rl's 1e-5)"""
+    desired_kl: float = Field(0.09, gt=0.0, le=10.0)
+    """target KL divergence of the adaptive schedule (rsl_rl's usual 0.01 holds the rate at its floor: docs/sweep.md)"""
+    learning_rate_min: float = Field(4e-5, gt=0.0, lt=1.0)
+    """floor of the adaptive schedule's learning rate (rsl_rl's is 1e-5)"""
     learning_rate_max: float = Field(1e-2, gt=0.0, lt=1.0)
     """ceiling of the adaptive schedule's learning rate (rsl_rl's 1e-2)"""
     gamma: float = Field(0.996, gt=0.0, le=1.0)
@@ -47,7 +48,7 @@ class PPOConfig(Section):
     """GAE lambda"""
     clip_param: float = Field(0.2, gt=0.0, le=10.0)
     """PPO ratio clip"""
-    num_learning_epochs: int = Field(5, ge=1, le=1000)
+    num_learning_epochs: int = Field(8, ge=1, le=1000)
     """epochs over each rollout"""
     num_mini_batches: int = Field(4, ge=1, le=100_000)
     """mini-batches per epoch (must divide num_envs x num_steps_per_env)"""
@@ -73,7 +74,7 @@ class PolicyNetConfig(Section):
 
     hidden_dims: tuple[int, ...] = Field((128, 128), min_length=1, max_length=16)
     """hidden layer widths"""
-    init_std: float = Field(0.5, gt=0.0, le=10.0)
+    init_std: float = Field(0.46, gt=0.0, le=10.0)
     """initial action standard deviation"""
 
     @field_validator("hidden_dims")
@@ -219,6 +220,11 @@ LEGACY_VALUES = {
     "env.tg.knee_lift_ramp": 0.0,
     "env.command.speed_range": [0.2, 1.2],
     "env.command.zero_probability": 0.0,
+    "env.tg.amplitude_range": None,
+    "env.tg.period_range": None,
+    "ppo.learning_rate_min": 1e-5,
+    "ppo.learning_rate_max": 1e-2,
+    "runner.eval_every": 0,
 }
 
 

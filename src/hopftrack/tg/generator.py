@@ -33,8 +33,8 @@ class TGConfig(Section):
     """a: sharpness of the stance/swing phase-velocity switch"""
     rk4_substeps: int = Field(2, ge=1, le=100)
     """RK4 substeps of the oscillator per control step"""
-    scaling: str = "go1_wide"
-    """TG parameter box the policy's actions map into: go1_wide (ours, 0-0.40 rad), go1 (the first
+    scaling: str = "go1_tuned"
+    """TG parameter box the policy's actions map into: go1_tuned (ours since the sweep, A_h' 0-0.36 rad), go1_wide (0-0.40 rad), go1 (the first
     shipped policy's, 0.08-0.35 rad) or paper (tg/params.py)"""
     oscillator: Literal["unit", "amplitude"] = "unit"
     """radius of the Hopf limit cycle: unit (signals scaled by A_h', defined down to A_h' = 0) or

@@ -46,7 +46,11 @@ GO1_SCALING = TGScaling(a0=0.08, a1=0.27, t0=0.25, t1=0.25)
 #: The whole speed range 0-1.5 m/s (docs/tg.md): A_h' from 0 (standing, with the unit-radius
 #: oscillator) to 0.40 rad, T' 0.22-0.50 s: v_ref 0 to 1.85 m/s.
 GO1_WIDE_SCALING = TGScaling(a0=0.0, a1=0.40, t0=0.22, t1=0.28)
-SCALINGS = {"go1": GO1_SCALING, "go1_wide": GO1_WIDE_SCALING, "paper": PAPER_SCALING}
+#: The default since the sweep (docs/sweep.md): go1_wide with the top amplitude 0.36 rad, the best
+#: trial's; v_ref 0 to 1.70 m/s.
+GO1_TUNED_SCALING = TGScaling(a0=0.0, a1=0.36, t0=0.22, t1=0.28)
+SCALINGS = {"go1": GO1_SCALING, "go1_wide": GO1_WIDE_SCALING, "go1_tuned": GO1_TUNED_SCALING,
+            "paper": PAPER_SCALING}
 
 
 def reference_speed(amplitude, period, beta, link_length, theta0):
