@@ -233,6 +233,10 @@ def collect(out: str, methods, seeds: int) -> dict:
             "falls": int(sum(e["falls"] for e in evals)),
             "speeds": [r["target"] for r in evals[0]["speeds"]],
             "per_speed_mean": per_speed.mean(0).tolist(), "per_speed_std": per_speed.std(0).tolist(),
+            # the TG box the policies use: A_h' (rad) and T' (s) per target, mean over seeds
+            "amplitude_per_speed": np.mean([[r["amplitude"] for r in e["speeds"]] for e in evals], 0).tolist(),
+            "period_per_speed": np.mean([[r["period"] for r in e["speeds"]] for e in evals], 0).tolist(),
+            "box": _tg_box_of(trial_dir(out, Trial(m, 0))),
             "tracking_error_per_seed": te.tolist(), "yaw_deviation_per_seed": yd.tolist(),
             "train_wall_s": [e.get("train_wall_s") for e in evals],
             "curves": [[(h["env_steps"], h["tracking_error"], h["reward"]) for h in hist] for hist in hists],
@@ -252,6 +256,18 @@ def _lr_floor_of(run_dir: str) -> float:
             return from_saved(json.load(f), run_dir).ppo.learning_rate_min
     except (OSError, ValueError, UsageError):
         return 1e-5
+
+
+def _tg_box_of(run_dir: str) -> dict | None:
+    """The TG box (A_h' and T' ranges) a run's policy maps its actions into."""
+    from hopftrack.learn.config import from_saved
+
+    try:
+        with open(os.path.join(run_dir, "config.json")) as f:
+            s = from_saved(json.load(f), run_dir).env.tg.box
+    except (OSError, ValueError, UsageError):
+        return None
+    return {"amplitude": list(s.amplitude_range), "period": list(s.period_range)}
 
 
 def eval_curve(history: list[dict]) -> list[tuple[int, float, float]]:

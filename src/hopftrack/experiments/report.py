@@ -102,6 +102,24 @@ def results_table(agg: dict) -> str:
     return "\n".join(lines) + "\n"
 
 
+def tg_use_table(agg: dict) -> str:
+    """The TG box the policies use at each target: mean A_h' and T' over seeds, beside the box."""
+    methods = [m for m in ORDER if m in agg]
+    speeds = agg[methods[0]]["speeds"]
+    lines = ["| method | box A_h' (rad), T' (s) | " + " | ".join(f"{v:.1f} m/s" for v in speeds) + " |",
+             "|---|---|" + "---|" * len(speeds)]
+    for m in methods:
+        a = agg[m]
+        if "amplitude_per_speed" not in a:
+            continue
+        box = a.get("box")
+        box_txt = (f"{box['amplitude'][0]:.2f}-{box['amplitude'][1]:.2f}, {box['period'][0]:.2f}-{box['period'][1]:.2f}"
+                   if box else "?")
+        cells = [f"{x:.3f}, {t:.3f}" for x, t in zip(a["amplitude_per_speed"], a["period_per_speed"])]
+        lines.append(f"| {m} | {box_txt} | " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
+
+
 BEGIN, END = "<!-- ablation:begin -->", "<!-- ablation:end -->"
 
 
@@ -119,8 +137,12 @@ def write_report(agg: dict, out: str, seeds: int, steps: int, command: str, resu
         block = (
             f"Measured on our Go1 in MuJoCo, {seeds} seeds per method, {steps:,} environment steps each, "
             "evaluated with the paper's protocol (6 target speeds x 50 s, deterministic policy). "
-            "The paper's numbers are from RaiSim on its own robot.\n\n"
+            "The paper's numbers are from RaiSim on its own robot. *Steps to <= 0.041*: the first "
+            "periodic evaluation during training (`runner.eval_every`; its speeds x seconds, deterministic) "
+            "at or below the paper's 0.041 m/s, and on how many seeds that happened.\n\n"
             f"Reproduce: `{command}`\n\n" + table +
+            "\nThe TG parameters the policies choose (A_h', T'; mean over seeds and over each 50 s run):\n\n"
+            + tg_use_table(agg) +
             f"\n![per-speed tracking error]({rel}/per_speed.png)\n\n"
             f"![learning curves]({rel}/learning_curves.png)\n")
         old = open(results_md).read() if os.path.isfile(results_md) else ""
