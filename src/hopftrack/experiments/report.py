@@ -71,7 +71,7 @@ def plot_curves(agg: dict, path: str) -> None:
         axes[0, 0].axhline(PAPER["full"][0], color="k", lw=0.8, ls="--", label="paper, full (0.041)")
         axes[0, 0].set_ylabel("protocol tracking error [m/s]")
         axes[0, 0].set_title("periodic evaluation (mean +- std over seeds)")
-        axes[0, 0].set_yscale("log")
+        axes[0, 0].set_ylim(bottom=0.0)
     axes[0, -1].set_ylabel("training tracking error [m/s]")
     axes[0, -1].set_title("training batches (mean +- std over seeds)")
     for ax in axes[0]:
