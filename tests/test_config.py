@@ -220,3 +220,18 @@ def test_docs_env_md_tables_are_generated_from_the_code():
     from hopftrack import docs
 
     assert docs.main(["--check"]) == 0, "run `python -m hopftrack.docs`"
+
+
+def test_the_robust_preset_reproduces_the_shipped_default_policy():
+    """`train --config robust` is how go1_robust was trained: the preset pins every setting whose
+    default has moved since (the sweep's defaults), so the trees differ only in threads and
+    bookkeeping (runner.*, env.physics.nthread)."""
+    from hopftrack.config import load_config_text
+    from hopftrack.learn.policy import DEFAULT_POLICY
+    from hopftrack.learn.trainer import changed_fields
+
+    with open(os.path.join(DEFAULT_POLICY, "config.json")) as f:
+        shipped = from_saved(json.load(f)["config"], "go1_robust")
+    preset = TrainConfig.build(load_config_text("robust"), {})
+    differ = [p for p, _, _ in changed_fields(shipped, preset)]
+    assert all(p.startswith("runner.") or p == "env.physics.nthread" for p in differ), differ
