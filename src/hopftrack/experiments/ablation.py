@@ -247,27 +247,30 @@ def collect(out: str, methods, seeds: int) -> dict:
     return agg
 
 
-def _lr_floor_of(run_dir: str) -> float:
-    """The adaptive schedule's floor a run trained with (its config's ppo.learning_rate_min)."""
+def _run_config(run_dir: str) -> TrainConfig | None:
+    """The configuration a trial folder was trained with (None: missing or unreadable)."""
     from hopftrack.learn.config import from_saved
 
     try:
         with open(os.path.join(run_dir, "config.json")) as f:
-            return from_saved(json.load(f), run_dir).ppo.learning_rate_min
+            return from_saved(json.load(f), run_dir)
     except (OSError, ValueError, UsageError):
-        return 1e-5
+        return None
+
+
+def _lr_floor_of(run_dir: str) -> float:
+    """The adaptive schedule's floor a run trained with (its ppo.learning_rate_min)."""
+    cfg = _run_config(run_dir)
+    return 1e-5 if cfg is None else cfg.ppo.learning_rate_min
 
 
 def _tg_box_of(run_dir: str) -> dict | None:
     """The TG box (A_h' and T' ranges) a run's policy maps its actions into."""
-    from hopftrack.learn.config import from_saved
-
-    try:
-        with open(os.path.join(run_dir, "config.json")) as f:
-            s = from_saved(json.load(f), run_dir).env.tg.box
-    except (OSError, ValueError, UsageError):
+    cfg = _run_config(run_dir)
+    if cfg is None:
         return None
-    return {"amplitude": list(s.amplitude_range), "period": list(s.period_range)}
+    box = cfg.env.tg.box
+    return {"amplitude": list(box.amplitude_range), "period": list(box.period_range)}
 
 
 def eval_curve(history: list[dict]) -> list[tuple[int, float, float]]:
