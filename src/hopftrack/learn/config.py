@@ -220,11 +220,7 @@ LEGACY_VALUES = {
     "env.tg.knee_lift_ramp": 0.0,
     "env.command.speed_range": [0.2, 1.2],
     "env.command.zero_probability": 0.0,
-    "env.tg.amplitude_range": None,
-    "env.tg.period_range": None,
     "ppo.learning_rate_min": 1e-5,
-    "ppo.learning_rate_max": 1e-2,
-    "runner.eval_every": 0,
 }
 
 
