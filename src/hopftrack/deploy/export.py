@@ -131,8 +131,9 @@ def controller_spec(policy, robot=None) -> dict:
             "standing_height": robot.standing_height,
         },
         "action_to_targets": {
-            "residual_scale": env.action.residual_scale,
-            "equation": "q* = clip(nominal_pose + TG offsets + residual_scale * residual, joint_limits); "
+            "residual_scale": fl(env.action.joint_residual_scales()),
+            "equation": "q* = clip(nominal_pose + TG offsets + residual_scale * residual, joint_limits) "
+                        "(residual_scale per joint, joint_order); "
                         "TG offsets per leg: ab/ad 0, thigh thigh_sign * x, "
                         "knee knee_sign * (knee_amplitude / A_h') max(-z, 0)",
         },

@@ -101,7 +101,9 @@ class Controller:
             self.upper = np.asarray(robot["joint_limits"]["upper"], dtype=np.float64)
             self.link_length, self.theta0 = float(robot["link_length"]), float(robot["theta0"])
             self.thigh_sign, self.knee_sign = float(robot["thigh_sign"]), float(robot["knee_sign"])
-            self.residual_scale = float(spec["action_to_targets"]["residual_scale"])
+            # one per joint (a single number in exports made before per-joint scales)
+            self.residual_scale = np.broadcast_to(np.asarray(spec["action_to_targets"]["residual_scale"],
+                                                             dtype=np.float64), (12,)).copy()
             self.speed_range = tuple(float(v) for v in spec["command"]["speed_range"])
             self.fall = {k: float(v) for k, v in spec["safety"]["fall"].items()}
             self.ema_taus = tuple(float(t) for t in spec["observation"].get("speed_error_ema_taus", ()))

@@ -10,13 +10,14 @@ own module; docs/env.md's table of them is generated (``python -m hopftrack.docs
 
 from __future__ import annotations
 
+import numpy as np
 from pydantic import Field, field_validator
 
 from hopftrack.config import Section
 from hopftrack.env.randomization import RandomizationConfig
 from hopftrack.env.rewards import RewardConfig
 from hopftrack.env.termination import FallCriteria
-from hopftrack.robot.model import DEFAULT_KD, DEFAULT_KP, DEFAULT_TIMESTEP
+from hopftrack.robot.model import DEFAULT_KD, DEFAULT_KP, DEFAULT_TIMESTEP, JOINT_NAMES
 from hopftrack.tg import TGConfig
 
 #: Control rate of the policy and the TG (Hz): the one place it is written.
@@ -56,6 +57,18 @@ class ActionConfig(Section):
 
     residual_scale: float = Field(0.1, ge=0.0, le=1.0)
     """rad per unit of residual action"""
+    abduction_residual_scale: float | None = Field(None, ge=0.0, le=1.0)
+    """rad per unit of residual action on the four hip ab/ad joints (null: residual_scale). The TG
+    moves only thigh and knee, so the ab/ad residual is all the policy has to step sideways: a
+    1 m/s sideways push needs a ~0.17 m wider stance (capture point v sqrt(h / g) at h = 0.3 m),
+    ~0.5 rad of ab/ad, where 0.1 rad gives 3 cm (docs/robustness.md)"""
+
+    def joint_residual_scales(self) -> np.ndarray:
+        """(12,) rad per unit of residual action, canonical joint order (ab/ad, thigh, calf per leg)."""
+        scales = np.full(12, self.residual_scale)
+        if self.abduction_residual_scale is not None:
+            scales[[i for i, n in enumerate(JOINT_NAMES) if n.endswith("_hip")]] = self.abduction_residual_scale
+        return scales
 
 
 class CommandConfig(Section):

@@ -53,9 +53,10 @@ def robot_for(cfg: EnvConfig) -> Robot:
     return robot
 
 
-def joint_targets(robot: Robot, tg_offsets: np.ndarray, residual: np.ndarray, residual_scale: float,
+def joint_targets(robot: Robot, tg_offsets: np.ndarray, residual: np.ndarray, residual_scale,
                   joint_range: tuple[np.ndarray, np.ndarray]) -> np.ndarray:
-    """``q* = clip(q_nominal + TG offsets + residual_scale * residual, joint range)`` (N, 12)."""
+    """``q* = clip(q_nominal + TG offsets + residual_scale * residual, joint range)`` (N, 12);
+    ``residual_scale`` is one number or one per joint (12,)."""
     return np.clip(robot.nominal + tg_offsets + residual_scale * residual, *joint_range)
 
 
@@ -89,6 +90,7 @@ class LocomotionEnv:
         self._slices = obs_slices(self.obs_layout)
         self._ema_taus = config.observation.speed_error_ema
         self._joint_range = self.robot.nominal_joint_range()
+        self._residual_scales = config.action.joint_residual_scales()
         self.rng = np.random.default_rng(seed)
         # per-env episode state
         self.episode_length = np.zeros(n, dtype=np.int64)
@@ -228,7 +230,7 @@ class LocomotionEnv:
         self.period[:] = self.scaling.period(a[:, ACTION["tg_period"]][:, 0])
         self.tg.step(self.amplitude, self.period, self.dt)
         offsets = self.tg.joint_offsets(self.robot.thigh_sign, self.robot.knee_sign)
-        q = joint_targets(self.robot, offsets, a[:, ACTION["residual"]], self.cfg.action.residual_scale,
+        q = joint_targets(self.robot, offsets, a[:, ACTION["residual"]], self._residual_scales,
                           self._joint_range)
         if self.randomizer is not None:  # latency: the targets of a few steps ago reach the servos
             q = self.randomizer.delay(q, self._fresh)
