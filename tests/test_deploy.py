@@ -136,7 +136,8 @@ def test_runtime_in_the_loop_reproduces_the_pytorch_policy(tiny_policy, export_d
 def _tg_variants():
     from hopftrack.tg import TGConfig
 
-    out = [{}, {"tg.scaling": "paper", "tg.beta": 0.6, "tg.gait": "walk", "tg.knee_amplitude": 0.3}]
+    out = [{}, {"tg.scaling": "paper", "tg.beta": 0.6, "tg.gait": "walk", "tg.knee_amplitude": 0.3},
+           {"action.abduction_residual_scale": 0.4}]
     if "oscillator" in TGConfig.model_fields:  # both limit-cycle forms of HopfTG
         out += [{"tg.oscillator": "amplitude", "tg.scaling": "go1"},
                 {"tg.oscillator": "unit", "tg.knee_lift_ramp": 0.3}]

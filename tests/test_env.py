@@ -453,6 +453,43 @@ def test_action_layout_and_joint_targets(robot):
     np.testing.assert_array_equal(q[0], hi)  # clipped to the joint range
 
 
+def test_abduction_residual_scale_acts_on_the_ab_ad_joints_only_and_keeps_the_mirror(robot):
+    """``env.action.abduction_residual_scale``: the hip ab/ad joints get their own rad per unit
+    of residual (null: residual_scale, the old targets exactly); the env applies it; and the
+    targets stay mirror-equivariant (the mirrored action gives the mirrored joint offsets)."""
+    from hopftrack.env.config import ActionConfig
+    from hopftrack.env.locomotion import joint_targets
+    from hopftrack.robot.model import JOINT_NAMES
+
+    np.testing.assert_array_equal(ActionConfig().joint_residual_scales(), np.full(12, 0.1))
+    scales = ActionConfig(residual_scale=0.1, abduction_residual_scale=0.4).joint_residual_scales()
+    for name, s in zip(JOINT_NAMES, scales):
+        assert s == (0.4 if name.endswith("_hip") else 0.1), (name, s)
+    big = (-10.0, 10.0)
+    a = np.random.default_rng(0).uniform(-1, 1, (5, 12))
+    off = joint_targets(robot, np.zeros((5, 12)), a, scales, big) - robot.nominal
+    np.testing.assert_allclose(off, a * scales)
+    mirrored = joint_targets(robot, np.zeros((5, 12)), a[:, robot.joint_mirror] * robot.joint_mirror_sign,
+                             scales, big) - robot.nominal
+    np.testing.assert_allclose(mirrored, off[:, robot.joint_mirror] * robot.joint_mirror_sign, atol=1e-12)
+
+    env = make_env(robot, num_envs=1, **{"action.abduction_residual_scale": 0.4})
+    env.reset_all()
+    act = np.zeros((1, ACTION_DIM))
+    act[0, :12] = 0.5
+    q_ab = env._apply_action(act)[0]
+    env.close()
+    env = make_env(robot, num_envs=1)
+    env.reset_all()
+    q_base = env._apply_action(act)[0]
+    env.close()
+    lo, hi = robot.nominal_joint_range()
+    hips = np.array([n.endswith("_hip") for n in JOINT_NAMES])
+    np.testing.assert_array_equal(q_ab[~hips], q_base[~hips])  # thigh and calf: unchanged
+    np.testing.assert_allclose(q_ab[hips], np.clip(robot.nominal + 0.2, lo, hi)[hips])  # 0.5 x 0.4 rad
+    assert np.all(q_ab[hips] > q_base[hips])
+
+
 def test_speed_error_averages_channel(robot):
     """env.observation.speed_error_ema: channels after the base layout, mirror-invariant, the
     moving average of v_T - v_x by hand, zero at a reset."""
