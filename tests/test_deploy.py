@@ -137,7 +137,7 @@ def _tg_variants():
     from hopftrack.tg import TGConfig
 
     out = [{}, {"tg.scaling": "paper", "tg.beta": 0.6, "tg.gait": "walk", "tg.knee_amplitude": 0.3},
-           {"action.abduction_residual_scale": 0.4}]
+           {"action.abduction_residual_scale": 0.4, "action.foot_placement_gain": 0.58}]
     if "oscillator" in TGConfig.model_fields:  # both limit-cycle forms of HopfTG
         out += [{"tg.oscillator": "amplitude", "tg.scaling": "go1"},
                 {"tg.oscillator": "unit", "tg.knee_lift_ramp": 0.3}]
@@ -171,7 +171,8 @@ def test_runtime_observation_and_targets_are_the_env_s_bit_for_bit(tiny_policy, 
     actions[7, 2], actions[9, 12], actions[11, 13] = np.nan, 1.5, -2.0
     actions[20:40, 12] = 0.0  # the smallest amplitude of the box (0 in the go1_wide box)
     for a in actions:
-        np.testing.assert_array_equal(ctl.observation(sensors(env), TARGET), env.observation()[0])
+        # policy_observation: what the actor gets (and the foot placement's measurement)
+        np.testing.assert_array_equal(ctl.observation(sensors(env), TARGET), env.policy_observation(env.observation())[0])
         q = env._apply_action(a[None])
         np.testing.assert_array_equal(ctl.apply(a), q[0])
         env._simulate(q)

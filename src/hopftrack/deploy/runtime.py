@@ -104,6 +104,8 @@ class Controller:
             # one per joint (a single number in exports made before per-joint scales)
             self.residual_scale = np.broadcast_to(np.asarray(spec["action_to_targets"]["residual_scale"],
                                                              dtype=np.float64), (12,)).copy()
+            self.foot_placement_gain = float(spec["action_to_targets"].get("foot_placement_gain", 0.0))
+            self._abad = [i for i, name in enumerate(robot["joint_order"]) if name.endswith("_hip")]
             self.speed_range = tuple(float(v) for v in spec["command"]["speed_range"])
             self.fall = {k: float(v) for k, v in spec["safety"]["fall"].items()}
             self.ema_taus = tuple(float(t) for t in spec["observation"].get("speed_error_ema_taus", ()))
@@ -155,6 +157,7 @@ class Controller:
         self.x, self.z = gaits.initial_state(self.phase_offsets, self._radius(), self.beta)
         self.yaw0 = 0.0 if sensors is None else float(np.asarray(sensors["rpy"], dtype=np.float64)[2])
         self.speed_error_ema = np.zeros(len(self.ema_taus))
+        self.lateral_speed = 0.0  # v_y of the last observation (the foot placement's input)
         self.steps = 0
 
     def _radius(self) -> float:
@@ -186,6 +189,7 @@ class Controller:
         obs[sl["phase_cos"]] = self.x / r
         obs[sl["phase_sin"]] = self.z / r
         obs[sl["prev_action"]] = self.action
+        self.lateral_speed = float(obs[sl["base_linvel"].start + 1])  # for the foot placement of apply()
         if "speed_error_ema" in sl:  # as the env: updated from every measurement after the first
             if self.steps > 0:
                 err = target_speed - float(obs[sl["base_linvel"].start])
@@ -238,6 +242,8 @@ class Controller:
         else:
             offsets = hopf.joint_offsets(self.x, self.z, self.amplitude, self.knee_amplitude,
                                          self.thigh_sign, self.knee_sign)
+        if self.foot_placement_gain:
+            offsets[self._abad] += features.lateral_foot_placement(self.lateral_speed, self.foot_placement_gain)
         self.steps += 1
         return np.minimum(np.maximum(self.nominal + offsets + self.residual_scale * a[self._res], self.lower),
                           self.upper)

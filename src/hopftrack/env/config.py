@@ -17,7 +17,7 @@ from hopftrack.config import Section
 from hopftrack.env.randomization import RandomizationConfig
 from hopftrack.env.rewards import RewardConfig
 from hopftrack.env.termination import FallCriteria
-from hopftrack.robot.model import DEFAULT_KD, DEFAULT_KP, DEFAULT_TIMESTEP, JOINT_NAMES
+from hopftrack.robot.model import ABAD_JOINTS, DEFAULT_KD, DEFAULT_KP, DEFAULT_TIMESTEP
 from hopftrack.tg import TGConfig
 
 #: Control rate of the policy and the TG (Hz): the one place it is written.
@@ -63,11 +63,16 @@ class ActionConfig(Section):
     1 m/s sideways push needs a ~0.17 m wider stance (capture point v sqrt(h / g) at h = 0.3 m),
     ~0.5 rad of ab/ad, where 0.1 rad gives 3 cm (docs/robustness.md)"""
 
+    foot_placement_gain: float = Field(0.0, ge=0.0, le=3.0)
+    """rad of hip ab/ad per m/s of measured lateral trunk speed, added on every leg: the
+    capture-point foot placement (``features.lateral_foot_placement``; 1/sqrt(g h) = 0.58 for
+    the Go1). 0: off (the paper's)"""
+
     def joint_residual_scales(self) -> np.ndarray:
         """(12,) rad per unit of residual action, canonical joint order (ab/ad, thigh, calf per leg)."""
         scales = np.full(12, self.residual_scale)
         if self.abduction_residual_scale is not None:
-            scales[[i for i, n in enumerate(JOINT_NAMES) if n.endswith("_hip")]] = self.abduction_residual_scale
+            scales[list(ABAD_JOINTS)] = self.abduction_residual_scale
         return scales
 
 

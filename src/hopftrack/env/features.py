@@ -1,5 +1,6 @@
-"""Observation features with memory, in plain NumPy (no other import: ``hopftrack export --out``
-copies this file into the exported controller, so the robot computes them as the env does)."""
+"""Features computed from the measurements, in plain NumPy (no other import: ``hopftrack export
+--out`` copies this file into the exported controller, so the robot computes them as the env
+does): observation features with memory, and the lateral foot-placement feedback."""
 
 from __future__ import annotations
 
@@ -11,3 +12,15 @@ def ema_step(ema, value, dt: float, taus):
     ``ema <- ema + (dt / tau) (value - ema)``; ``ema`` (..., len(taus)), ``value`` (...,)."""
     rate = dt / np.asarray(taus, dtype=np.float64)
     return ema + rate * (np.asarray(value, dtype=np.float64)[..., None] - ema)
+
+
+def lateral_foot_placement(v_lateral, gain: float):
+    """Hip ab/ad offset (rad, the same on every leg) that steps the feet out under a sideways
+    motion, Raibert-style: ``delta_abad = gain * v_y``, ``v_y`` the measured lateral trunk speed
+    (m/s, trunk frame, +y = left; a positive ab/ad angle moves every foot to +y).
+
+    Capture point: a body moving sideways at ``v_y`` over a stance of height ``h`` stops over
+    feet placed ``v_y sqrt(h / g)`` out; on a leg of length ``h`` that is an ab/ad angle of
+    ``v_y / sqrt(g h)``, so ``gain = 1 / sqrt(g h)`` (0.58 rad per m/s at the Go1's 0.29 m).
+    Mirror-equivariant: mirroring negates both ``v_y`` and the ab/ad angles."""
+    return gain * np.asarray(v_lateral, dtype=np.float64)

@@ -29,7 +29,7 @@ import numpy as np
 from hopftrack.env.config import CONTROL_HZ, EnvConfig
 from hopftrack.env.metrics import tracking_error
 from hopftrack.env.mirror import MirrorMaps
-from hopftrack.env.features import ema_step
+from hopftrack.env.features import ema_step, lateral_foot_placement
 from hopftrack.env.observation import ACTION, ACTION_DIM, obs_dim, obs_layout, obs_slices
 from hopftrack.env.physics import BatchedPhysics
 from hopftrack.env.randomization import Randomizer
@@ -38,6 +38,7 @@ from hopftrack.env.state import RobotState, wrap_angle
 from hopftrack.env.termination import fallen
 from hopftrack.errors import UsageError
 from hopftrack.robot import Robot, load_robot
+from hopftrack.robot.model import ABAD_JOINTS
 from hopftrack.tg import HopfTG, reference_speed
 
 
@@ -91,6 +92,7 @@ class LocomotionEnv:
         self._ema_taus = config.observation.speed_error_ema
         self._joint_range = self.robot.nominal_joint_range()
         self._residual_scales = config.action.joint_residual_scales()
+        self.measured_lateral_speed = np.zeros(config.num_envs)  # v_y of the last observation the actor got
         self.rng = np.random.default_rng(seed)
         # per-env episode state
         self.episode_length = np.zeros(n, dtype=np.int64)
@@ -163,7 +165,8 @@ class LocomotionEnv:
     # ---------------------------------------------------------------------------- state
     @property
     def state_arrays(self) -> tuple[str, ...]:
-        return self.STATE_ARRAYS + (("speed_error_ema",) if self._ema_taus else ())
+        return (self.STATE_ARRAYS + (("speed_error_ema",) if self._ema_taus else ())
+                + (("measured_lateral_speed",) if self.cfg.action.foot_placement_gain else ()))
 
     def get_state(self) -> dict[str, np.ndarray | str]:
         """Everything that determines the future of the env (for checkpoints): physics rows,
@@ -216,8 +219,12 @@ class LocomotionEnv:
         return obs
 
     def policy_observation(self, obs: np.ndarray) -> np.ndarray:
-        """What the actor sees: ``obs`` with the randomisation's sensor noise (if any)."""
-        return obs if self.randomizer is None else self.randomizer.noisy(obs, self.rng)
+        """What the actor sees: ``obs`` with the randomisation's sensor noise (if any). Its
+        lateral speed is also what the foot-placement feedback of the next action uses (the
+        measurement, as on the robot)."""
+        out = obs if self.randomizer is None else self.randomizer.noisy(obs, self.rng)
+        self.measured_lateral_speed[:] = out[:, self._slices["base_linvel"].start + 1]
+        return out
 
     # ---------------------------------------------------------------------------- step stages
     def _apply_action(self, action: np.ndarray) -> np.ndarray:
@@ -230,6 +237,9 @@ class LocomotionEnv:
         self.period[:] = self.scaling.period(a[:, ACTION["tg_period"]][:, 0])
         self.tg.step(self.amplitude, self.period, self.dt)
         offsets = self.tg.joint_offsets(self.robot.thigh_sign, self.robot.knee_sign)
+        if self.cfg.action.foot_placement_gain:
+            offsets[:, list(ABAD_JOINTS)] += lateral_foot_placement(self.measured_lateral_speed,
+                                                             self.cfg.action.foot_placement_gain)[:, None]
         q = joint_targets(self.robot, offsets, a[:, ACTION["residual"]], self._residual_scales,
                           self._joint_range)
         if self.randomizer is not None:  # latency: the targets of a few steps ago reach the servos

@@ -38,6 +38,8 @@ from hopftrack.errors import UsageError
 LEGS = ("FR", "FL", "RR", "RL")
 JOINTS_PER_LEG = ("hip", "thigh", "calf")
 JOINT_NAMES = tuple(f"{leg}_{j}" for leg in LEGS for j in JOINTS_PER_LEG)
+#: Canonical indices of the four hip ab/ad joints.
+ABAD_JOINTS = tuple(i for i, name in enumerate(JOINT_NAMES) if name.endswith("_hip"))
 
 #: Default gains of our Go1 servos (N m / rad, N m s / rad); docs/robot.md says why.
 DEFAULT_KP = 100.0
