@@ -490,6 +490,39 @@ def test_abduction_residual_scale_acts_on_the_ab_ad_joints_only_and_keeps_the_mi
     assert np.all(q_ab[hips] > q_base[hips])
 
 
+def test_foot_placement_steps_out_by_gain_times_measured_lateral_speed(robot):
+    """``env.action.foot_placement_gain``: every hip ab/ad target gets gain * v_y of the last
+    observation the actor got (thigh and calf untouched); 0 (the default) changes nothing; the
+    capture-point gain 1/sqrt(g h) at the Go1's standing height is 0.58 rad per m/s."""
+    from hopftrack.env.features import lateral_foot_placement
+    from hopftrack.env.observation import obs_slices
+    from hopftrack.robot.model import ABAD_JOINTS
+
+    assert abs(1.0 / np.sqrt(9.81 * robot.standing_height) - 0.58) < 0.02
+    np.testing.assert_array_equal(lateral_foot_placement(np.array([-0.5, 0.0, 1.0]), 0.58), [-0.29, 0.0, 0.58])
+
+    def targets(gain, v_y):
+        env = make_env(robot, num_envs=1, **{"action.foot_placement_gain": gain})
+        env.reset_all()
+        qvel = np.zeros((1, robot.model.nv))
+        qvel[0, 1] = v_y  # the trunk moving sideways (world y = trunk y at heading 0)
+        env.physics.set_state([0], env.physics.qpos[:1].copy(), qvel)
+        obs = env.policy_observation(env.observation())
+        measured = obs[0, obs_slices(env.obs_layout)["base_linvel"].start + 1]
+        q = env._apply_action(np.zeros((1, ACTION_DIM)))[0]
+        env.close()
+        return q, measured
+
+    q0, _ = targets(0.0, 0.8)
+    q_still, _ = targets(0.58, 0.0)
+    q_fp, v_y = targets(0.58, 0.8)
+    np.testing.assert_array_equal(q_still, q0)  # no lateral speed: the targets of no feedback
+    assert v_y > 0.5, v_y
+    others = np.setdiff1d(np.arange(12), ABAD_JOINTS)
+    np.testing.assert_array_equal(q_fp[others], q0[others])
+    np.testing.assert_allclose(q_fp[list(ABAD_JOINTS)], q0[list(ABAD_JOINTS)] + 0.58 * v_y, atol=1e-12)
+
+
 def test_speed_error_averages_channel(robot):
     """env.observation.speed_error_ema: channels after the base layout, mirror-invariant, the
     moving average of v_T - v_x by hand, zero at a reset."""
