@@ -133,9 +133,12 @@ def controller_spec(policy, robot=None) -> dict:
         "action_to_targets": {
             "residual_scale": fl(env.action.joint_residual_scales()),
             "foot_placement_gain": env.action.foot_placement_gain,
+            "foot_placement_tau": env.action.foot_placement_tau,
             "equation": "q* = clip(nominal_pose + TG offsets + residual_scale * residual, joint_limits) "
                         "(residual_scale per joint, joint_order); every hip ab/ad target also gets "
-                        "foot_placement_gain * base_linvel[1] of the last observation; "
+                        "foot_placement_gain * v_y, v_y the base_linvel[1] of the observations averaged "
+                        "(v_y += (dt / foot_placement_tau) (measured - v_y) after an episode's first; "
+                        "tau 0: the last measurement); "
                         "TG offsets per leg: ab/ad 0, thigh thigh_sign * x, "
                         "knee knee_sign * (knee_amplitude / A_h') max(-z, 0)",
         },

@@ -105,6 +105,7 @@ class Controller:
             self.residual_scale = np.broadcast_to(np.asarray(spec["action_to_targets"]["residual_scale"],
                                                              dtype=np.float64), (12,)).copy()
             self.foot_placement_gain = float(spec["action_to_targets"].get("foot_placement_gain", 0.0))
+            self.foot_placement_tau = float(spec["action_to_targets"].get("foot_placement_tau", 0.0))
             self._abad = [i for i, name in enumerate(robot["joint_order"]) if name.endswith("_hip")]
             self.speed_range = tuple(float(v) for v in spec["command"]["speed_range"])
             self.fall = {k: float(v) for k, v in spec["safety"]["fall"].items()}
@@ -189,7 +190,10 @@ class Controller:
         obs[sl["phase_cos"]] = self.x / r
         obs[sl["phase_sin"]] = self.z / r
         obs[sl["prev_action"]] = self.action
-        self.lateral_speed = float(obs[sl["base_linvel"].start + 1])  # for the foot placement of apply()
+        v_y = float(obs[sl["base_linvel"].start + 1])  # the foot placement's input (as the env)
+        if self.foot_placement_tau > 0.0 and self.steps > 0:
+            v_y = float(features.ema_step(np.array([self.lateral_speed]), v_y, self.dt, (self.foot_placement_tau,))[0])
+        self.lateral_speed = v_y
         if "speed_error_ema" in sl:  # as the env: updated from every measurement after the first
             if self.steps > 0:
                 err = target_speed - float(obs[sl["base_linvel"].start])

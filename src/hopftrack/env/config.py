@@ -68,6 +68,17 @@ class ActionConfig(Section):
     capture-point foot placement (``features.lateral_foot_placement``; 1/sqrt(g h) = 0.58 for
     the Go1). 0: off (the paper's)"""
 
+    foot_placement_tau: float = Field(0.0, ge=0.0, le=1.0)
+    """time constant (s) of the moving average of the measured v_y that the foot placement uses
+    (0: the raw measurement; else at least the control step, 0.01 s)"""
+
+    @field_validator("foot_placement_tau")
+    @classmethod
+    def _tau(cls, v: float) -> float:
+        if 0.0 < v < 1.0 / CONTROL_HZ:
+            raise ValueError(f"must be 0 (the raw measurement) or at least the control step {1.0 / CONTROL_HZ} s")
+        return v
+
     def joint_residual_scales(self) -> np.ndarray:
         """(12,) rad per unit of residual action, canonical joint order (ab/ad, thigh, calf per leg)."""
         scales = np.full(12, self.residual_scale)

@@ -92,7 +92,7 @@ class LocomotionEnv:
         self._ema_taus = config.observation.speed_error_ema
         self._joint_range = self.robot.nominal_joint_range()
         self._residual_scales = config.action.joint_residual_scales()
-        self.measured_lateral_speed = np.zeros(config.num_envs)  # v_y of the last observation the actor got
+        self.measured_lateral_speed = np.zeros(config.num_envs)  # the foot placement's v_y (of the actor's observations)
         self.rng = np.random.default_rng(seed)
         # per-env episode state
         self.episode_length = np.zeros(n, dtype=np.int64)
@@ -223,7 +223,12 @@ class LocomotionEnv:
         lateral speed is also what the foot-placement feedback of the next action uses (the
         measurement, as on the robot)."""
         out = obs if self.randomizer is None else self.randomizer.noisy(obs, self.rng)
-        self.measured_lateral_speed[:] = out[:, self._slices["base_linvel"].start + 1]
+        v_y = out[:, self._slices["base_linvel"].start + 1]
+        tau = self.cfg.action.foot_placement_tau
+        if tau > 0.0:  # a moving average, restarted at an episode's first measurement
+            first = self.episode_length == 0
+            v_y = np.where(first, v_y, ema_step(self.measured_lateral_speed[:, None], v_y, self.dt, (tau,))[:, 0])
+        self.measured_lateral_speed[:] = v_y
         return out
 
     # ---------------------------------------------------------------------------- step stages
