@@ -58,7 +58,7 @@ def test_unknown_key_lists_the_valid_keys(key):
     with pytest.raises(ConfigError) as e:
         TrainConfig.build({key: 1})
     msg = str(e.value)
-    assert "unknown key" in msg and "method, seed, steps, env, ppo, policy, runner" in msg and "\n" not in msg
+    assert "unknown key" in msg and "method, seed, steps, init_from, env, ppo, policy, runner" in msg and "\n" not in msg
 
 
 def test_unknown_nested_key_lists_that_sections_keys():

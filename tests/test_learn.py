@@ -74,6 +74,44 @@ def test_resume_without_checkpoint_and_existing_run_are_refused(tmp_path):
         Trainer(tiny_config(method="full", seed=3, **{"ppo.gamma": 0.9}), str(tmp_path / "y"), resume=True)
 
 
+def test_init_from_starts_from_a_run_or_a_policy_and_refuses_what_does_not_fit(tmp_path, tiny_policy):
+    """Fine-tuning (``init_from``): a run folder gives its checkpoint's actor and critic, a policy
+    folder its actor (fresh critic); the env settings may differ (here the foot placement);
+    networks of another shape are refused in one line, leaving no folder behind."""
+    from hopftrack.learn.checkpoint import load_checkpoint
+
+    src, _, _ = _train(tmp_path / "src")
+    ck = load_checkpoint(str(tmp_path / "src" / "checkpoint.pt"))
+    t = Trainer(tiny_config(method="full", seed=4, init_from=str(tmp_path / "src"),
+                            **{"env.action.foot_placement_gain": 0.5}), str(tmp_path / "ft"), quiet=True)
+    try:
+        for k, v in ck["actor"].items():
+            assert torch.equal(t.alg.actor.state_dict()[k], v), k
+        for k, v in ck["critic"].items():
+            assert torch.equal(t.alg.critic.state_dict()[k], v), k
+        assert any("actor and critic" in n for n in t.notes)
+    finally:
+        t.close()
+    fresh = Trainer(tiny_config(method="full", seed=4), str(tmp_path / "fresh"), quiet=True)
+    t = Trainer(tiny_config(method="full", seed=4, init_from=tiny_policy), str(tmp_path / "ft2"), quiet=True)
+    try:
+        from hopftrack.learn.policy import load_policy
+
+        want = load_policy(tiny_policy).actor.state_dict()
+        assert all(torch.equal(t.alg.actor.state_dict()[k], v) for k, v in want.items())
+        assert all(torch.equal(t.alg.critic.state_dict()[k], v) for k, v in fresh.alg.critic.state_dict().items())
+    finally:
+        t.close()
+        fresh.close()
+    with pytest.raises(UsageError, match="do not fit"):
+        Trainer(tiny_config(method="full", init_from=str(tmp_path / "src"), **{"policy.hidden_dims": [8]}),
+                str(tmp_path / "bad"), quiet=True)
+    assert not (tmp_path / "bad").exists()
+    with pytest.raises(UsageError, match="init_from: policy"):
+        Trainer(tiny_config(init_from=str(tmp_path / "nothing")), str(tmp_path / "bad2"), quiet=True)
+    assert not (tmp_path / "bad2").exists()
+
+
 def test_symmetry_loss_zero_for_symmetric_policy_positive_otherwise(robot):
     from hopftrack.env.mirror import MirrorMaps
     from hopftrack.learn.ppo import symmetry_loss

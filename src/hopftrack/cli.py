@@ -166,7 +166,7 @@ def cmd_train(args) -> int:
     if changes:
         print("resume: changed " + ", ".join(f"{p} {a!r} -> {b!r}" for p, a, b in changes), file=sys.stderr)
     for note in trainer.notes:
-        print(f"resume: {note}", file=sys.stderr)
+        print(note, file=sys.stderr)
     try:
         last = trainer.train()
     finally:

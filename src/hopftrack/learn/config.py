@@ -122,6 +122,9 @@ class TrainConfig(Section):
     """seed of torch, NumPy and the env"""
     steps: int = Field(800_000, ge=1, le=10 ** 12)
     """environment steps (paper: 800 episodes x 1000 steps)"""
+    init_from: str | None = None
+    """fine-tuning: a run folder (its checkpoint's actor and critic) or a policy (name or
+    folder: its actor; the critic starts fresh) whose weights start this run (null: random)"""
     env: EnvConfig = EnvConfig()
     ppo: PPOConfig = PPOConfig()
     policy: PolicyNetConfig = PolicyNetConfig()

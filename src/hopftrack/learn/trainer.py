@@ -168,7 +168,7 @@ class Trainer:
         if resume:
             ckpt, note = load_run_checkpoint(ckpt_path)
             if note:
-                self.notes.append(note)
+                self.notes.append(f"resume: {note}")
             saved = from_saved(ckpt["config"], f"checkpoint in {out_dir!r}")
             bad = [c for c in changed_fields(saved, cfg) if not c[0].startswith(RESUMABLE)]
             if bad:
@@ -191,6 +191,14 @@ class Trainer:
             save_policy(os.path.join(self.out_dir, "policy"), self.alg.actor.state_dict(), self.policy_config())
         else:  # spread episode ends over time (as rsl_rl's init_at_random_ep_len)
             self.env.episode_length[:] = self.env.rng.integers(0, cfg.env.episode.length, self.env.num_envs)
+            if cfg.init_from is not None:
+                try:
+                    self._init_weights(cfg.init_from)
+                except UsageError:
+                    self.env.close()
+                    with contextlib.suppress(OSError):
+                        os.rmdir(out_dir)  # nothing half-written: the folder only if this run made it empty
+                    raise
         self._episode_return = np.zeros(self.env.num_envs)
         self._episode_steps = np.zeros(self.env.num_envs, dtype=np.int64)
         atomic_write_text(os.path.join(out_dir, "config.json"), cfg.to_json())
@@ -229,6 +237,32 @@ class Trainer:
         fast_optimizer(self.alg.optimizer)
         self.iteration = int(ck["iteration"])
         self.history = history
+
+    def _init_weights(self, source: str) -> None:
+        """Fine-tuning: the actor (and, from a run folder, the critic) of ``source`` start this run;
+        its optimizer, schedule and env start fresh. The networks must have the same shapes."""
+        from hopftrack.learn.policy import Policy, load_policy
+
+        ckpt_file = os.path.join(source, CHECKPOINT)
+        if os.path.isdir(source) and os.path.exists(ckpt_file):
+            ck, _ = load_run_checkpoint(ckpt_file)
+            actor, critic = ck["actor"], ck["critic"]
+        else:
+            try:
+                policy = load_policy(source)
+            except UsageError as exc:
+                raise UsageError(f"init_from: {exc}") from None
+            if not isinstance(policy, Policy):
+                raise UsageError(f"init_from {source!r} is an export (ONNX); pass the policy or run folder it came from")
+            actor, critic = policy.actor.state_dict(), None
+        try:
+            self.alg.actor.load_state_dict(actor)
+            if critic is not None:
+                self.alg.critic.load_state_dict(critic)
+        except (RuntimeError, KeyError, TypeError) as exc:
+            raise UsageError(f"init_from {source!r}: its networks do not fit this run's (observation "
+                             f"channels or policy sizes differ: {str(exc).splitlines()[0][:100]})") from None
+        self.notes.append(f"init_from: the actor{' and critic' if critic is not None else ''} of {source!r}")
 
     def policy_config(self) -> dict:
         return policy_metadata(self.cfg, self.iteration)
