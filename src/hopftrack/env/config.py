@@ -72,6 +72,9 @@ class ActionConfig(Section):
     """time constant (s) of the moving average of the measured v_y that the foot placement uses
     (0: the raw measurement; else at least the control step, 0.01 s)"""
 
+    foot_placement_deadband: float = Field(0.0, ge=0.0, le=2.0)
+    """lateral speed (m/s) the foot placement ignores (soft threshold; 0: none)"""
+
     @field_validator("foot_placement_tau")
     @classmethod
     def _tau(cls, v: float) -> float:

@@ -14,7 +14,7 @@ def ema_step(ema, value, dt: float, taus):
     return ema + rate * (np.asarray(value, dtype=np.float64)[..., None] - ema)
 
 
-def lateral_foot_placement(v_lateral, gain: float):
+def lateral_foot_placement(v_lateral, gain: float, deadband: float = 0.0):
     """Hip ab/ad offset (rad, the same on every leg) that steps the feet out under a sideways
     motion, Raibert-style: ``delta_abad = gain * v_y``, ``v_y`` the measured lateral trunk speed
     (m/s, trunk frame, +y = left; a positive ab/ad angle moves every foot to +y).
@@ -22,5 +22,11 @@ def lateral_foot_placement(v_lateral, gain: float):
     Capture point: a body moving sideways at ``v_y`` over a stance of height ``h`` stops over
     feet placed ``v_y sqrt(h / g)`` out; on a leg of length ``h`` that is an ab/ad angle of
     ``v_y / sqrt(g h)``, so ``gain = 1 / sqrt(g h)`` (0.58 rad per m/s at the Go1's 0.29 m).
-    Mirror-equivariant: mirroring negates both ``v_y`` and the ab/ad angles."""
-    return gain * np.asarray(v_lateral, dtype=np.float64)
+    With a ``deadband`` (m/s) the speed is soft-thresholded first,
+    ``sign(v_y) max(|v_y| - deadband, 0)``: the trot's own sway and the sensor noise leave the
+    feet alone, a push does not. Mirror-equivariant: mirroring negates both ``v_y`` and the
+    ab/ad angles."""
+    v = np.asarray(v_lateral, dtype=np.float64)
+    if deadband > 0.0:
+        v = np.sign(v) * np.maximum(np.abs(v) - deadband, 0.0)
+    return gain * v

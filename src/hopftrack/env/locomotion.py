@@ -243,8 +243,9 @@ class LocomotionEnv:
         self.tg.step(self.amplitude, self.period, self.dt)
         offsets = self.tg.joint_offsets(self.robot.thigh_sign, self.robot.knee_sign)
         if self.cfg.action.foot_placement_gain:
-            offsets[:, list(ABAD_JOINTS)] += lateral_foot_placement(self.measured_lateral_speed,
-                                                             self.cfg.action.foot_placement_gain)[:, None]
+            act = self.cfg.action
+            offsets[:, list(ABAD_JOINTS)] += lateral_foot_placement(
+                self.measured_lateral_speed, act.foot_placement_gain, act.foot_placement_deadband)[:, None]
         q = joint_targets(self.robot, offsets, a[:, ACTION["residual"]], self._residual_scales,
                           self._joint_range)
         if self.randomizer is not None:  # latency: the targets of a few steps ago reach the servos
