@@ -135,12 +135,14 @@ def controller_spec(policy, robot=None) -> dict:
             "foot_placement_gain": env.action.foot_placement_gain,
             "foot_placement_tau": env.action.foot_placement_tau,
             "foot_placement_deadband": env.action.foot_placement_deadband,
+            "foot_placement_legs": env.action.foot_placement_legs,
             "equation": "q* = clip(nominal_pose + TG offsets + residual_scale * residual, joint_limits) "
                         "(residual_scale per joint, joint_order); every hip ab/ad target also gets "
                         "foot_placement_gain * sign(v_y) max(|v_y| - foot_placement_deadband, 0), v_y the "
                         "base_linvel[1] of the observations averaged "
                         "(v_y += (dt / foot_placement_tau) (measured - v_y) after an episode's first; "
-                        "tau 0: the last measurement); "
+                        "tau 0: the last measurement), on every leg or (foot_placement_legs swing) on "
+                        "the legs whose TG state has z < 0 after this step; "
                         "TG offsets per leg: ab/ad 0, thigh thigh_sign * x, "
                         "knee knee_sign * (knee_amplitude / A_h') max(-z, 0)",
         },

@@ -107,6 +107,7 @@ class Controller:
             self.foot_placement_gain = float(spec["action_to_targets"].get("foot_placement_gain", 0.0))
             self.foot_placement_tau = float(spec["action_to_targets"].get("foot_placement_tau", 0.0))
             self.foot_placement_deadband = float(spec["action_to_targets"].get("foot_placement_deadband", 0.0))
+            self.foot_placement_swing = spec["action_to_targets"].get("foot_placement_legs", "all") == "swing"
             self._abad = [i for i, name in enumerate(robot["joint_order"]) if name.endswith("_hip")]
             self.speed_range = tuple(float(v) for v in spec["command"]["speed_range"])
             self.fall = {k: float(v) for k, v in spec["safety"]["fall"].items()}
@@ -248,8 +249,9 @@ class Controller:
             offsets = hopf.joint_offsets(self.x, self.z, self.amplitude, self.knee_amplitude,
                                          self.thigh_sign, self.knee_sign)
         if self.foot_placement_gain:
-            offsets[self._abad] += features.lateral_foot_placement(self.lateral_speed, self.foot_placement_gain,
-                                                                    self.foot_placement_deadband)
+            abad = features.lateral_foot_placement(self.lateral_speed, self.foot_placement_gain,
+                                                   self.foot_placement_deadband)
+            offsets[self._abad] += abad * (1.0 - hopf.stance(self.z)) if self.foot_placement_swing else abad
         self.steps += 1
         return np.minimum(np.maximum(self.nominal + offsets + self.residual_scale * a[self._res], self.lower),
                           self.upper)

@@ -40,6 +40,7 @@ from hopftrack.errors import UsageError
 from hopftrack.robot import Robot, load_robot
 from hopftrack.robot.model import ABAD_JOINTS
 from hopftrack.tg import HopfTG, reference_speed
+from hopftrack.tg.hopf import stance as hopf_stance
 
 
 def robot_for(cfg: EnvConfig) -> Robot:
@@ -244,8 +245,11 @@ class LocomotionEnv:
         offsets = self.tg.joint_offsets(self.robot.thigh_sign, self.robot.knee_sign)
         if self.cfg.action.foot_placement_gain:
             act = self.cfg.action
-            offsets[:, list(ABAD_JOINTS)] += lateral_foot_placement(
-                self.measured_lateral_speed, act.foot_placement_gain, act.foot_placement_deadband)[:, None]
+            abad = lateral_foot_placement(self.measured_lateral_speed, act.foot_placement_gain,
+                                          act.foot_placement_deadband)[:, None]
+            if act.foot_placement_legs == "swing":
+                abad = abad * (1.0 - hopf_stance(self.tg.z))
+            offsets[:, list(ABAD_JOINTS)] += abad
         q = joint_targets(self.robot, offsets, a[:, ACTION["residual"]], self._residual_scales,
                           self._joint_range)
         if self.randomizer is not None:  # latency: the targets of a few steps ago reach the servos
