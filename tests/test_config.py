@@ -235,3 +235,23 @@ def test_the_robust_preset_reproduces_the_shipped_default_policy():
     preset = TrainConfig.build(load_config_text("robust"), {})
     differ = [p for p, _, _ in changed_fields(shipped, preset)]
     assert all(p.startswith("runner.") or p == "env.physics.nthread" for p in differ), differ
+
+
+def test_a_preset_extends_another_and_bad_extends_are_one_line(tmp_path, monkeypatch):
+    """``"extends": PRESET``: the base preset's fields with the preset's own merged over them
+    (robust_fp = robust + the foot placement + its budget); an unknown base or a circle is a
+    ConfigError naming the problem."""
+    from hopftrack import config as C
+    from hopftrack.config import ConfigError, load_config_text
+
+    robust, fp = load_config_text("robust"), load_config_text("robust_fp")
+    assert fp["env"]["randomization"] == robust["env"]["randomization"] and fp["ppo"] == robust["ppo"]
+    assert fp["env"]["action"]["foot_placement_legs"] == "swing" and fp["steps"] == 2_000_000
+    assert "extends" not in fp
+    with pytest.raises(ConfigError, match="extends 'nope', which is not a preset"):
+        load_config_text('{"extends": "nope"}')
+    (tmp_path / "a.json").write_text('{"extends": "b"}')
+    (tmp_path / "b.json").write_text('{"extends": "a"}')
+    monkeypatch.setattr(C, "PRESETS_DIR", str(tmp_path))
+    with pytest.raises(ConfigError, match="in a circle"):
+        load_config_text("a")

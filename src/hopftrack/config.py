@@ -171,8 +171,9 @@ def presets() -> list[str]:
     return sorted(f[:-5] for f in os.listdir(PRESETS_DIR) if f.endswith(".json"))
 
 
-def load_config_text(text: str | None, flag: str = "--config") -> dict:
-    """``--config NAME|FILE|JSON``: a shipped preset by name, a JSON file, or a JSON object."""
+def load_config_text(text: str | None, flag: str = "--config", _chain: tuple = ()) -> dict:
+    """``--config NAME|FILE|JSON``: a shipped preset by name, a JSON file, or a JSON object; one
+    with ``"extends": PRESET`` is that preset's fields with its own merged over them."""
     if not text:
         return {}
     src = "inline JSON"
@@ -194,6 +195,13 @@ def load_config_text(text: str | None, flag: str = "--config") -> dict:
         raise ConfigError(f"{flag} ({src}): not valid JSON ({getattr(exc, 'msg', exc)})") from None
     if not isinstance(data, dict):
         raise ConfigError(f"{flag} ({src}): must be a JSON object of fields")
+    base = data.pop("extends", None)  # a preset built on another: its fields, then these
+    if base is not None:
+        if not isinstance(base, str) or base not in presets():
+            raise ConfigError(f"{flag} ({src}): extends {base!r}, which is not a preset ({', '.join(presets())})")
+        if base in _chain:
+            raise ConfigError(f"{flag} ({src}): presets extend each other in a circle ({' -> '.join(_chain + (base,))})")
+        data = deep_merge(load_config_text(base, flag, _chain + (base,)), data)
     return data
 
 
