@@ -57,7 +57,10 @@ def main() -> None:
         action = {"foot_placement_gain": parts[0]} | ({"foot_placement_tau": parts[1]} if len(parts) > 1 else {})
     policy = load_policy(args.policy)
     rows = threshold(policy, [float(v) for v in args.pushes.split(",")], args.axis, args.seeds, action=action)
-    label = os.path.basename(os.path.normpath(args.policy)) + ("_fp" if action else "") + f"_{args.axis}"
+    name = os.path.normpath(args.policy)
+    if os.path.basename(name) == "policy":  # a run's policy/ folder: the run's name
+        name = os.path.dirname(name)
+    label = os.path.basename(name) + ("_fp" if action else "") + f"_{args.axis}"
     os.makedirs(OUT, exist_ok=True)
     atomic_write_json(os.path.join(OUT, f"push_threshold_{label}.json"),
                       {"policy": args.policy, "axis": args.axis, "foot_placement": action, "rows": rows})

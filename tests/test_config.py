@@ -222,7 +222,7 @@ def test_docs_env_md_tables_are_generated_from_the_code():
     assert docs.main(["--check"]) == 0, "run `python -m hopftrack.docs`"
 
 
-def test_the_robust_preset_reproduces_the_shipped_default_policy():
+def test_the_robust_preset_reproduces_go1_robust():
     """`train --config robust` is how go1_robust was trained: the preset pins every setting whose
     default has moved since (the sweep's defaults), so the trees differ only in threads and
     bookkeeping (runner.*, env.physics.nthread)."""
@@ -230,7 +230,7 @@ def test_the_robust_preset_reproduces_the_shipped_default_policy():
     from hopftrack.learn.policy import DEFAULT_POLICY
     from hopftrack.learn.trainer import changed_fields
 
-    with open(os.path.join(DEFAULT_POLICY, "config.json")) as f:
+    with open(os.path.join(os.path.dirname(DEFAULT_POLICY), "go1_robust", "config.json")) as f:
         shipped = from_saved(json.load(f)["config"], "go1_robust")
     preset = TrainConfig.build(load_config_text("robust"), {})
     differ = [p for p, _, _ in changed_fields(shipped, preset)]
@@ -255,3 +255,19 @@ def test_a_preset_extends_another_and_bad_extends_are_one_line(tmp_path, monkeyp
     monkeypatch.setattr(C, "PRESETS_DIR", str(tmp_path))
     with pytest.raises(ConfigError, match="in a circle"):
         load_config_text("a")
+
+
+def test_the_robust_fp_preset_reproduces_the_shipped_default_policy():
+    """The default go1_robust_fp is `train --config robust_fp --seed 2 --init_from RUN`, RUN a
+    `--config robust --seed 2` run: the trees differ only in threads and bookkeeping."""
+    from hopftrack.config import load_config_text
+    from hopftrack.learn.policy import DEFAULT_POLICY
+    from hopftrack.learn.trainer import changed_fields
+
+    assert os.path.basename(DEFAULT_POLICY) == "go1_robust_fp"
+    with open(os.path.join(DEFAULT_POLICY, "config.json")) as f:
+        shipped = from_saved(json.load(f)["config"], "go1_robust_fp")
+    preset = TrainConfig.build(load_config_text("robust_fp"), {"seed": 2, "init_from": shipped.init_from})
+    differ = [p for p, _, _ in changed_fields(shipped, preset)]
+    assert all(p.startswith("runner.") or p == "env.physics.nthread" for p in differ), differ
+    assert shipped.env.action.foot_placement_legs == "swing" and shipped.init_from is not None
