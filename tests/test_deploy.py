@@ -139,7 +139,8 @@ def _tg_variants():
     out = [{}, {"tg.scaling": "paper", "tg.beta": 0.6, "tg.gait": "walk", "tg.knee_amplitude": 0.3},
            {"action.abduction_residual_scale": 0.4, "action.foot_placement_gain": 0.58},
            {"action.foot_placement_gain": 0.58, "action.foot_placement_tau": 0.03,
-            "action.foot_placement_deadband": 0.05, "action.foot_placement_legs": "swing"}]
+            "action.foot_placement_deadband": 0.05, "action.foot_placement_legs": "swing"},
+           {"action.foot_placement_gain": 0.58, "action.foot_placement_legs": "swing_hold"}]
     if "oscillator" in TGConfig.model_fields:  # both limit-cycle forms of HopfTG
         out += [{"tg.oscillator": "amplitude", "tg.scaling": "go1"},
                 {"tg.oscillator": "unit", "tg.knee_lift_ramp": 0.3}]

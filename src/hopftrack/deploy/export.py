@@ -142,7 +142,8 @@ def controller_spec(policy, robot=None) -> dict:
                         "base_linvel[1] of the observations averaged "
                         "(v_y += (dt / foot_placement_tau) (measured - v_y) after an episode's first; "
                         "tau 0: the last measurement), on every leg or (foot_placement_legs swing) on "
-                        "the legs whose TG state has z < 0 after this step; "
+                        "the legs whose TG state has z < 0 after this step (swing_hold: and in stance "
+                        "the value of the leg's last swing step); "
                         "TG offsets per leg: ab/ad 0, thigh thigh_sign * x, "
                         "knee knee_sign * (knee_amplitude / A_h') max(-z, 0)",
         },

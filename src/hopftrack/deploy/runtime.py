@@ -107,7 +107,7 @@ class Controller:
             self.foot_placement_gain = float(spec["action_to_targets"].get("foot_placement_gain", 0.0))
             self.foot_placement_tau = float(spec["action_to_targets"].get("foot_placement_tau", 0.0))
             self.foot_placement_deadband = float(spec["action_to_targets"].get("foot_placement_deadband", 0.0))
-            self.foot_placement_swing = spec["action_to_targets"].get("foot_placement_legs", "all") == "swing"
+            self.foot_placement_legs = str(spec["action_to_targets"].get("foot_placement_legs", "all"))
             self._abad = [i for i, name in enumerate(robot["joint_order"]) if name.endswith("_hip")]
             self.speed_range = tuple(float(v) for v in spec["command"]["speed_range"])
             self.fall = {k: float(v) for k, v in spec["safety"]["fall"].items()}
@@ -161,6 +161,7 @@ class Controller:
         self.yaw0 = 0.0 if sensors is None else float(np.asarray(sensors["rpy"], dtype=np.float64)[2])
         self.speed_error_ema = np.zeros(len(self.ema_taus))
         self.lateral_speed = 0.0  # v_y of the last observation (the foot placement's input)
+        self.foot_placement_held = np.zeros(4)  # swing_hold: each leg's ab/ad offset at touchdown
         self.steps = 0
 
     def _radius(self) -> float:
@@ -251,7 +252,11 @@ class Controller:
         if self.foot_placement_gain:
             abad = features.lateral_foot_placement(self.lateral_speed, self.foot_placement_gain,
                                                    self.foot_placement_deadband)
-            offsets[self._abad] += abad * (1.0 - hopf.stance(self.z)) if self.foot_placement_swing else abad
+            if self.foot_placement_legs == "swing":
+                abad = abad * (1.0 - hopf.stance(self.z))
+            elif self.foot_placement_legs == "swing_hold":  # as the env: held from touchdown
+                abad = self.foot_placement_held = np.where(hopf.stance(self.z) > 0.0, self.foot_placement_held, abad)
+            offsets[self._abad] += abad
         self.steps += 1
         return np.minimum(np.maximum(self.nominal + offsets + self.residual_scale * a[self._res], self.lower),
                           self.upper)

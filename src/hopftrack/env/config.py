@@ -74,9 +74,10 @@ class ActionConfig(Section):
     """time constant (s) of the moving average of the measured v_y that the foot placement uses
     (0: the raw measurement; else at least the control step, 0.01 s)"""
 
-    foot_placement_legs: Literal["all", "swing"] = "all"
-    """which legs the foot placement moves: all four, or only those the TG has in swing
-    (z < 0: Raibert's foot placement; the stance legs are left to the policy)"""
+    foot_placement_legs: Literal["all", "swing", "swing_hold"] = "all"
+    """which legs the foot placement moves: all four; only those the TG has in swing (z < 0:
+    Raibert's foot placement; the stance legs are left to the policy); or swing_hold: in swing,
+    and through the next stance the offset the foot landed with (it stays where it was put)"""
     foot_placement_deadband: float = Field(0.0, ge=0.0, le=2.0)
     """lateral speed (m/s) the foot placement ignores (soft threshold; 0: none)"""
 

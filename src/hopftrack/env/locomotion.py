@@ -94,6 +94,7 @@ class LocomotionEnv:
         self._joint_range = self.robot.nominal_joint_range()
         self._residual_scales = config.action.joint_residual_scales()
         self.measured_lateral_speed = np.zeros(config.num_envs)  # the foot placement's v_y (of the actor's observations)
+        self.foot_placement_held = np.zeros((config.num_envs, 4))  # swing_hold: each leg's ab/ad offset at touchdown
         self.rng = np.random.default_rng(seed)
         # per-env episode state
         self.episode_length = np.zeros(n, dtype=np.int64)
@@ -154,6 +155,7 @@ class LocomotionEnv:
         self.prev_actions[envs] = 0.0
         self.prev_prev_actions[envs] = 0.0
         self.speed_error_ema[envs] = 0.0
+        self.foot_placement_held[envs] = 0.0
         self.amplitude[envs] = self.scaling.amplitude(0.0)
         self.period[envs] = self.scaling.period(0.0)
         mask = np.zeros(self.num_envs, bool)
@@ -167,7 +169,8 @@ class LocomotionEnv:
     @property
     def state_arrays(self) -> tuple[str, ...]:
         return (self.STATE_ARRAYS + (("speed_error_ema",) if self._ema_taus else ())
-                + (("measured_lateral_speed",) if self.cfg.action.foot_placement_gain else ()))
+                + (("measured_lateral_speed",) if self.cfg.action.foot_placement_gain else ())
+                + (("foot_placement_held",) if self.cfg.action.foot_placement_legs == "swing_hold" else ()))
 
     def get_state(self) -> dict[str, np.ndarray | str]:
         """Everything that determines the future of the env (for checkpoints): physics rows,
@@ -249,6 +252,9 @@ class LocomotionEnv:
                                           act.foot_placement_deadband)[:, None]
             if act.foot_placement_legs == "swing":
                 abad = abad * (1.0 - hopf_stance(self.tg.z))
+            elif act.foot_placement_legs == "swing_hold":  # live in swing, held from touchdown
+                abad = self.foot_placement_held[:] = np.where(hopf_stance(self.tg.z) > 0.0,
+                                                              self.foot_placement_held, abad)
             offsets[:, list(ABAD_JOINTS)] += abad
         q = joint_targets(self.robot, offsets, a[:, ACTION["residual"]], self._residual_scales,
                           self._joint_range)
