@@ -66,9 +66,9 @@ class ActionConfig(Section):
     ~0.5 rad of ab/ad, where 0.1 rad gives 3 cm (docs/robustness.md)"""
 
     foot_placement_gain: float = Field(0.0, ge=0.0, le=3.0)
-    """rad of hip ab/ad per m/s of measured lateral trunk speed, added on every leg: the
-    capture-point foot placement (``features.lateral_foot_placement``; 1/sqrt(g h) = 0.58 for
-    the Go1). 0: off (the paper's)"""
+    """rad of hip ab/ad per m/s of measured lateral trunk speed, added to the ab/ad targets of
+    the legs ``foot_placement_legs`` names: the capture-point foot placement
+    (``features.lateral_foot_placement``; 1/sqrt(g h) = 0.58 for the Go1). 0: off (the paper's)"""
 
     foot_placement_tau: float = Field(0.0, ge=0.0, le=1.0)
     """time constant (s) of the moving average of the measured v_y that the foot placement uses
