@@ -74,6 +74,12 @@ REVIEWED = [
     ("ppo.max_grad_norm", float("nan")), ("ppo.desired_kl", "x"), ("env.reward.c_gain", float("inf")),
     ("env.action.residual_scale", float("nan")), ("ppo.clip_param", -1), ("ppo.num_learning_epochs", -1),
     ("seed", -1), ("seed", 1e20), ("runner.torch_threads", 0),
+    # the foot placement, the ab/ad residual scale and fine-tuning (this project's later fields)
+    ("env.action.abduction_residual_scale", float("nan")), ("env.action.abduction_residual_scale", -0.1),
+    ("env.action.foot_placement_gain", float("inf")), ("env.action.foot_placement_gain", -0.5),
+    ("env.action.foot_placement_gain", "x"), ("env.action.foot_placement_tau", 0.005),
+    ("env.action.foot_placement_tau", float("nan")), ("env.action.foot_placement_legs", "front"),
+    ("env.action.foot_placement_deadband", -1), ("init_from", 5),
 ]
 
 

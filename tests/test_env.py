@@ -499,6 +499,16 @@ def test_foot_placement_steps_out_by_gain_times_measured_lateral_speed(robot):
     from hopftrack.robot.model import ABAD_JOINTS
 
     assert abs(1.0 / np.sqrt(9.81 * robot.standing_height) - 0.58) < 0.02
+    from hopftrack.env.features import foot_placement_offsets
+
+    z, held = np.array([[0.1, -0.1, 0.2, -0.3]]), np.array([[0.05, 0.0, -0.02, 0.0]])
+    off, _ = foot_placement_offsets(np.array([[0.3]]), z, "all", held)
+    np.testing.assert_array_equal(off, [[0.3, 0.3, 0.3, 0.3]])
+    off, _ = foot_placement_offsets(np.array([[0.3]]), z, "swing", held)
+    np.testing.assert_array_equal(off, [[0.0, 0.3, 0.0, 0.3]])  # stance legs (z > 0) untouched
+    off, kept = foot_placement_offsets(np.array([[0.3]]), z, "swing_hold", held)
+    np.testing.assert_array_equal(off, [[0.05, 0.3, -0.02, 0.3]])  # stance legs keep their touchdown value
+    np.testing.assert_array_equal(kept, off)
     np.testing.assert_array_equal(lateral_foot_placement(np.array([-0.5, 0.0, 1.0]), 0.58), [-0.29, 0.0, 0.58])
 
     def targets(gain, v_y):

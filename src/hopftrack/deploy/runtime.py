@@ -252,10 +252,8 @@ class Controller:
         if self.foot_placement_gain:
             abad = features.lateral_foot_placement(self.lateral_speed, self.foot_placement_gain,
                                                    self.foot_placement_deadband)
-            if self.foot_placement_legs == "swing":
-                abad = abad * (1.0 - hopf.stance(self.z))
-            elif self.foot_placement_legs == "swing_hold":  # as the env: held from touchdown
-                abad = self.foot_placement_held = np.where(hopf.stance(self.z) > 0.0, self.foot_placement_held, abad)
+            abad, self.foot_placement_held = features.foot_placement_offsets(
+                np.array([abad]), self.z, self.foot_placement_legs, self.foot_placement_held)
             offsets[self._abad] += abad
         self.steps += 1
         return np.minimum(np.maximum(self.nominal + offsets + self.residual_scale * a[self._res], self.lower),

@@ -30,3 +30,18 @@ def lateral_foot_placement(v_lateral, gain: float, deadband: float = 0.0):
     if deadband > 0.0:
         v = np.sign(v) * np.maximum(np.abs(v) - deadband, 0.0)
     return gain * v
+
+
+def foot_placement_offsets(abad, z, legs: str, held):
+    """The ab/ad offset of each leg (..., 4) from :func:`lateral_foot_placement`'s ``abad``
+    (..., 1) and the TG states ``z`` (..., 4) after this step (z > 0: stance): ``all`` every
+    leg; ``swing`` only the legs in swing; ``swing_hold`` the swing legs live and the stance legs
+    the value of their last swing step (``held``, (..., 4), what this returns second: the
+    held values to keep). Returns (offsets, held)."""
+    if legs == "all":
+        return np.broadcast_to(abad, np.shape(z)), held
+    in_stance = np.asarray(z) > 0.0
+    if legs == "swing":
+        return np.where(in_stance, 0.0, abad), held
+    held = np.where(in_stance, held, abad)
+    return held, held

@@ -29,7 +29,7 @@ import numpy as np
 from hopftrack.env.config import CONTROL_HZ, EnvConfig
 from hopftrack.env.metrics import tracking_error
 from hopftrack.env.mirror import MirrorMaps
-from hopftrack.env.features import ema_step, lateral_foot_placement
+from hopftrack.env.features import ema_step, foot_placement_offsets, lateral_foot_placement
 from hopftrack.env.observation import ACTION, ACTION_DIM, obs_dim, obs_layout, obs_slices
 from hopftrack.env.physics import BatchedPhysics
 from hopftrack.env.randomization import Randomizer
@@ -40,7 +40,6 @@ from hopftrack.errors import UsageError
 from hopftrack.robot import Robot, load_robot
 from hopftrack.robot.model import ABAD_JOINTS
 from hopftrack.tg import HopfTG, reference_speed
-from hopftrack.tg.hopf import stance as hopf_stance
 
 
 def robot_for(cfg: EnvConfig) -> Robot:
@@ -93,6 +92,7 @@ class LocomotionEnv:
         self._ema_taus = config.observation.speed_error_ema
         self._joint_range = self.robot.nominal_joint_range()
         self._residual_scales = config.action.joint_residual_scales()
+        self._abad = list(ABAD_JOINTS)
         self.measured_lateral_speed = np.zeros(config.num_envs)  # the foot placement's v_y (of the actor's observations)
         self.foot_placement_held = np.zeros((config.num_envs, 4))  # swing_hold: each leg's ab/ad offset at touchdown
         self.rng = np.random.default_rng(seed)
@@ -227,6 +227,8 @@ class LocomotionEnv:
         lateral speed is also what the foot-placement feedback of the next action uses (the
         measurement, as on the robot)."""
         out = obs if self.randomizer is None else self.randomizer.noisy(obs, self.rng)
+        if not self.cfg.action.foot_placement_gain:
+            return out
         v_y = out[:, self._slices["base_linvel"].start + 1]
         tau = self.cfg.action.foot_placement_tau
         if tau > 0.0:  # a moving average, restarted at an episode's first measurement
@@ -250,12 +252,9 @@ class LocomotionEnv:
             act = self.cfg.action
             abad = lateral_foot_placement(self.measured_lateral_speed, act.foot_placement_gain,
                                           act.foot_placement_deadband)[:, None]
-            if act.foot_placement_legs == "swing":
-                abad = abad * (1.0 - hopf_stance(self.tg.z))
-            elif act.foot_placement_legs == "swing_hold":  # live in swing, held from touchdown
-                abad = self.foot_placement_held[:] = np.where(hopf_stance(self.tg.z) > 0.0,
-                                                              self.foot_placement_held, abad)
-            offsets[:, list(ABAD_JOINTS)] += abad
+            abad, self.foot_placement_held[:] = foot_placement_offsets(abad, self.tg.z, act.foot_placement_legs,
+                                                                      self.foot_placement_held)
+            offsets[:, self._abad] += abad
         q = joint_targets(self.robot, offsets, a[:, ACTION["residual"]], self._residual_scales,
                           self._joint_range)
         if self.randomizer is not None:  # latency: the targets of a few steps ago reach the servos
