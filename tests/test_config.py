@@ -80,6 +80,10 @@ REVIEWED = [
     ("env.action.foot_placement_gain", "x"), ("env.action.foot_placement_tau", 0.005),
     ("env.action.foot_placement_tau", float("nan")), ("env.action.foot_placement_legs", "front"),
     ("env.action.foot_placement_deadband", -1), ("init_from", 5),
+    # the integral speed correction
+    ("env.command.speed_integral_gain", -1.0), ("env.command.speed_integral_gain", float("nan")),
+    ("env.command.speed_integral_limit", 2.0), ("env.command.speed_integral_band", 0.0),
+    ("env.command.speed_integral_band", "x"),
 ]
 
 

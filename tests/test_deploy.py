@@ -366,3 +366,45 @@ def test_runtime_speed_error_averages_are_the_env_s(tiny_policy, export_dir, tmp
         obs = env.step(a[None])[0][0]
     assert np.abs(obs[-2:]).max() > 0.01  # the averages moved
     env.close()
+
+
+def test_runtime_speed_integral_correction_is_the_env_s(tiny_policy, export_dir, tmp_path):
+    """With env.command.speed_integral_gain on (and the speed-error averages, which then average
+    the commanded speed's error), the runtime commands the actor the same v_T + u as the env, bit
+    for bit, through a change of command; an export without the fields runs with it off."""
+    from types import SimpleNamespace
+
+    from hopftrack.deploy.export import controller_spec, sensors
+    from hopftrack.learn.policy import load_policy
+
+    cfg = load_policy(tiny_policy).config.replace(**{"env.observation.speed_error_ema": [0.2, 1.0],
+                                                     "env.command.speed_integral_gain": 3.0,
+                                                     "env.command.speed_integral_band": 0.5})
+    policy = SimpleNamespace(config=cfg, source=tiny_policy, make_env=lambda **kw: _make(cfg, kw))
+    folder = str(tmp_path / "integral")
+    shutil.copytree(export_dir, folder)
+    spec = controller_spec(policy)
+    assert spec["command"]["speed_integral_gain"] == 3.0
+    with open(os.path.join(folder, "controller.json"), "w") as f:
+        json.dump(spec, f)
+    env = _env(policy)
+    obs = env.reset_all()[0]
+    ctl = _runtime(folder).Controller(folder)
+    ctl.reset(sensors(env))
+    actions = np.random.default_rng(6).uniform(-1, 1, (200, 14)) * 0.4
+    target, seen = TARGET, []
+    for k, a in enumerate(actions):
+        np.testing.assert_array_equal(ctl.observation(sensors(env), target), obs, err_msg=f"step {k}")
+        seen.append(obs[env._slices["target_speed"].start])
+        ctl.apply(a)
+        if k == 120:  # a new command, in the env's observation from the end of this step on
+            target = 0.0  # standing: u back to 0
+            env.set_target_speed([target])
+        obs = env.step(a[None])[0][0]
+    seen = np.array(seen)
+    assert np.abs(seen[:120] - TARGET).max() > 1e-3 and seen[-1] == 0.0  # corrected; then a stand
+    del spec["command"]["speed_integral_gain"]  # an export made before the correction: off
+    with open(os.path.join(folder, "controller.json"), "w") as f:
+        json.dump(spec, f)
+    assert _runtime(folder).Controller(folder).speed_integral[0] == 0.0
+    env.close()

@@ -556,3 +556,63 @@ def test_speed_error_averages_channel(robot):
     env._reset(np.array([0]))
     assert np.all(env.observation()[0, s["speed_error_ema"]] == 0)
     env.close()
+
+
+def test_speed_integral_step_by_hand():
+    """features.speed_integral_step: integrates gain * dt * error inside the band, holds outside
+    it, saturates at the limit, restarts at a new command (a jump larger than the band) and is 0
+    for a stand command; commanded_speed = max(v_T + u, 0)."""
+    from hopftrack.env.features import commanded_speed, speed_integral_step
+
+    step = lambda u, vt, vx, prev: float(speed_integral_step(u, vt, vx, prev, 0.01, 2.0, 0.3, 0.25))  # noqa: E731
+    assert step(0.0, 1.0, 0.9, 1.0) == pytest.approx(0.002)  # 2 /s x 0.01 s x 0.1 m/s
+    assert step(0.05, 1.0, 1.1, 1.0) == pytest.approx(0.048)  # too fast: the command comes down
+    assert step(0.05, 1.0, 0.5, 1.0) == 0.05  # outside the band (a transient): held
+    assert step(0.2999, 1.0, 0.8, 1.0) == 0.3  # saturates at the limit
+    assert step(0.1, 0.3, 0.3, 1.0) == 0.0  # a new command starts from 0
+    assert step(0.1, 1.1, 1.1, 1.0) == pytest.approx(0.1)  # a small change (a ramp) keeps u
+    assert step(0.1, 0.0, 0.05, 0.0) == 0.0  # standing: never corrected
+    assert commanded_speed(0.2, -0.3) == 0.0 and commanded_speed(1.0, 0.05) == pytest.approx(1.05)
+    # a constant bias is removed: a plant that runs at 0.9 v_c converges to v_x = v_T
+    u = 0.0
+    for _ in range(3000):
+        u = step(u, 1.0, 0.9 * (1.0 + u), 1.0)
+    assert 0.9 * (1.0 + u) == pytest.approx(1.0, abs=1e-6)
+
+
+def test_speed_integral_correction_in_the_env(robot):
+    """env.command.speed_integral_gain: the actor's target channel is v_T + u with u following
+    the step rule from the measured speed, the reward and info keep v_T, u is 0 at a reset and
+    the correction is part of the env's state; off (gain 0) the channel is v_T exactly."""
+    from hopftrack.env.features import speed_integral_step
+
+    env = make_env(robot, **{"command.speed_integral_gain": 2.0, "observation.speed_error_ema": (0.2,)})
+    s = obs_slices(env.obs_layout)
+    env.set_target_speed([0.6, 1.0])
+    obs = env.reset_all()
+    np.testing.assert_array_equal(obs[:, s["target_speed"]][:, 0], [0.6, 1.0])
+    u, prev, ema = np.zeros(2), np.array([0.6, 1.0]), np.zeros((2, 1))
+    for k in range(60):
+        if k == 30:
+            env.set_target_speed([0.6, 0.2])  # a new command for the second env
+        obs, _, _, _, info = env.step(smooth_action(k, 2))
+        np.testing.assert_array_equal(info["v_target"], env.target_speed)  # metrics and reward: v_T
+        u = speed_integral_step(u, env.target_speed, info["v_robot"], prev, 0.01, 2.0, 0.3, 0.25)
+        prev = env.target_speed.copy()
+        np.testing.assert_allclose(obs[:, s["target_speed"]][:, 0], env.target_speed + u, atol=1e-12)
+        ema = ema + (0.01 / 0.2) * ((env.target_speed + u - info["v_robot"])[:, None] - ema)
+        np.testing.assert_allclose(obs[:, s["speed_error_ema"]], ema, atol=1e-12)  # error of the commanded speed
+    assert np.abs(u).max() > 1e-3  # it moved
+    state = env.get_state()
+    assert "speed_correction" in state
+    env._reset(np.array([0]))
+    assert env.speed_correction[0] == 0.0 and env.observation()[0, s["target_speed"].start] == env.target_speed[0]
+    env.close()
+    off = make_env(robot)
+    off.set_target_speed([0.6, 1.0])
+    off.reset_all()
+    for k in range(5):
+        obs = off.step(smooth_action(k, 2))[0]
+    np.testing.assert_array_equal(obs[:, s["target_speed"].start], [0.6, 1.0])
+    assert "speed_correction" not in off.get_state()
+    off.close()

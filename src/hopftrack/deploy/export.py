@@ -148,7 +148,15 @@ def controller_spec(policy, robot=None) -> dict:
                         "knee knee_sign * (knee_amplitude / A_h') max(-z, 0)",
         },
         "command": {"speed_range": list(env.command.speed_range),
-                    "note": "target speeds outside the range are clipped to it; the policy cannot stand still"},
+                    "speed_integral_gain": env.command.speed_integral_gain,
+                    "speed_integral_limit": env.command.speed_integral_limit,
+                    "speed_integral_band": env.command.speed_integral_band,
+                    "note": "target speeds outside the range are clipped to it (0: stand still)",
+                    "equation": "the observation's target_speed is v_c = max(v_T + u, 0); gain 0: u = 0; else, "
+                                "from the second step on, u = 0 if |v_T - last step's v_T| > band, then "
+                                "u = clip(u + gain dt (v_T - base_linvel[0]), -limit, limit) if "
+                                "|v_T - base_linvel[0]| <= band, and u = 0 if v_T = 0; the speed_error_ema "
+                                "channels average v_c - base_linvel[0]"},
         "safety": {
             "fall": {"min_height": env.episode.fall.min_height, "max_roll": env.episode.fall.max_roll,
                      "max_pitch": env.episode.fall.max_pitch},

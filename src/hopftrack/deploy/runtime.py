@@ -110,6 +110,10 @@ class Controller:
             self.foot_placement_legs = str(spec["action_to_targets"].get("foot_placement_legs", "all"))
             self._abad = [i for i, name in enumerate(robot["joint_order"]) if name.endswith("_hip")]
             self.speed_range = tuple(float(v) for v in spec["command"]["speed_range"])
+            # the integral speed correction (absent in exports made before it: off)
+            self.speed_integral = tuple(float(spec["command"].get(k, d)) for k, d in
+                                        (("speed_integral_gain", 0.0), ("speed_integral_limit", 0.3),
+                                         ("speed_integral_band", 0.25)))
             self.fall = {k: float(v) for k, v in spec["safety"]["fall"].items()}
             self.ema_taus = tuple(float(t) for t in spec["observation"].get("speed_error_ema_taus", ()))
             onnx = spec["onnx"]
@@ -162,6 +166,8 @@ class Controller:
         self.speed_error_ema = np.zeros(len(self.ema_taus))
         self.lateral_speed = 0.0  # v_y of the last observation (the foot placement's input)
         self.foot_placement_held = np.zeros(4)  # swing_hold: each leg's ab/ad offset at touchdown
+        self.speed_correction = 0.0  # u of the integral speed correction
+        self.speed_correction_target = None  # the v_T u was found at (None: set at the first step)
         self.steps = 0
 
     def _radius(self) -> float:
@@ -187,6 +193,7 @@ class Controller:
         i = sl["rpy"].start + 2
         obs[i] = _wrap(obs[i] - self.yaw0)
         obs[sl["joint_pos"]] -= self.nominal
+        target_speed = self.commanded_speed(target_speed, float(obs[sl["base_linvel"].start]))
         obs[sl["target_speed"]] = target_speed
         obs[sl["reference_speed"]] = self.reference_speed()
         r = np.maximum(np.hypot(self.x, self.z), 1e-9)
@@ -205,6 +212,18 @@ class Controller:
         if not np.isfinite(obs).all():
             raise ControllerError("a sensor value is NaN or infinite")
         return obs.copy()
+
+    def commanded_speed(self, target_speed: float, v_x: float) -> float:
+        """The speed the actor is commanded: v_T, or with the integral speed correction
+        (``command.speed_integral_gain`` > 0) v_T + u, u updated from the measured v_x (as the env)."""
+        gain, limit, band = self.speed_integral
+        if not gain:
+            return target_speed
+        if self.steps > 0:
+            self.speed_correction = float(features.speed_integral_step(
+                self.speed_correction, target_speed, v_x, self.speed_correction_target, self.dt, gain, limit, band))
+        self.speed_correction_target = target_speed
+        return float(features.commanded_speed(target_speed, self.speed_correction))
 
     def _bind(self):
         """ONNX Runtime's I/O binding of two fixed buffers (a few us less per call than ``run``),

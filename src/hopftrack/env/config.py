@@ -105,6 +105,13 @@ class CommandConfig(Section):
     """> 0: draw a new v_T every this many control steps mid-episode"""
     zero_probability: float = Field(0.0, ge=0.0, le=1.0)
     """share of the draws that are v_T = 0 (stand still) instead of uniform in speed_range"""
+    speed_integral_gain: float = Field(0.0, ge=0.0, le=100.0)
+    """1/s: integral correction of the command the policy sees, v_c = v_T + u,
+    du/dt = gain (v_T - v_x) (``features.speed_integral_step``; 0: off, the paper's)"""
+    speed_integral_limit: float = Field(0.3, ge=0.0, le=1.5)
+    """largest |u| (m/s) of the integral correction"""
+    speed_integral_band: float = Field(0.25, gt=0.0, le=1.5)
+    """the integral correction only moves while |v_T - v_x| is at most this (m/s): no wind-up in transients"""
 
     @field_validator("speed_range")
     @classmethod

@@ -45,3 +45,30 @@ def foot_placement_offsets(abad, z, legs: str, held):
         return np.where(in_stance, 0.0, abad), held
     held = np.where(in_stance, held, abad)
     return held, held
+
+
+def speed_integral_step(correction, target, measured, previous_target, dt: float, gain: float, limit: float,
+                        band: float):
+    """One step of the integral speed correction (an outer loop around the policy, as a cruise
+    control around an engine): the policy is commanded ``v_c = max(v_T + u, 0)``
+    (:func:`commanded_speed`) instead of ``v_T``, with
+
+        ``u <- clip(u + gain dt (v_T - v_x), -limit, limit)``  while ``|v_T - v_x| <= band``,
+
+    ``v_x`` the measured forward speed (m/s). Outside the band (a start, a push, the transient
+    after a new command) ``u`` is held (conditional integration: no wind-up). A new command
+    (``|v_T - previous_target| > band``, ``previous_target`` the v_T of the last step) starts
+    from ``u = 0``: the correction belongs to the speed it was found at. A stand command
+    (``v_T = 0``) keeps ``u = 0``: the robot is commanded to stand as it is. It removes a
+    policy's steady speed bias (a policy that runs 3 % slow is commanded 3 % more) and leaves
+    its in-stride speed swing alone. Arrays or floats; ``gain`` 1/s, ``limit`` and ``band`` m/s."""
+    target = np.asarray(target, dtype=np.float64)
+    u = np.where(np.abs(target - previous_target) > band, 0.0, correction)
+    err = target - np.asarray(measured, dtype=np.float64)
+    u = np.where(np.abs(err) <= band, np.clip(u + gain * dt * err, -limit, limit), u)
+    return np.where(target > 0.0, u, 0.0)
+
+
+def commanded_speed(target, correction):
+    """The speed the policy is commanded: ``v_c = max(v_T + u, 0)`` (``u``: :func:`speed_integral_step`)."""
+    return np.maximum(np.asarray(target, dtype=np.float64) + correction, 0.0)

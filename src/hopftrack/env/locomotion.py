@@ -29,7 +29,8 @@ import numpy as np
 from hopftrack.env.config import CONTROL_HZ, EnvConfig
 from hopftrack.env.metrics import tracking_error
 from hopftrack.env.mirror import MirrorMaps
-from hopftrack.env.features import ema_step, foot_placement_offsets, lateral_foot_placement
+from hopftrack.env.features import (commanded_speed, ema_step, foot_placement_offsets, lateral_foot_placement,
+                                    speed_integral_step)
 from hopftrack.env.observation import ACTION, ACTION_DIM, obs_dim, obs_layout, obs_slices
 from hopftrack.env.physics import BatchedPhysics
 from hopftrack.env.randomization import Randomizer
@@ -106,6 +107,8 @@ class LocomotionEnv:
         self.prev_actions = np.zeros((n, ACTION_DIM))
         self.prev_prev_actions = np.zeros((n, ACTION_DIM))
         self.speed_error_ema = np.zeros((n, len(self._ema_taus)))
+        self.speed_correction = np.zeros(n)  # u of the integral speed correction (command.speed_integral_*)
+        self.speed_correction_target = np.zeros(n)  # the v_T u was found at
         self.nan_resets = 0
         self._target_override: np.ndarray | None = None
         rc = config.randomization
@@ -155,6 +158,8 @@ class LocomotionEnv:
         self.prev_actions[envs] = 0.0
         self.prev_prev_actions[envs] = 0.0
         self.speed_error_ema[envs] = 0.0
+        self.speed_correction[envs] = 0.0
+        self.speed_correction_target[envs] = self.target_speed[envs]
         self.foot_placement_held[envs] = 0.0
         self.amplitude[envs] = self.scaling.amplitude(0.0)
         self.period[envs] = self.scaling.period(0.0)
@@ -169,6 +174,7 @@ class LocomotionEnv:
     @property
     def state_arrays(self) -> tuple[str, ...]:
         return (self.STATE_ARRAYS + (("speed_error_ema",) if self._ema_taus else ())
+                + (("speed_correction", "speed_correction_target") if self.cfg.command.speed_integral_gain else ())
                 + (("measured_lateral_speed",) if self.cfg.action.foot_placement_gain else ())
                 + (("foot_placement_held",) if self.cfg.action.foot_placement_legs == "swing_hold" else ()))
 
@@ -201,11 +207,17 @@ class LocomotionEnv:
         return reference_speed(self.amplitude, self.period, self.cfg.tg.beta,
                                self.robot.link_length, self.robot.theta0)
 
+    def commanded_speed(self) -> np.ndarray:
+        """The speed the policy is commanded: v_T, or v_T + u with the integral speed correction."""
+        if not self.cfg.command.speed_integral_gain:
+            return self.target_speed
+        return commanded_speed(self.target_speed, self.speed_correction)
+
     def observation(self) -> np.ndarray:
         s, st = self._slices, self.state
         obs = np.empty((self.num_envs, self.obs_dim))
         obs[:, s["base_linvel"]] = st.base_linvel
-        obs[:, s["target_speed"]] = self.target_speed[:, None]
+        obs[:, s["target_speed"]] = self.commanded_speed()[:, None]
         obs[:, s["reference_speed"]] = self.reference_speed()[:, None]
         r = np.maximum(np.hypot(self.tg.x, self.tg.z), 1e-9)
         obs[:, s["phase_cos"]] = self.tg.x / r
@@ -339,6 +351,8 @@ class LocomotionEnv:
         self._auto_reset(terminated | truncated, info)
         obs = self.observation()
         noisy = self.policy_observation(obs)
+        if self.cfg.command.speed_integral_gain:
+            self._update_speed_correction(noisy, ~(terminated | truncated), (obs, noisy))
         if self._ema_taus:
             self._update_speed_error(noisy, ~(terminated | truncated), (obs, noisy))
         if self.randomizer is not None:
@@ -346,12 +360,25 @@ class LocomotionEnv:
             info["pushes"] = self.randomizer.pushes.copy()
         return noisy, reward, terminated, truncated, info
 
+    def _update_speed_correction(self, measured_obs: np.ndarray, envs: np.ndarray, outputs) -> None:
+        """Moves the integral speed correction u from the speed the actor measures, in the envs that
+        did not just begin an episode, and writes the commanded speed into ``outputs``."""
+        c, s = self.cfg.command, self._slices
+        v_x = measured_obs[:, s["base_linvel"].start]
+        u = speed_integral_step(self.speed_correction, self.target_speed, v_x, self.speed_correction_target,
+                                self.dt, c.speed_integral_gain, c.speed_integral_limit, c.speed_integral_band)
+        self.speed_correction[envs] = u[envs]
+        self.speed_correction_target[envs] = self.target_speed[envs]
+        for o in outputs:
+            o[:, s["target_speed"].start] = self.commanded_speed()
+
     def _update_speed_error(self, measured_obs: np.ndarray, envs: np.ndarray, outputs) -> None:
-        """Moves the speed-error averages toward v_T - v_x as the actor measures it (with the
+        """Moves the speed-error averages toward v_c - v_x (v_c: the commanded speed, v_T without the
+        integral correction) as the actor measures it (with the
         sensor noise) in the envs that did not just begin an episode, and writes them into
         ``outputs`` (the observations of this step)."""
         s = self._slices
-        err = self.target_speed - measured_obs[:, s["base_linvel"].start]
+        err = self.commanded_speed() - measured_obs[:, s["base_linvel"].start]
         self.speed_error_ema[envs] = ema_step(self.speed_error_ema[envs], err[envs], self.dt, self._ema_taus)
         for o in outputs:
             o[:, s["speed_error_ema"]] = self.speed_error_ema

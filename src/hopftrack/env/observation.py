@@ -10,7 +10,7 @@ from hopftrack.robot import Robot
 
 OBS_LAYOUT = (
     ("base_linvel", 3, "base linear velocity, trunk frame (vx, vy, vz) [m/s]", "vy negated"),
-    ("target_speed", 1, "target speed v_T [m/s]", "kept"),
+    ("target_speed", 1, "commanded speed: v_T, or v_T + u with the integral speed correction (command.speed_integral_gain) [m/s]", "kept"),
     ("reference_speed", 1, "reference speed v_ref of the TG [m/s]", "kept"),
     ("phase_cos", 4, "cos of each leg's TG phase (FR, FL, RR, RL)", "legs swapped"),
     ("phase_sin", 4, "sin of each leg's TG phase", "legs swapped"),
@@ -23,7 +23,7 @@ OBS_LAYOUT = (
 )
 #: Optional channels appended after OBS_LAYOUT (``env.observation``): name -> (meaning, mirror rule).
 EXTRA_CHANNELS = {
-    "speed_error_ema": ("moving averages of the measured v_T - v_x, one per time constant [m/s]", "kept"),
+    "speed_error_ema": ("moving averages of the measured v_c - v_x (v_c: the target_speed channel), one per time constant [m/s]", "kept"),
 }
 ACTION_LAYOUT = (
     ("residual", 12, "joint residuals, canonical joint order, x residual_scale [rad]", "legs swapped, ab/ad negated"),
