@@ -84,6 +84,9 @@ REVIEWED = [
     ("env.command.speed_integral_gain", -1.0), ("env.command.speed_integral_gain", float("nan")),
     ("env.command.speed_integral_limit", 2.0), ("env.command.speed_integral_band", 0.0),
     ("env.command.speed_integral_band", "x"),
+    # the heading correction
+    ("env.action.heading_correction_tau", -0.1), ("env.action.heading_correction_tau", 0.005),
+    ("env.action.heading_correction_tau", float("nan")),
 ]
 
 

@@ -140,7 +140,8 @@ def _tg_variants():
            {"action.abduction_residual_scale": 0.4, "action.foot_placement_gain": 0.58},
            {"action.foot_placement_gain": 0.58, "action.foot_placement_tau": 0.03,
             "action.foot_placement_deadband": 0.05, "action.foot_placement_legs": "swing"},
-           {"action.foot_placement_gain": 0.58, "action.foot_placement_legs": "swing_hold"}]
+           {"action.foot_placement_gain": 0.58, "action.foot_placement_legs": "swing_hold"},
+           {"action.heading_correction_tau": 0.1, "action.foot_placement_gain": 0.58}]
     if "oscillator" in TGConfig.model_fields:  # both limit-cycle forms of HopfTG
         out += [{"tg.oscillator": "amplitude", "tg.scaling": "go1"},
                 {"tg.oscillator": "unit", "tg.knee_lift_ramp": 0.3}]

@@ -616,3 +616,61 @@ def test_speed_integral_correction_in_the_env(robot):
     np.testing.assert_array_equal(obs[:, s["target_speed"].start], [0.6, 1.0])
     assert "speed_correction" not in off.get_state()
     off.close()
+
+
+def test_heading_stride_scale_by_hand_and_under_the_mirror(robot):
+    """features.heading_stride_scale: turned left (e > 0) the left legs stride longer (the robot
+    turns right), k = W / (2 tau max(|v|, 0.1)), clipped to 1 +- 0.5; mirroring (e -> -e, sides
+    swapped) mirrors the factors."""
+    from hopftrack.env.features import heading_stride_scale
+    from hopftrack.robot.model import LEFT_LEGS, LEGS
+
+    assert LEFT_LEGS == (False, True, False, True) and LEGS == ("FR", "FL", "RR", "RL")
+    s = heading_stride_scale(0.02, 1.0, 0.1, 0.2, LEFT_LEGS)
+    np.testing.assert_allclose(s, [0.98, 1.02, 0.98, 1.02])  # k = 0.2 / (2 x 0.1 x 1) = 1
+    np.testing.assert_allclose(heading_stride_scale(0.02, 0.0, 0.1, 0.2, LEFT_LEGS), [0.8, 1.2, 0.8, 1.2])  # floor 0.1
+    np.testing.assert_allclose(heading_stride_scale(1.0, 0.5, 0.1, 0.2, LEFT_LEGS), [0.5, 1.5, 0.5, 1.5])  # clipped
+    e = np.array([0.03, -0.01])
+    m = heading_stride_scale(-e, 0.6, 0.1, 0.2, LEFT_LEGS)
+    np.testing.assert_allclose(m, heading_stride_scale(e, 0.6, 0.1, 0.2, LEFT_LEGS)[:, robot.leg_mirror])
+    assert 0.15 < robot.track_width < 0.3  # our Go1: the feet 0.20 m apart
+
+
+def test_heading_correction_holds_the_heading_against_a_turning_disturbance(robot):
+    """env.action.heading_correction_tau: the TG alone with a residual that turns the robot
+    (one front ab/ad pushed) drifts off its heading; with the correction (tau 0.1 s) the mean
+    |yaw - yaw0| over the last 2 s of 4 s is less than half as large, and only the thigh
+    targets change."""
+    def run(tau):
+        env = make_env(robot, num_envs=3, init_joint_noise=0.0, episode_length=10 ** 6,
+                       **{"action.heading_correction_tau": tau})
+        env.set_target_speed([0.5, 0.5, 0.5])
+        env.reset_all()
+        a = np.zeros((3, ACTION_DIM))
+        a[:, 12], a[:, 13] = 0.6, 0.3
+        a[1, 0], a[2, 3] = 0.5, -0.5  # FR / FL ab/ad residuals: turning disturbances
+        yaw = []
+        for _ in range(400):
+            _, _, term, _, info = env.step(a)
+            assert not term.any()
+            yaw.append(info["yaw"].copy())
+        env.close()
+        return np.abs(np.array(yaw)[200:]).mean(axis=0)
+
+    off, on = run(0.0), run(0.1)
+    assert off[1] > 0.05 and off[2] > 0.05, off  # the disturbance turns the robot
+    assert np.all(on[1:] < 0.5 * off[1:]), (on, off)
+    env = make_env(robot, **{"action.heading_correction_tau": 0.1})
+    env.reset_all()
+    env.measured_yaw_error[:] = 0.05
+    ref = make_env(robot)
+    ref.reset_all()
+    a = smooth_action(0, 2)
+    a[:, 12] = 0.8
+    q, q0 = env._apply_action(a), ref._apply_action(a)
+    thigh = [1, 4, 7, 10]
+    others = [i for i in range(12) if i not in thigh]
+    np.testing.assert_array_equal(q[:, others], q0[:, others])
+    assert np.abs(q[:, thigh] - q0[:, thigh]).max() > 1e-4
+    env.close()
+    ref.close()

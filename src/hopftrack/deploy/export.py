@@ -129,6 +129,7 @@ def controller_spec(policy, robot=None) -> dict:
             "link_length": robot.link_length, "theta0": robot.theta0,
             "thigh_sign": robot.thigh_sign, "knee_sign": robot.knee_sign,
             "standing_height": robot.standing_height,
+            "track_width": robot.track_width,
         },
         "action_to_targets": {
             "residual_scale": fl(env.action.joint_residual_scales()),
@@ -136,6 +137,11 @@ def controller_spec(policy, robot=None) -> dict:
             "foot_placement_tau": env.action.foot_placement_tau,
             "foot_placement_deadband": env.action.foot_placement_deadband,
             "foot_placement_legs": env.action.foot_placement_legs,
+            "heading_correction_tau": env.action.heading_correction_tau,
+            "heading_equation": "tau > 0: each leg's TG thigh offset x (1 + side k e), side +1 on the left legs "
+                                "(FL, RL) and -1 on the right, k e clipped to +-0.5, k = track_width / "
+                                "(2 tau max(|v_T|, 0.1)), e = the observation's rpy[2] (yaw - yaw0) and v_T the "
+                                "target speed of the step's observation",
             "equation": "q* = clip(nominal_pose + TG offsets + residual_scale * residual, joint_limits) "
                         "(residual_scale per joint, joint_order); every hip ab/ad target also gets "
                         "foot_placement_gain * sign(v_y) max(|v_y| - foot_placement_deadband, 0), v_y the "

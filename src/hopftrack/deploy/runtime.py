@@ -109,6 +109,11 @@ class Controller:
             self.foot_placement_deadband = float(spec["action_to_targets"].get("foot_placement_deadband", 0.0))
             self.foot_placement_legs = str(spec["action_to_targets"].get("foot_placement_legs", "all"))
             self._abad = [i for i, name in enumerate(robot["joint_order"]) if name.endswith("_hip")]
+            self._thigh = [i for i, name in enumerate(robot["joint_order"]) if name.endswith("_thigh")]
+            self._left = [name.split("_")[0][1] == "L" for name in robot["joint_order"][::3]]
+            # the heading correction (absent in exports made before it: off)
+            self.heading_tau = float(spec["action_to_targets"].get("heading_correction_tau", 0.0))
+            self.track_width = float(robot.get("track_width", 0.0))
             self.speed_range = tuple(float(v) for v in spec["command"]["speed_range"])
             # the integral speed correction (absent in exports made before it: off)
             self.speed_integral = tuple(float(spec["command"].get(k, d)) for k, d in
@@ -166,6 +171,7 @@ class Controller:
         self.speed_error_ema = np.zeros(len(self.ema_taus))
         self.lateral_speed = 0.0  # v_y of the last observation (the foot placement's input)
         self.foot_placement_held = np.zeros(4)  # swing_hold: each leg's ab/ad offset at touchdown
+        self.yaw_error, self.heading_speed = 0.0, 0.0  # the heading correction's inputs (last observation)
         self.speed_correction = 0.0  # u of the integral speed correction
         self.speed_correction_target = None  # the v_T u was found at (None: set at the first step)
         self.steps = 0
@@ -193,6 +199,7 @@ class Controller:
         i = sl["rpy"].start + 2
         obs[i] = _wrap(obs[i] - self.yaw0)
         obs[sl["joint_pos"]] -= self.nominal
+        self.yaw_error, self.heading_speed = float(obs[i]), target_speed
         target_speed = self.commanded_speed(target_speed, float(obs[sl["base_linvel"].start]))
         obs[sl["target_speed"]] = target_speed
         obs[sl["reference_speed"]] = self.reference_speed()
@@ -268,6 +275,9 @@ class Controller:
         else:
             offsets = hopf.joint_offsets(self.x, self.z, self.amplitude, self.knee_amplitude,
                                          self.thigh_sign, self.knee_sign)
+        if self.heading_tau:
+            offsets[self._thigh] *= features.heading_stride_scale(self.yaw_error, self.heading_speed, self.heading_tau,
+                                                                  self.track_width, self._left)
         if self.foot_placement_gain:
             abad = features.lateral_foot_placement(self.lateral_speed, self.foot_placement_gain,
                                                    self.foot_placement_deadband)

@@ -80,12 +80,16 @@ class ActionConfig(Section):
     and through the next stance the offset the foot landed with (it stays where it was put)"""
     foot_placement_deadband: float = Field(0.0, ge=0.0, le=2.0)
     """lateral speed (m/s) the foot placement ignores (soft threshold; 0: none)"""
+    heading_correction_tau: float = Field(0.0, ge=0.0, le=10.0)
+    """time constant (s) of the heading correction by differential stride length: the TG's thigh
+    swing of the legs on one side x (1 + k e), the other x (1 - k e), e the measured yaw error
+    (``features.heading_stride_scale``); 0: off (the paper's)"""
 
-    @field_validator("foot_placement_tau")
+    @field_validator("foot_placement_tau", "heading_correction_tau")
     @classmethod
     def _tau(cls, v: float) -> float:
         if 0.0 < v < 1.0 / CONTROL_HZ:
-            raise ValueError(f"must be 0 (the raw measurement) or at least the control step {1.0 / CONTROL_HZ} s")
+            raise ValueError(f"must be 0 or at least the control step {1.0 / CONTROL_HZ} s")
         return v
 
     def joint_residual_scales(self) -> np.ndarray:

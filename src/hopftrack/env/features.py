@@ -72,3 +72,23 @@ def speed_integral_step(correction, target, measured, previous_target, dt: float
 def commanded_speed(target, correction):
     """The speed the policy is commanded: ``v_c = max(v_T + u, 0)`` (``u``: :func:`speed_integral_step`)."""
     return np.maximum(np.asarray(target, dtype=np.float64) + correction, 0.0)
+
+
+def heading_stride_scale(yaw_error, speed, time_constant: float, track_width: float, left,
+                         speed_floor: float = 0.1, max_change: float = 0.5):
+    """Per-leg factor (..., 4) on the TG's thigh swing that steers the robot back to its heading
+    by differential stride length (as a tracked vehicle steers): the legs of one side stride
+    longer, those of the other shorter,
+
+        ``s_left = 1 + k e``, ``s_right = 1 - k e``,  ``k = W / (2 tau max(|v|, speed_floor))``,
+
+    ``e`` the measured yaw minus the episode's initial yaw (rad, + = turned left), ``v`` the
+    target speed (m/s), ``W`` the track width (m), ``tau`` (s) the time constant. A side that
+    strides ``1 +- k e`` times as far moves at ``v (1 +- k e)``, so the yaw rate is
+    ``(v_right - v_left) / W = -2 k v e / W = -e / tau``: the heading error decays with time
+    constant ``tau`` at every speed. Clipped to ``1 +- max_change``. ``left`` (4,) marks the
+    left legs. Mirror-equivariant: mirroring negates ``e`` and swaps the sides."""
+    k = track_width / (2.0 * time_constant * np.maximum(np.abs(np.asarray(speed, dtype=np.float64)), speed_floor))
+    ke = np.clip(k * np.asarray(yaw_error, dtype=np.float64), -max_change, max_change)
+    side = np.where(np.asarray(left, bool), 1.0, -1.0)
+    return 1.0 + np.asarray(ke)[..., None] * side

@@ -29,8 +29,8 @@ import numpy as np
 from hopftrack.env.config import CONTROL_HZ, EnvConfig
 from hopftrack.env.metrics import tracking_error
 from hopftrack.env.mirror import MirrorMaps
-from hopftrack.env.features import (commanded_speed, ema_step, foot_placement_offsets, lateral_foot_placement,
-                                    speed_integral_step)
+from hopftrack.env.features import (commanded_speed, ema_step, foot_placement_offsets, heading_stride_scale,
+                                    lateral_foot_placement, speed_integral_step)
 from hopftrack.env.observation import ACTION, ACTION_DIM, obs_dim, obs_layout, obs_slices
 from hopftrack.env.physics import BatchedPhysics
 from hopftrack.env.randomization import Randomizer
@@ -39,7 +39,7 @@ from hopftrack.env.state import RobotState, wrap_angle
 from hopftrack.env.termination import fallen
 from hopftrack.errors import UsageError
 from hopftrack.robot import Robot, load_robot
-from hopftrack.robot.model import ABAD_JOINTS
+from hopftrack.robot.model import ABAD_JOINTS, LEFT_LEGS, THIGH_JOINTS
 from hopftrack.tg import HopfTG, reference_speed
 
 
@@ -96,6 +96,11 @@ class LocomotionEnv:
         self._abad = list(ABAD_JOINTS)
         self.measured_lateral_speed = np.zeros(config.num_envs)  # the foot placement's v_y (of the actor's observations)
         self.foot_placement_held = np.zeros((config.num_envs, 4))  # swing_hold: each leg's ab/ad offset at touchdown
+        # the heading correction's inputs, from the actor's observation: yaw - yaw0 and v_T
+        self.measured_yaw_error = np.zeros(config.num_envs)
+        self.heading_speed = np.zeros(config.num_envs)
+        self._thigh = list(THIGH_JOINTS)
+        self._track_width = self.robot.track_width if config.action.heading_correction_tau else 0.0
         self.rng = np.random.default_rng(seed)
         # per-env episode state
         self.episode_length = np.zeros(n, dtype=np.int64)
@@ -176,7 +181,8 @@ class LocomotionEnv:
         return (self.STATE_ARRAYS + (("speed_error_ema",) if self._ema_taus else ())
                 + (("speed_correction", "speed_correction_target") if self.cfg.command.speed_integral_gain else ())
                 + (("measured_lateral_speed",) if self.cfg.action.foot_placement_gain else ())
-                + (("foot_placement_held",) if self.cfg.action.foot_placement_legs == "swing_hold" else ()))
+                + (("foot_placement_held",) if self.cfg.action.foot_placement_legs == "swing_hold" else ())
+                + (("measured_yaw_error", "heading_speed") if self.cfg.action.heading_correction_tau else ()))
 
     def get_state(self) -> dict[str, np.ndarray | str]:
         """Everything that determines the future of the env (for checkpoints): physics rows,
@@ -236,9 +242,12 @@ class LocomotionEnv:
 
     def policy_observation(self, obs: np.ndarray) -> np.ndarray:
         """What the actor sees: ``obs`` with the randomisation's sensor noise (if any). Its
-        lateral speed is also what the foot-placement feedback of the next action uses (the
-        measurement, as on the robot)."""
+        lateral speed and yaw (and the v_T of now) are also what the foot placement and the
+        heading correction of the next action use (the measurement, as on the robot)."""
         out = obs if self.randomizer is None else self.randomizer.noisy(obs, self.rng)
+        if self.cfg.action.heading_correction_tau:
+            self.measured_yaw_error[:] = out[:, self._slices["rpy"].start + 2]
+            self.heading_speed[:] = self.target_speed
         if not self.cfg.action.foot_placement_gain:
             return out
         v_y = out[:, self._slices["base_linvel"].start + 1]
@@ -260,8 +269,11 @@ class LocomotionEnv:
         self.period[:] = self.scaling.period(a[:, ACTION["tg_period"]][:, 0])
         self.tg.step(self.amplitude, self.period, self.dt)
         offsets = self.tg.joint_offsets(self.robot.thigh_sign, self.robot.knee_sign)
-        if self.cfg.action.foot_placement_gain:
-            act = self.cfg.action
+        act = self.cfg.action
+        if act.heading_correction_tau:
+            offsets[:, self._thigh] *= heading_stride_scale(self.measured_yaw_error, self.heading_speed,
+                                                            act.heading_correction_tau, self._track_width, LEFT_LEGS)
+        if act.foot_placement_gain:
             abad = lateral_foot_placement(self.measured_lateral_speed, act.foot_placement_gain,
                                           act.foot_placement_deadband)[:, None]
             abad, self.foot_placement_held[:] = foot_placement_offsets(abad, self.tg.z, act.foot_placement_legs,

@@ -40,6 +40,9 @@ JOINTS_PER_LEG = ("hip", "thigh", "calf")
 JOINT_NAMES = tuple(f"{leg}_{j}" for leg in LEGS for j in JOINTS_PER_LEG)
 #: Canonical indices of the four hip ab/ad joints.
 ABAD_JOINTS = tuple(i for i, name in enumerate(JOINT_NAMES) if name.endswith("_hip"))
+#: Canonical indices of the four thigh joints, and which legs are on the left (+y) side.
+THIGH_JOINTS = tuple(i for i, name in enumerate(JOINT_NAMES) if name.endswith("_thigh"))
+LEFT_LEGS = tuple(leg[1] == "L" for leg in LEGS)
 
 #: Default gains of our Go1 servos (N m / rad, N m s / rad); docs/robot.md says why.
 DEFAULT_KP = 100.0
@@ -120,6 +123,23 @@ class Robot:
 
     def torque_limit(self) -> np.ndarray:
         return self.model.actuator_forcerange[self.actuator, 1].copy()
+
+    @property
+    def track_width(self) -> float:
+        """Lateral distance (m) between the left and the right feet in the standing pose (the mean
+        of each side's calf-body origins, or of their sphere feet where the file has them)."""
+        data = mujoco.MjData(self.model)
+        data.qpos[:] = self.home_qpos
+        mujoco.mj_kinematics(self.model, data)
+        calf = self.model.jnt_bodyid[self._joint_ids[[3 * leg + 2 for leg in range(4)]]]
+        y = []
+        for b in calf:
+            feet = [g for g in range(self.model.ngeom)
+                    if self.model.geom_bodyid[g] == b and self.model.geom_type[g] == mujoco.mjtGeom.mjGEOM_SPHERE]
+            y.append(float(np.mean(data.geom_xpos[feet, 1])) if feet else float(data.xpos[b, 1]))
+        y = np.array(y) - float(data.xpos[self.trunk_body, 1])
+        left = np.array(LEFT_LEGS)
+        return float(y[left].mean() - y[~left].mean())
 
 
 def default_xml() -> str:

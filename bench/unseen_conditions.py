@@ -1,0 +1,93 @@
+"""Conditions the robustness suite does not hold, at speeds and seeds it does not use.
+
+``hopftrack eval --suite robust`` is what the issues measure; a policy (or a training recipe)
+chosen on it can fit it. This bench checks the choice on conditions held out from it: other
+latencies, frictions, payloads, servo gains and motor strengths, pushes in between and beyond
+the suite's, and combinations, at the target speeds 0.3, 0.7, 1.1 and 1.4 m/s, 20 s from
+standing, ``--seeds`` seeds (the env's seed sets the push directions and times). Per condition:
+the tracking error (mean over speeds and seeds; the metrics stop at a fall) and the falls.
+Writes bench/results/unseen_<label>.json.
+
+    .venv/bin/python bench/unseen_conditions.py --policy go1_robust_fp
+    .venv/bin/python bench/unseen_conditions.py --policy runs/x/policy --label x --speed-integral 2.0
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+
+import numpy as np
+
+from hopftrack.evaluate.robustness import run_condition
+from hopftrack.files import atomic_write_json
+from hopftrack.learn.policy import load_policy
+
+OUT = os.path.join(os.path.dirname(__file__), "results")
+SPEEDS = (0.3, 0.7, 1.1, 1.4)
+
+
+def _fixed(**values) -> dict:
+    return {f"randomization.{k}": [v, v] for k, v in values.items()}
+
+
+def _push(speed: float, direction: str, interval: float = 4.0) -> dict:
+    return {"randomization.push_velocity": [speed, speed], "randomization.push_interval": [interval, interval],
+            "randomization.push_direction": direction}
+
+
+#: (name, env overrides): none of them is a condition of the suite.
+CONDITIONS = (
+    ("latency 30 ms", _fixed(latency_steps=3)),
+    ("friction 0.6", _fixed(friction=0.6)),
+    ("friction 0.3", _fixed(friction=0.3)),
+    ("payload +1.5 kg", _fixed(payload=1.5)),
+    ("payload +5 kg", _fixed(payload=5.0)),
+    ("kp x 0.8, kd x 0.8", _fixed(kp_scale=0.8, kd_scale=0.8)),
+    ("kp x 1.25, kd x 0.75", _fixed(kp_scale=1.25, kd_scale=0.75)),
+    ("motor strength x 0.85", _fixed(motor_strength=0.85)),
+    ("centre of mass 3 cm off", {"randomization.com_offset": 0.03}),
+    ("observation noise x 1.5", {"randomization.obs_noise": 1.5}),
+    ("push 0.75 m/s, any direction", _push(0.75, "any")),
+    ("push 1.2 m/s fore-aft", _push(1.2, "longitudinal")),
+    ("friction 0.5 + 2 kg + 20 ms", _fixed(friction=0.5, payload=2.0, latency_steps=2)),
+    ("kp x 0.85 + noise x 1 + push 0.5 m/s any", _fixed(kp_scale=0.85, kd_scale=0.85)
+     | {"randomization.obs_noise": 1.0} | _push(0.5, "any", 5.0)),
+)
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--policy", default=None, help="policy (default: the shipped default)")
+    ap.add_argument("--label", default=None, help="name of the result file (default: the policy's folder name)")
+    ap.add_argument("--seeds", type=int, default=2, help="seeds per condition (default 2)")
+    ap.add_argument("--seconds", type=float, default=20.0)
+    ap.add_argument("--speed-integral", type=float, default=None,
+                    help="evaluate with env.command.speed_integral_gain set to this (without retraining)")
+    args = ap.parse_args(argv)
+    policy = load_policy(args.policy)
+    label = args.label or os.path.basename(os.path.normpath(policy.source)).replace("policy", "") or "policy"
+    extra = {} if args.speed_integral is None else {"command.speed_integral_gain": args.speed_integral}
+    rows = []
+    for name, overrides in CONDITIONS:
+        runs = [run_condition(policy, overrides | extra, SPEEDS, args.seconds, seed=100 + s) for s in range(args.seeds)]
+        err = float(np.mean([r["tracking_error"] for r in runs]))
+        falls = int(sum(r["falls"] for r in runs))
+        rows.append({"condition": name, "overrides": overrides, "tracking_error": err, "falls": falls,
+                     "per_seed": [r["tracking_error"] for r in runs]})
+        print(f"  {name:<46} tracking error {err:.3f} m/s, falls {falls} of {len(SPEEDS) * args.seeds}", flush=True)
+    out = {"policy": policy.source, "speeds": list(SPEEDS), "seeds": args.seeds, "seconds": args.seconds,
+           "speed_integral_gain": args.speed_integral, "conditions": rows,
+           "tracking_error_mean": float(np.mean([r["tracking_error"] for r in rows])),
+           "falls": int(sum(r["falls"] for r in rows))}
+    print(f"mean {out['tracking_error_mean']:.3f} m/s, falls {out['falls']}")
+    os.makedirs(OUT, exist_ok=True)
+    path = os.path.join(OUT, f"unseen_{label}.json")
+    atomic_write_json(path, out)
+    print(f"wrote {path}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
