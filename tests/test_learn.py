@@ -293,3 +293,37 @@ def test_eval_speeds_must_be_commanded_speeds():
     with pytest.raises(ConfigError, match="outside env.command.speed_range"):
         tiny_config(**{"runner.eval_every": 5, "runner.eval_speeds": [1.4], "env.command.speed_range": [0.2, 1.2]})
     tiny_config(**{"runner.eval_every": 0, "runner.eval_speeds": [1.4], "env.command.speed_range": [0.2, 1.2]})
+
+
+def test_configure_writes_the_same_weights_with_changed_env_settings(tiny_policy, tmp_path, cli):
+    """`hopftrack configure`: a new policy folder with the source's weights byte for byte, the
+    changed env settings in its tree (loaded back as such), the source and changes recorded;
+    a change of the observation layout, a non-empty --out, no change, a bad value or a folder
+    that is no policy: one line, exit 2, nothing written."""
+    from hopftrack.learn.policy import load_policy
+
+    out = tmp_path / "configured"
+    r = cli("configure", "--policy", tiny_policy, "--out", out, "--env.command.speed_integral_gain", "2",
+            "--env.action.heading_correction_tau", "0.1")
+    assert r.returncode == 0, r.stderr
+    with open(os.path.join(tiny_policy, "policy.safetensors"), "rb") as a, open(out / "policy.safetensors", "rb") as b:
+        assert a.read() == b.read()
+    p = load_policy(str(out))
+    assert p.config.env.command.speed_integral_gain == 2.0 and p.config.env.action.heading_correction_tau == 0.1
+    src = load_policy(tiny_policy)
+    assert p.config.replace(**{"env.command.speed_integral_gain": 0.0, "env.action.heading_correction_tau": 0.0}) \
+        == src.config
+    with open(out / "config.json") as f:
+        meta = json.load(f)
+    assert meta["configured"]["changes"]["env.command.speed_integral_gain"] == [0.0, 2.0]
+    obs = np.random.default_rng(0).normal(size=(4, 58))
+    np.testing.assert_array_equal(p(obs), src(obs))  # the same actor
+    for args in (["--out", out, "--env.command.speed_integral_gain", "1"],  # --out not empty
+                 ["--out", tmp_path / "x", "--env.observation.speed_error_ema", "[0.5]"],  # layout
+                 ["--out", tmp_path / "x"],  # nothing to change
+                 ["--out", tmp_path / "x", "--env.command.speed_integral_gain", "-1"],
+                 ["--out", tmp_path / "x", "--policy", str(tmp_path), "--env.command.speed_integral_gain", "1"]):
+        r = cli("configure", *([] if "--policy" in args else ["--policy", tiny_policy]), *args)
+        assert r.returncode == 2 and len(r.stderr.strip().splitlines()) == 1 and "Traceback" not in r.stderr, r.stderr
+    assert not (tmp_path / "x").exists()
+    assert sorted(os.listdir(tmp_path)) == ["configured"]  # no temporary folder left behind

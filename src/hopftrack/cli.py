@@ -330,6 +330,14 @@ def _export_folder(args) -> int:
     return 0
 
 
+def cmd_configure(args) -> int:
+    from hopftrack.learn.policy import configure_policy
+
+    diff = configure_policy(args.policy, args.out, config_overrides(args))
+    print(f"wrote {args.out}/ (the same weights): " + ", ".join(f"{p} {a!r} -> {b!r}" for p, (a, b) in diff.items()))
+    return 0
+
+
 # ------------------------------------------------------------------------------------ parser
 def _version() -> str:
     from importlib.metadata import PackageNotFoundError, version
@@ -433,6 +441,13 @@ def build_parser() -> argparse.ArgumentParser:
                                                  "NumPy + ONNX Runtime runtime (docs/deploy.md)")
     exo.add_argument("--onnx", default=None, help="output file (.onnx): the actor alone")
     ex.set_defaults(func=cmd_export)
+
+    co = sub.add_parser("configure", help="a copy of a policy (same weights) with changed env settings that keep "
+                                          "its observation layout, e.g. the outer loops around it")
+    co.add_argument("--policy", default=None, help=policy_help)
+    co.add_argument("--out", required=True, help="the new policy folder (new or empty)")
+    add_config_flags(co, EnvConfig, "env.")
+    co.set_defaults(func=cmd_configure)
     return p
 
 

@@ -90,3 +90,58 @@ def load_policy(path: str | None = None) -> Policy:
     except (RuntimeError, KeyError, TypeError) as exc:
         raise UsageError(f"policy {path!r} does not fit the actor network ({str(exc).splitlines()[0][:120]})") from None
     return Policy(actor, cfg, path)
+
+
+def configure_policy(source: str | None, out: str, changes: dict) -> dict:
+    """``hopftrack configure``: a copy of a policy with the same weights and changed ``env``
+    settings (dotted paths below ``env.``) that keep its observation and action layout: the
+    outer loops around the policy (``command.speed_integral_*``, ``action.heading_correction_tau``,
+    the foot placement), the command range, the fall limits. ``out`` must be new or empty; it is
+    written whole or not at all. The new ``config.json`` records the source and the changes under
+    ``configured`` (the tree itself says how the policy now runs, not how it was trained).
+    Returns the changes {path: [old, new]}."""
+    import json
+    import shutil
+    import tempfile
+
+    from hopftrack.env.observation import obs_dim
+    from hopftrack.files import check_out_dir
+
+    if not changes:
+        raise UsageError("no setting to change given; e.g. --env.command.speed_integral_gain 2")
+    bad = [p for p in changes if not p.startswith("env.")]
+    if bad:
+        raise UsageError(f"{bad[0]}: configure changes env settings only (the training's are history)")
+    check_out_dir(out)
+    if os.path.isdir(out) and os.listdir(out):
+        raise UsageError(f"--out {out!r} exists and is not empty; give a new or empty folder")
+    path = _resolve(DEFAULT_POLICY if source is None else source)
+    if not (os.path.isdir(path) and os.path.isfile(os.path.join(path, "policy.safetensors"))):
+        raise UsageError(f"--policy {source!r}: configure needs a policy folder (or a run folder, or a shipped "
+                         "policy's name)")
+    policy = load_policy(path)
+    new = policy.config.replace(**changes)
+    if obs_dim(new.env.observation) != obs_dim(policy.config.env.observation):
+        raise UsageError("the changes alter the observation layout the actor was trained on; retrain instead")
+    from hopftrack.learn.trainer import changed_fields
+
+    diff = {p: [a, b] for p, a, b in changed_fields(policy.config, new)}
+    with open(os.path.join(path, "config.json")) as f:
+        meta = json.load(f)
+    earlier = meta.get("configured", {}).get("changes", {})
+    meta["config"] = new.to_dict()
+    meta["configured"] = {"from": source or os.path.basename(DEFAULT_POLICY), "changes": {**earlier, **diff}}
+    parent = os.path.dirname(os.path.abspath(out))
+    os.makedirs(parent, exist_ok=True)
+    tmp = tempfile.mkdtemp(prefix=".configure-", dir=parent)
+    try:
+        shutil.copy2(os.path.join(path, "policy.safetensors"), tmp)
+        with open(os.path.join(tmp, "config.json"), "w") as f:
+            json.dump(meta, f, indent=1)
+        if os.path.isdir(out):
+            os.rmdir(out)
+        os.replace(tmp, out)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    return diff
