@@ -270,17 +270,36 @@ def test_a_preset_extends_another_and_bad_extends_are_one_line(tmp_path, monkeyp
         load_config_text("a")
 
 
-def test_the_robust_fp_preset_reproduces_the_shipped_default_policy():
-    """The default go1_robust_fp is `train --config robust_fp --seed 2 --init_from RUN`, RUN a
+def test_the_robust_fp_preset_reproduces_go1_robust_fp():
+    """go1_robust_fp is `train --config robust_fp --seed 2 --init_from RUN`, RUN a
     `--config robust --seed 2` run: the trees differ only in threads and bookkeeping."""
     from hopftrack.config import load_config_text
-    from hopftrack.learn.policy import DEFAULT_POLICY
+    from hopftrack.learn.policy import POLICIES_DIR
     from hopftrack.learn.trainer import changed_fields
 
-    assert os.path.basename(DEFAULT_POLICY) == "go1_robust_fp"
-    with open(os.path.join(DEFAULT_POLICY, "config.json")) as f:
+    with open(os.path.join(POLICIES_DIR, "go1_robust_fp", "config.json")) as f:
         shipped = from_saved(json.load(f)["config"], "go1_robust_fp")
     preset = TrainConfig.build(load_config_text("robust_fp"), {"seed": 2, "init_from": shipped.init_from})
     differ = [p for p, _, _ in changed_fields(shipped, preset)]
     assert all(p.startswith("runner.") or p == "env.physics.nthread" for p in differ), differ
     assert shipped.env.action.foot_placement_legs == "swing" and shipped.init_from is not None
+
+
+def test_the_robust_track_preset_and_configure_reproduce_the_shipped_default_policy():
+    """The default go1_track is `train --config robust_track --seed 0 --init_from RUN` (RUN a
+    `--config robust --seed 0` run: go1_robust's), then `configure --env.command.speed_integral_gain 2`: the
+    trees differ only in threads and bookkeeping, and config.json records the configured change."""
+    from hopftrack.config import load_config_text
+    from hopftrack.learn.policy import DEFAULT_POLICY
+    from hopftrack.learn.trainer import changed_fields
+
+    assert os.path.basename(DEFAULT_POLICY) == "go1_track"
+    with open(os.path.join(DEFAULT_POLICY, "config.json")) as f:
+        meta = json.load(f)
+    shipped = from_saved(meta["config"], "go1_track")
+    assert meta["configured"]["changes"] == {"env.command.speed_integral_gain": [0.0, 2.0]}
+    preset = TrainConfig.build(load_config_text("robust_track"), {"seed": 0, "init_from": shipped.init_from})
+    preset = preset.replace(**{"env.command.speed_integral_gain": 2.0})
+    differ = [p for p, _, _ in changed_fields(shipped, preset)]
+    assert all(p.startswith("runner.") or p == "env.physics.nthread" for p in differ), differ
+    assert shipped.env.randomization.latency_steps == (0, 1) and shipped.env.action.heading_correction_tau == 0.1
