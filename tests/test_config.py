@@ -286,7 +286,7 @@ def test_the_robust_fp_preset_reproduces_go1_robust_fp():
 
 
 def test_the_robust_track_preset_and_configure_reproduce_the_shipped_default_policy():
-    """The default go1_track is `train --config robust_track --seed 0 --init_from RUN` (RUN a
+    """The default go1_track is `train --config robust_track --seed 6 --init_from RUN` (RUN a
     `--config robust --seed 0` run: go1_robust's), then `configure --env.command.speed_integral_gain 2`: the
     trees differ only in threads and bookkeeping, and config.json records the configured change."""
     from hopftrack.config import load_config_text
@@ -298,7 +298,7 @@ def test_the_robust_track_preset_and_configure_reproduce_the_shipped_default_pol
         meta = json.load(f)
     shipped = from_saved(meta["config"], "go1_track")
     assert meta["configured"]["changes"] == {"env.command.speed_integral_gain": [0.0, 2.0]}
-    preset = TrainConfig.build(load_config_text("robust_track"), {"seed": 0, "init_from": shipped.init_from})
+    preset = TrainConfig.build(load_config_text("robust_track"), {"seed": 6, "init_from": shipped.init_from})
     preset = preset.replace(**{"env.command.speed_integral_gain": 2.0})
     differ = [p for p, _, _ in changed_fields(shipped, preset)]
     assert all(p.startswith("runner.") or p == "env.physics.nthread" for p in differ), differ
