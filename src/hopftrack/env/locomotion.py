@@ -386,9 +386,8 @@ class LocomotionEnv:
 
     def _update_speed_error(self, measured_obs: np.ndarray, envs: np.ndarray, outputs) -> None:
         """Moves the speed-error averages toward v_c - v_x (v_c: the commanded speed, v_T without the
-        integral correction) as the actor measures it (with the
-        sensor noise) in the envs that did not just begin an episode, and writes them into
-        ``outputs`` (the observations of this step)."""
+        integral correction) as the actor measures it (with the sensor noise) in the envs that did
+        not just begin an episode, and writes them into ``outputs`` (the observations of this step)."""
         s = self._slices
         err = self.commanded_speed() - measured_obs[:, s["base_linvel"].start]
         self.speed_error_ema[envs] = ema_step(self.speed_error_ema[envs], err[envs], self.dt, self._ema_taus)
