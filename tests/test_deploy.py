@@ -409,3 +409,25 @@ def test_runtime_speed_integral_correction_is_the_env_s(tiny_policy, export_dir,
         json.dump(spec, f)
     assert _runtime(folder).Controller(folder).speed_integral[0] == 0.0
     env.close()
+
+
+def test_export_of_a_policy_with_every_outer_loop_passes_its_replay_check(tiny_policy, tmp_path, cli):
+    """The export's own check (the runtime fed the env's sensors, step by step) follows the env's
+    step stages, the memory features included: a policy with the foot placement, the heading
+    correction and the integral speed correction exports (it failed before the replay moved
+    them), and its folder evaluates as the policy does."""
+    src = tmp_path / "loops"
+    r = cli("configure", "--policy", tiny_policy, "--out", src, "--env.command.speed_integral_gain", "2",
+            "--env.action.heading_correction_tau", "0.1", "--env.action.foot_placement_gain", "0.58",
+            "--env.action.foot_placement_legs", "swing")
+    assert r.returncode == 0, r.stderr
+    out = tmp_path / "export"
+    r = cli("export", "--policy", src, "--out", out)
+    assert r.returncode == 0, r.stderr
+    spec = json.load(open(out / "controller.json"))
+    assert spec["verification"]["replay_max_abs_joint_target_rad"] <= 1e-4
+    a = cli("eval", "--policy", src, "--speeds", "0.6", "--seconds", "3", "--json", tmp_path / "a.json")
+    b = cli("eval", "--policy", out, "--speeds", "0.6", "--seconds", "3", "--json", tmp_path / "b.json")
+    assert a.returncode == 0 and b.returncode == 0, (a.stderr, b.stderr)
+    ea, eb = (json.load(open(tmp_path / f))["speeds"][0]["tracking_error"] for f in ("a.json", "b.json"))
+    assert abs(ea - eb) < 1e-3, (ea, eb)

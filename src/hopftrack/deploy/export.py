@@ -239,7 +239,7 @@ def replay_difference(policy, controller, seconds: float = REPLAY_SECONDS, targe
             theirs = env._apply_action(policy(obs))  # the env's step stages, without rewards and resets
             worst = max(worst, float(np.max(np.abs(mine - theirs[0]))))
             env._simulate(theirs)
-            obs = env.observation()
+            obs = env.observe(np.zeros(1, bool))[1]  # what the actor sees, its features moved
     finally:
         env.close()
     return worst

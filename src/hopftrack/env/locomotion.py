@@ -361,16 +361,23 @@ class LocomotionEnv:
         self.nan_resets += int(broken.sum())
         self._update_commands(terminated | truncated)
         self._auto_reset(terminated | truncated, info)
-        obs = self.observation()
-        noisy = self.policy_observation(obs)
-        if self.cfg.command.speed_integral_gain:
-            self._update_speed_correction(noisy, ~(terminated | truncated), (obs, noisy))
-        if self._ema_taus:
-            self._update_speed_error(noisy, ~(terminated | truncated), (obs, noisy))
+        obs, noisy = self.observe(terminated | truncated)
         if self.randomizer is not None:
             info["critic_obs"] = obs  # the clean observation, for an asymmetric critic
             info["pushes"] = self.randomizer.pushes.copy()
         return noisy, reward, terminated, truncated, info
+
+    def observe(self, fresh: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The observation stage of a step: (clean observation, the actor's observation), the
+        features with memory (speed correction, speed-error averages) moved in the envs not
+        ``fresh`` (just reset). :meth:`step` ends with it; a replay of the step stages calls it."""
+        obs = self.observation()
+        noisy = self.policy_observation(obs)
+        if self.cfg.command.speed_integral_gain:
+            self._update_speed_correction(noisy, ~fresh, (obs, noisy))
+        if self._ema_taus:
+            self._update_speed_error(noisy, ~fresh, (obs, noisy))
+        return obs, noisy
 
     def _update_speed_correction(self, measured_obs: np.ndarray, envs: np.ndarray, outputs) -> None:
         """Moves the integral speed correction u from the speed the actor measures, in the envs that
