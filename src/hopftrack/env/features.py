@@ -26,6 +26,11 @@ def lateral_foot_placement(v_lateral, gain: float, deadband: float = 0.0):
     ``sign(v_y) max(|v_y| - deadband, 0)``: the trot's own sway and the sensor noise leave the
     feet alone, a push does not. Mirror-equivariant: mirroring negates both ``v_y`` and the
     ab/ad angles."""
+    if isinstance(v_lateral, float):  # one robot: the same arithmetic on floats
+        v = v_lateral
+        if deadband > 0.0:
+            v = (1.0 if v > 0.0 else -1.0 if v < 0.0 else 0.0) * max(abs(v) - deadband, 0.0)
+        return gain * v
     v = np.asarray(v_lateral, dtype=np.float64)
     if deadband > 0.0:
         v = np.sign(v) * np.maximum(np.abs(v) - deadband, 0.0)
@@ -62,6 +67,12 @@ def speed_integral_step(correction, target, measured, previous_target, dt: float
     (``v_T = 0``) keeps ``u = 0``: the robot is commanded to stand as it is. It removes a
     policy's steady speed bias (a policy that runs 3 % slow is commanded 3 % more) and leaves
     its in-stride speed swing alone. Arrays or floats; ``gain`` 1/s, ``limit`` and ``band`` m/s."""
+    if isinstance(target, float) and isinstance(measured, float):  # one robot: the same arithmetic on floats
+        u = 0.0 if abs(target - previous_target) > band else correction
+        err = target - measured
+        if abs(err) <= band:
+            u = min(max(u + gain * dt * err, -limit), limit)
+        return u if target > 0.0 else 0.0
     target = np.asarray(target, dtype=np.float64)
     u = np.where(np.abs(target - previous_target) > band, 0.0, correction)
     err = target - np.asarray(measured, dtype=np.float64)
@@ -71,6 +82,8 @@ def speed_integral_step(correction, target, measured, previous_target, dt: float
 
 def commanded_speed(target, correction):
     """The speed the policy is commanded: ``v_c = max(v_T + u, 0)`` (``u``: :func:`speed_integral_step`)."""
+    if isinstance(target, float):
+        return max(target + correction, 0.0)
     return np.maximum(np.asarray(target, dtype=np.float64) + correction, 0.0)
 
 
@@ -88,6 +101,10 @@ def heading_stride_scale(yaw_error, speed, time_constant: float, track_width: fl
     ``(v_right - v_left) / W = -2 k v e / W = -e / tau``: the heading error decays with time
     constant ``tau`` at every speed. Clipped to ``1 +- max_change``. ``left`` (4,) marks the
     left legs. Mirror-equivariant: mirroring negates ``e`` and swaps the sides."""
+    if isinstance(yaw_error, float) and isinstance(speed, float):  # one robot: the same arithmetic on floats
+        k = track_width / (2.0 * time_constant * max(abs(speed), speed_floor))
+        ke = min(max(k * yaw_error, -max_change), max_change)
+        return np.array([1.0 + ke * (1.0 if is_left else -1.0) for is_left in left])
     k = track_width / (2.0 * time_constant * np.maximum(np.abs(np.asarray(speed, dtype=np.float64)), speed_floor))
     ke = np.clip(k * np.asarray(yaw_error, dtype=np.float64), -max_change, max_change)
     side = np.where(np.asarray(left, bool), 1.0, -1.0)
