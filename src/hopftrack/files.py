@@ -10,6 +10,7 @@ from __future__ import annotations
 import contextlib
 import json
 import os
+import shutil
 
 from hopftrack.errors import UsageError
 
@@ -116,3 +117,24 @@ def atomic_savefig(fig, path: str, dpi: int = 110) -> None:
     """Saves a matplotlib figure as PNG atomically."""
     with atomic_writer(path, "wb") as f:
         fig.savefig(f, dpi=dpi, format="png")
+
+
+def move_folder_into_place(tmp: str, out: str) -> None:
+    """The folder ``tmp`` becomes ``out`` (written whole or not at all); a previous folder in
+    ``out`` is moved aside first, then removed (and put back if the move fails)."""
+    old = None
+    if os.path.isdir(out):
+        if os.listdir(out):
+            old = f"{out}.old-{os.getpid()}"
+            shutil.rmtree(old, ignore_errors=True)
+            os.rename(out, old)
+        else:
+            os.rmdir(out)
+    try:
+        os.rename(tmp, out)
+    except OSError:
+        if old is not None:
+            os.rename(old, out)  # put the previous folder back
+        raise
+    if old is not None:
+        shutil.rmtree(old, ignore_errors=True)

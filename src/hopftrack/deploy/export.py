@@ -30,6 +30,7 @@ import shutil
 import numpy as np
 
 from hopftrack.errors import UsageError
+from hopftrack.files import move_folder_into_place
 
 RUNTIME_PACKAGE = "hopftrack_runtime"
 ACTOR_FILE = "actor.onnx"
@@ -281,7 +282,7 @@ def export_controller(policy, out: str) -> dict:
             "replay_target_speed": REPLAY_TARGET, "replay_tolerance_rad": REPLAY_TOLERANCE,
         }
         _write_json(os.path.join(tmp, "controller.json"), spec)
-        _move_into_place(tmp, out)
+        move_folder_into_place(tmp, out)
     except OSError as exc:
         raise UsageError(f"cannot write the export {out!r}: {exc.strerror or exc}") from None
     finally:
@@ -296,22 +297,3 @@ def _write_json(path: str, obj) -> None:
         f.flush()
         os.fsync(f.fileno())
 
-
-def _move_into_place(tmp: str, out: str) -> None:
-    """``tmp`` becomes ``out``; a previous export in ``out`` is moved aside first, then removed."""
-    old = None
-    if os.path.isdir(out):
-        if os.listdir(out):
-            old = f"{out}.old-{os.getpid()}"
-            shutil.rmtree(old, ignore_errors=True)
-            os.rename(out, old)
-        else:
-            os.rmdir(out)
-    try:
-        os.rename(tmp, out)
-    except OSError:
-        if old is not None:
-            os.rename(old, out)  # put the previous export back
-        raise
-    if old is not None:
-        shutil.rmtree(old, ignore_errors=True)

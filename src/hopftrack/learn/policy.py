@@ -105,7 +105,7 @@ def configure_policy(source: str | None, out: str, changes: dict) -> dict:
     import tempfile
 
     from hopftrack.env.observation import obs_dim
-    from hopftrack.files import check_out_dir
+    from hopftrack.files import check_out_dir, move_folder_into_place
 
     if not changes:
         raise UsageError("no setting to change given; e.g. --env.command.speed_integral_gain 2")
@@ -138,10 +138,7 @@ def configure_policy(source: str | None, out: str, changes: dict) -> dict:
         shutil.copy2(os.path.join(path, "policy.safetensors"), tmp)
         with open(os.path.join(tmp, "config.json"), "w") as f:
             json.dump(meta, f, indent=1)
-        if os.path.isdir(out):
-            os.rmdir(out)
-        os.replace(tmp, out)
-    except BaseException:
+        move_folder_into_place(tmp, out)
+    finally:
         shutil.rmtree(tmp, ignore_errors=True)
-        raise
     return diff
