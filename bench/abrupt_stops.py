@@ -18,6 +18,7 @@ import sys
 import numpy as np
 
 from hopftrack.evaluate.protocol import run_policy
+from hopftrack.errors import exit_code_of
 from hopftrack.files import atomic_write_json
 from hopftrack.learn.policy import load_policy
 
@@ -52,4 +53,4 @@ def main(argv=None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    sys.exit(exit_code_of(main, os.path.basename(__file__)))

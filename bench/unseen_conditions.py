@@ -20,7 +20,9 @@ import sys
 
 import numpy as np
 
-from hopftrack.evaluate.robustness import run_condition
+from hopftrack.evaluate.protocol import check_seconds
+from hopftrack.evaluate.robustness import fixed_condition, push_condition, run_condition
+from hopftrack.errors import UsageError, exit_code_of
 from hopftrack.files import atomic_write_json
 from hopftrack.learn.policy import load_policy
 
@@ -29,12 +31,11 @@ SPEEDS = (0.3, 0.7, 1.1, 1.4)
 
 
 def _fixed(**values) -> dict:
-    return {f"randomization.{k}": [v, v] for k, v in values.items()}
-
-
-def _push(speed: float, direction: str, interval: float = 4.0) -> dict:
-    return {"randomization.push_velocity": [speed, speed], "randomization.push_interval": [interval, interval],
-            "randomization.push_direction": direction}
+    """The randomisation fields ``values`` held at one value each (a degenerate range)."""
+    out = {}
+    for name, v in values.items():
+        out |= fixed_condition(name, [v, v])
+    return out
 
 
 #: (name, env overrides): none of them is a condition of the suite.
@@ -49,11 +50,11 @@ CONDITIONS = (
     ("motor strength x 0.85", _fixed(motor_strength=0.85)),
     ("centre of mass 3 cm off", {"randomization.com_offset": 0.03}),
     ("observation noise x 1.5", {"randomization.obs_noise": 1.5}),
-    ("push 0.75 m/s, any direction", _push(0.75, "any")),
-    ("push 1.2 m/s fore-aft", _push(1.2, "longitudinal")),
+    ("push 0.75 m/s, any direction", push_condition(0.75, "any", 4.0)),
+    ("push 1.2 m/s fore-aft", push_condition(1.2, "longitudinal", 4.0)),
     ("friction 0.5 + 2 kg + 20 ms", _fixed(friction=0.5, payload=2.0, latency_steps=2)),
     ("kp x 0.85 + noise x 1 + push 0.5 m/s any", _fixed(kp_scale=0.85, kd_scale=0.85)
-     | {"randomization.obs_noise": 1.0} | _push(0.5, "any", 5.0)),
+     | {"randomization.obs_noise": 1.0} | push_condition(0.5, "any")),
 )
 
 
@@ -66,6 +67,11 @@ def main(argv=None) -> int:
     ap.add_argument("--speed-integral", type=float, default=None,
                     help="evaluate with env.command.speed_integral_gain set to this (without retraining)")
     args = ap.parse_args(argv)
+    if not 1 <= args.seeds <= 100:
+        raise UsageError(f"--seeds {args.seeds}: give 1 to 100 seeds")
+    check_seconds(args.seconds)
+    if args.speed_integral is not None and not (np.isfinite(args.speed_integral) and args.speed_integral >= 0):
+        raise UsageError(f"--speed-integral {args.speed_integral}: give a gain >= 0 (1/s)")
     policy = load_policy(args.policy)
     label = args.label or os.path.basename(os.path.normpath(policy.source)).replace("policy", "") or "policy"
     extra = {} if args.speed_integral is None else {"command.speed_integral_gain": args.speed_integral}
@@ -90,4 +96,4 @@ def main(argv=None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    sys.exit(exit_code_of(main, os.path.basename(__file__)))

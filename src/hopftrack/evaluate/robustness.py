@@ -18,30 +18,32 @@ from hopftrack.env.metrics import recovery_time, run_metrics
 from hopftrack.evaluate.protocol import PAPER_SPEEDS, check_seconds, evaluation_env, run_policy
 
 
-def _fixed(name, value):
+def fixed_condition(name, value):
+    """``env.randomization.<name>`` set to ``value`` (a degenerate range holds one value)."""
     return {f"randomization.{name}": value}
 
 
-def _push(speed, direction):
-    return {"randomization.push_velocity": [speed, speed], "randomization.push_interval": [5.0, 5.0],
+def push_condition(speed, direction, interval: float = 5.0):
+    """Pushes of ``speed`` m/s along ``direction`` every ``interval`` s (the first at ``interval``)."""
+    return {"randomization.push_velocity": [speed, speed], "randomization.push_interval": [interval, interval],
             "randomization.push_direction": direction}
 
 
 #: (name, env overrides). Nominal friction is the MJCF's 0.8.
 CONDITIONS: tuple[tuple[str, dict], ...] = (
     ("nominal", {}),
-    ("friction 0.4", _fixed("friction", [0.4, 0.4])),
-    ("friction 1.2", _fixed("friction", [1.2, 1.2])),
-    ("payload +3 kg", _fixed("payload", [3.0, 3.0])),
-    ("kp, kd x 0.85", _fixed("kp_scale", [0.85, 0.85]) | _fixed("kd_scale", [0.85, 0.85])),
-    ("kp, kd x 1.15", _fixed("kp_scale", [1.15, 1.15]) | _fixed("kd_scale", [1.15, 1.15])),
-    ("latency 10 ms", _fixed("latency_steps", [1, 1])),
-    ("latency 20 ms", _fixed("latency_steps", [2, 2])),
-    ("observation noise x 1", _fixed("obs_noise", 1.0)),
-    ("push 0.5 m/s sideways", _push(0.5, "lateral")),
-    ("push 1.0 m/s sideways", _push(1.0, "lateral")),
-    ("push 0.5 m/s fore-aft", _push(0.5, "longitudinal")),
-    ("push 1.0 m/s fore-aft", _push(1.0, "longitudinal")),
+    ("friction 0.4", fixed_condition("friction", [0.4, 0.4])),
+    ("friction 1.2", fixed_condition("friction", [1.2, 1.2])),
+    ("payload +3 kg", fixed_condition("payload", [3.0, 3.0])),
+    ("kp, kd x 0.85", fixed_condition("kp_scale", [0.85, 0.85]) | fixed_condition("kd_scale", [0.85, 0.85])),
+    ("kp, kd x 1.15", fixed_condition("kp_scale", [1.15, 1.15]) | fixed_condition("kd_scale", [1.15, 1.15])),
+    ("latency 10 ms", fixed_condition("latency_steps", [1, 1])),
+    ("latency 20 ms", fixed_condition("latency_steps", [2, 2])),
+    ("observation noise x 1", fixed_condition("obs_noise", 1.0)),
+    ("push 0.5 m/s sideways", push_condition(0.5, "lateral")),
+    ("push 1.0 m/s sideways", push_condition(1.0, "lateral")),
+    ("push 0.5 m/s fore-aft", push_condition(0.5, "longitudinal")),
+    ("push 1.0 m/s fore-aft", push_condition(1.0, "longitudinal")),
 )
 
 
