@@ -306,10 +306,11 @@ class LocomotionEnv:
             self.physics.sensordata[broken] = 0.0
         return broken
 
-    def _rewards(self, v_r, v_ref, yaw_error, broken) -> tuple[dict, np.ndarray]:
+    def _rewards(self, v_r, v_ref, rpy, yaw_error, broken) -> tuple[dict, np.ndarray]:
         st = self.state
         inputs = RewardInputs(
-            v_robot=v_r, v_target=self.target_speed, v_ref=v_ref, yaw_error=yaw_error, angvel=st.base_angvel,
+            v_robot=v_r, v_target=self.target_speed, v_ref=v_ref, yaw_error=yaw_error, roll=rpy[:, 0],
+            pitch=rpy[:, 1], angvel=st.base_angvel,
             phase_stance=self.tg.stance(), foot_contact=st.foot_contact, action=self.actions,
             prev_action=self.prev_actions, prev_prev_action=self.prev_prev_actions, torque=st.torque)
         terms = reward_terms(inputs, self.cfg.reward)
@@ -338,7 +339,7 @@ class LocomotionEnv:
         v_ref = self.reference_speed()
         rpy = st.rpy
         yaw_error = wrap_angle(rpy[:, 2] - self.yaw0)
-        terms, reward = self._rewards(v_r, v_ref, yaw_error, broken)
+        terms, reward = self._rewards(v_r, v_ref, rpy, yaw_error, broken)
         fell = fallen(st.base_pos[:, 2], rpy, st.body_contact, self.cfg.episode.fall) & ~broken
         terminated = fell | broken
         truncated = (self.episode_length >= self.cfg.episode.length) & ~terminated

@@ -2,7 +2,8 @@
 
 ``R = sum_k w_k r_k`` over the registry :data:`REWARD_TERMS` (name, formula, function), with
 the signed weights of :class:`RewardWeights` (penalties negative); the defaults are the paper's:
-``R = R_vel + 0.5 R_ori + 0.2 R_motion - 0.001 R_smooth - 0.2 R_balance - 0.00002 R_torque``.
+``R = R_vel + 0.5 R_ori + 0.2 R_motion - 0.001 R_smooth - 0.2 R_balance - 0.00002 R_torque``
+(and ours, off by default: ``R_tilt``, the trunk's roll and pitch angles).
 Vectors are reduced with the L1 norm (sum of absolute values). The reward table of the docs
 and docstrings is generated from the registry (:func:`reward_table`).
 """
@@ -36,6 +37,8 @@ class RewardWeights(Section):
     """weight of R_balance (roll and pitch rates)"""
     torque: float = Field(-0.00002, ge=-1e3, le=1e3)
     """weight of R_torque (joint torques)"""
+    tilt: float = Field(0.0, ge=-1e3, le=1e3)
+    """weight of R_tilt (roll and pitch angles; ours, 0 = the paper's reward)"""
 
 
 #: Which speed sets C: "robot" is the paper's C = 1 / (2 |v_R|); "target" uses C = 1 / (2 |v_T|).
@@ -112,6 +115,12 @@ def balance_penalty(roll_rate, pitch_rate):
     return np.abs(roll_rate) + np.abs(pitch_rate)
 
 
+def tilt_penalty(roll, pitch):
+    """``R_tilt = |roll| + |pitch|`` (trunk angles, rad): keeps the trunk level, where
+    ``R_balance`` only damps its rates (a constant lean costs it nothing)."""
+    return np.abs(roll) + np.abs(pitch)
+
+
 def torque_penalty(torque):
     """``R_torque = |tau|`` (L1 over the joints)."""
     return np.sum(np.abs(torque), axis=-1)
@@ -125,6 +134,8 @@ class RewardInputs:
     v_target: np.ndarray  # v_T (m/s)
     v_ref: np.ndarray  # the TG's reference speed (m/s)
     yaw_error: np.ndarray  # yaw - yaw0 (rad)
+    roll: np.ndarray  # trunk roll (rad)
+    pitch: np.ndarray  # trunk pitch (rad)
     angvel: np.ndarray  # (N, 3) trunk-frame angular velocity (rad/s)
     phase_stance: np.ndarray  # (N, 4) TG stance indicator
     foot_contact: np.ndarray  # (N, 4)
@@ -154,6 +165,8 @@ REWARD_TERMS: tuple[RewardTerm, ...] = (
     RewardTerm("balance", "abs(roll rate) + abs(pitch rate)",
                lambda i, c: balance_penalty(i.angvel[:, 0], i.angvel[:, 1])),
     RewardTerm("torque", "sum abs(tau)", lambda i, c: torque_penalty(i.torque)),
+    RewardTerm("tilt", "abs(roll) + abs(pitch) (trunk angles; ours, weight 0 = the paper's reward)",
+               lambda i, c: tilt_penalty(i.roll, i.pitch)),
 )
 
 
