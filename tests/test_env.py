@@ -433,6 +433,12 @@ def test_metrics_on_synthetic_series_by_hand():
     assert m["yaw_deviation"] == pytest.approx(0.1)  # (0 + 0.2 + 0.1 + 0.1) / 4
     assert m["max_yaw_deviation"] == pytest.approx(0.2)
     assert m["max_roll"] == pytest.approx(0.03) and m["max_pitch"] == pytest.approx(0.05)
+    assert m["max_roll_after_start"] == m["max_roll"] and m["max_pitch_after_start"] == m["max_pitch"]
+    m = run_metrics(v, 0.5, yaw=[0.0] * 4, roll=[0.01, -0.03, 0.0, 0.02], pitch=[0.0, 0.0, -0.05, 0.04], start_steps=2)
+    assert m["max_roll_after_start"] == pytest.approx(0.02) and m["max_pitch_after_start"] == pytest.approx(0.05)
+    assert m["max_roll"] == pytest.approx(0.03)  # the whole run still counts in max_roll
+    m = run_metrics(v, 0.5, [0.0] * 4, [0.01, -0.03, 0.0, 0.02], [0.0] * 4, start_steps=9)  # shorter run: all
+    assert m["max_roll_after_start"] == pytest.approx(0.03)
     # a run that oscillates around the target: zero mean-speed error, non-zero tracking error
     m = run_metrics([0.4, 0.6], 0.5, [0, 0], [0, 0], [0, 0])
     assert m["mean_speed_error"] == pytest.approx(0.0, abs=1e-12) and m["tracking_error"] == pytest.approx(0.1)

@@ -163,7 +163,8 @@ def test_eval_on_tiny_budget_writes_json_with_protocol_keys(tmp_path, tiny_polic
     assert p.returncode == 0, p.stderr
     res = json.loads(out.read_text())
     keys = {"target", "tracking_error", "mean_speed_error", "yaw_deviation", "max_roll", "max_pitch",
-            "max_yaw_deviation", "fell", "amplitude", "period", "v_ref"}
+            "max_yaw_deviation", "max_roll_after_start", "max_pitch_after_start", "fell", "amplitude", "period",
+            "v_ref"}
     assert [r["target"] for r in res["speeds"]] == [0.2, 1.2]
     assert all(keys <= set(r) for r in res["speeds"])
     assert {"tracking_error", "yaw_deviation"} <= set(res)
@@ -327,3 +328,22 @@ def test_configure_writes_the_same_weights_with_changed_env_settings(tiny_policy
         assert r.returncode == 2 and len(r.stderr.strip().splitlines()) == 1 and "Traceback" not in r.stderr, r.stderr
     assert not (tmp_path / "x").exists()
     assert sorted(os.listdir(tmp_path)) == ["configured"]  # no temporary folder left behind
+
+
+def test_range_suite_reports_the_maxima_with_and_without_the_start(tiny_policy):
+    """`eval --suite range`: every row carries the maxima over the whole run and after the start,
+    the latter never larger; the table shows both, and a step response for each ordered pair."""
+    from hopftrack.evaluate.speed_range import range_suite, range_table
+    from hopftrack.learn.policy import load_policy
+
+    res = range_suite(load_policy(tiny_policy), seconds=2.5, hold=0.5)
+    rows = res["protocol"]["speeds"]
+    lo, hi = load_policy(tiny_policy).config.env.command.speed_range
+    assert [r["target"] for r in rows] == [v for v in (round(0.1 * k, 1) for k in range(16)) if lo <= v <= hi]
+    for r in rows:
+        assert r["max_roll_after_start"] <= r["max_roll"] and r["max_pitch_after_start"] <= r["max_pitch"]
+    table = range_table(res)
+    assert "roll, pitch after 2 s" in table
+    assert f"{rows[0]['max_roll_after_start']:.3f}, {rows[0]['max_pitch_after_start']:.3f}" in table
+    n = len({s["from"] for s in res["steps"]})
+    assert len(res["steps"]) == n * (n - 1)

@@ -8,6 +8,8 @@ tracking error (run)       mean over the run of the per-step error              
 mean speed error           ``|mean v_x - v_T|``                                  m/s
 yaw deviation              mean ``|yaw(t) - yaw(0)|``                            rad
 max roll / pitch / yaw     max ``|roll|``, ``|pitch|``, ``|yaw - yaw(0)|``        rad
+max roll / pitch after     the same, over the run without its first            rad
+the start                  ``start_steps`` (the start from rest left out)
 =========================  ==================================================  =======
 """
 
@@ -21,18 +23,23 @@ def tracking_error(v_robot, v_target):
     return np.abs(np.asarray(v_robot) - np.asarray(v_target))
 
 
-def run_metrics(v_robot, v_target, yaw, roll, pitch) -> dict[str, float]:
-    """The protocol's metrics of one run (1-D series over the steps that count)."""
+def run_metrics(v_robot, v_target, yaw, roll, pitch, start_steps: int = 0) -> dict[str, float]:
+    """The protocol's metrics of one run (1-D series over the steps that count); the "after the
+    start" maxima leave out the first ``start_steps`` (all of the run if it is not longer)."""
     v_robot, yaw = np.asarray(v_robot, float), np.asarray(yaw, float)
+    roll, pitch = np.abs(np.asarray(roll, float)), np.abs(np.asarray(pitch, float))
+    late = slice(start_steps if start_steps < v_robot.size else 0, None)
     target = np.broadcast_to(np.asarray(v_target, float), v_robot.shape)
     return {
         "tracking_error": float(np.mean(tracking_error(v_robot, target))),
         "mean_speed_error": float(abs(np.mean(v_robot) - np.mean(target))),
         "mean_speed": float(np.mean(v_robot)),
         "yaw_deviation": float(np.mean(np.abs(yaw))),
-        "max_roll": float(np.max(np.abs(roll))),
-        "max_pitch": float(np.max(np.abs(pitch))),
+        "max_roll": float(np.max(roll)),
+        "max_pitch": float(np.max(pitch)),
         "max_yaw_deviation": float(np.max(np.abs(yaw))),
+        "max_roll_after_start": float(np.max(roll[late])),
+        "max_pitch_after_start": float(np.max(pitch[late])),
     }
 
 

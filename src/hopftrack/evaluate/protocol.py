@@ -3,7 +3,8 @@
 For each target speed: start standing (no joint noise), run ``seconds`` x 100 control steps with
 the deterministic policy in the env it was trained in (rebuilt from the policy's config), all
 targets in one batch. Per target, the metrics of ``hopftrack.env.metrics`` (tracking error, mean
-speed error, yaw deviation, max roll / pitch / yaw deviation; they stop at a fall), ``fell``,
+speed error, yaw deviation, max roll / pitch / yaw deviation, and max roll / pitch after the
+first ``START_SECONDS`` (2 s: the start from rest left out); they stop at a fall), ``fell``,
 and the TG parameters the policy chose: ``amplitude`` (A_h', rad), ``period`` (T', s),
 ``v_ref`` (m/s), averaged over the run. Top level: the averages of ``tracking_error`` and
 ``yaw_deviation`` over the targets.
@@ -26,6 +27,8 @@ MIN_SECONDS = 1.0 / CONTROL_HZ
 #: Most targets in one evaluation batch, and most simulated target-seconds (memory bound).
 MAX_TARGETS = 64
 MAX_TARGET_SECONDS = 6 * MAX_SECONDS
+#: The start from rest that the "after the start" maxima of roll and pitch leave out (s).
+START_SECONDS = 2.0
 
 
 def check_seconds(seconds, flag: str = "--seconds") -> float:
@@ -120,7 +123,8 @@ def evaluate(policy, speeds=PAPER_SPEEDS, seconds: float = 50.0, robot=None) -> 
         a = a if a.any() else np.ones_like(a)
         rows.append({
             "target": float(v),
-            **run_metrics(s["v_robot"][a, i], v, s["yaw"][a, i], s["roll"][a, i], s["pitch"][a, i]),
+            **run_metrics(s["v_robot"][a, i], v, s["yaw"][a, i], s["roll"][a, i], s["pitch"][a, i],
+                          start_steps=int(round(START_SECONDS * CONTROL_HZ))),
             "fell": bool(not s["alive"][-1, i]),
             "amplitude": float(np.mean(s["amplitude"][a, i])),
             "period": float(np.mean(s["period"][a, i])),

@@ -64,8 +64,9 @@ def range_suite(policy, seconds: float = 50.0, seed: int = 0, robot=None, hold: 
 
 
 def range_table(result: dict) -> str:
-    lines = ["| target (m/s) | tracking error | mean speed | yaw dev. (rad) | max roll | max pitch | fell | A_h' (rad) | T' (s) |",
-             "|---|---|---|---|---|---|---|---|---|"]
+    lines = ["| target (m/s) | tracking error | mean speed | yaw dev. (rad) | max roll | max pitch "
+             "| roll, pitch after 2 s | fell | A_h' (rad) | T' (s) |",
+             "|---|---|---|---|---|---|---|---|---|---|"]
     g = result["goals"]
 
     def mark(v, goal):
@@ -74,12 +75,14 @@ def range_table(result: dict) -> str:
     for r in result["protocol"]["speeds"]:
         lines.append(f"| {r['target']:.1f} | {mark(r['tracking_error'], g['tracking_error'])} | {r['mean_speed']:.3f} | "
                      f"{mark(r['yaw_deviation'], g['yaw_deviation'])} | {mark(r['max_roll'], g['max_roll'])} | "
-                     f"{mark(r['max_pitch'], g['max_pitch'])} | {'yes' if r['fell'] else 'no'} | "
+                     f"{mark(r['max_pitch'], g['max_pitch'])} | "
+                     f"{r['max_roll_after_start']:.3f}, {r['max_pitch_after_start']:.3f} | {'yes' if r['fell'] else 'no'} | "
                      f"{r['amplitude']:.3f} | {r['period']:.3f} |")
     p = result["protocol"]
-    lines.append(f"| **mean** | **{p['tracking_error']:.3f}** | | **{p['yaw_deviation']:.3f}** | | | {p['falls']} falls | | |")
+    lines.append(f"| **mean** | **{p['tracking_error']:.3f}** | | **{p['yaw_deviation']:.3f}** | | | | {p['falls']} falls | | |")
     lines.append("")
-    lines.append("x: misses the goal (tracking error <= 0.030 m/s, yaw <= 0.007 rad, |roll|, |pitch| <= 0.05 rad).")
+    lines.append("x: misses the goal (tracking error <= 0.030 m/s, yaw <= 0.007 rad, |roll|, |pitch| <= 0.05 rad, "
+                 "over the whole run). After 2 s: the maxima without the start from rest.")
     if result["steps"]:
         speeds = sorted({r["from"] for r in result["steps"]})
         lines += ["", "Settling time (s) after a step from the row's target to the column's (goal <= 0.5 s; - never):", "",
