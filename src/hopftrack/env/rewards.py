@@ -3,7 +3,7 @@
 ``R = sum_k w_k r_k`` over the registry :data:`REWARD_TERMS` (name, formula, function), with
 the signed weights of :class:`RewardWeights` (penalties negative); the defaults are the paper's:
 ``R = R_vel + 0.5 R_ori + 0.2 R_motion - 0.001 R_smooth - 0.2 R_balance - 0.00002 R_torque``
-(and ours, off by default: ``R_tilt``, the trunk's roll and pitch angles).
+(and ours, off by default: ``R_roll`` and ``R_pitch``, the trunk's angles).
 Vectors are reduced with the L1 norm (sum of absolute values). The reward table of the docs
 and docstrings is generated from the registry (:func:`reward_table`).
 """
@@ -37,8 +37,10 @@ class RewardWeights(Section):
     """weight of R_balance (roll and pitch rates)"""
     torque: float = Field(-0.00002, ge=-1e3, le=1e3)
     """weight of R_torque (joint torques)"""
-    tilt: float = Field(0.0, ge=-1e3, le=1e3)
-    """weight of R_tilt (roll and pitch angles; ours, 0 = the paper's reward)"""
+    roll: float = Field(0.0, ge=-1e3, le=1e3)
+    """weight of R_roll (trunk roll angle; ours, 0 = the paper's reward)"""
+    pitch: float = Field(0.0, ge=-1e3, le=1e3)
+    """weight of R_pitch (trunk pitch angle; ours, 0 = the paper's reward)"""
 
 
 #: Which speed sets C: "robot" is the paper's C = 1 / (2 |v_R|); "target" uses C = 1 / (2 |v_T|).
@@ -115,10 +117,10 @@ def balance_penalty(roll_rate, pitch_rate):
     return np.abs(roll_rate) + np.abs(pitch_rate)
 
 
-def tilt_penalty(roll, pitch):
-    """``R_tilt = |roll| + |pitch|`` (trunk angles, rad): keeps the trunk level, where
-    ``R_balance`` only damps its rates (a constant lean costs it nothing)."""
-    return np.abs(roll) + np.abs(pitch)
+def tilt_penalty(angle):
+    """``R_roll = |roll|``, ``R_pitch = |pitch|`` (trunk angles, rad): keep the trunk level, where
+    ``R_balance`` only damps the rates (a constant lean costs it nothing)."""
+    return np.abs(angle)
 
 
 def torque_penalty(torque):
@@ -165,8 +167,10 @@ REWARD_TERMS: tuple[RewardTerm, ...] = (
     RewardTerm("balance", "abs(roll rate) + abs(pitch rate)",
                lambda i, c: balance_penalty(i.angvel[:, 0], i.angvel[:, 1])),
     RewardTerm("torque", "sum abs(tau)", lambda i, c: torque_penalty(i.torque)),
-    RewardTerm("tilt", "abs(roll) + abs(pitch) (trunk angles; ours, weight 0 = the paper's reward)",
-               lambda i, c: tilt_penalty(i.roll, i.pitch)),
+    RewardTerm("roll", "abs(roll) (trunk angle; ours, weight 0 = the paper's reward)",
+               lambda i, c: tilt_penalty(i.roll)),
+    RewardTerm("pitch", "abs(pitch) (trunk angle; ours, weight 0 = the paper's reward)",
+               lambda i, c: tilt_penalty(i.pitch)),
 )
 
 
