@@ -141,7 +141,8 @@ def _tg_variants():
            {"action.foot_placement_gain": 0.58, "action.foot_placement_tau": 0.03,
             "action.foot_placement_deadband": 0.05, "action.foot_placement_legs": "swing"},
            {"action.foot_placement_gain": 0.58, "action.foot_placement_legs": "swing_hold"},
-           {"action.heading_correction_tau": 0.1, "action.foot_placement_gain": 0.58}]
+           {"action.heading_correction_tau": 0.1, "action.foot_placement_gain": 0.58},
+           {"tg.amplitude_rate": 1.5}]
     if "oscillator" in TGConfig.model_fields:  # both limit-cycle forms of HopfTG
         out += [{"tg.oscillator": "amplitude", "tg.scaling": "go1"},
                 {"tg.oscillator": "unit", "tg.knee_lift_ramp": 0.3}]
@@ -419,7 +420,7 @@ def test_export_of_a_policy_with_every_outer_loop_passes_its_replay_check(tiny_p
     src = tmp_path / "loops"
     r = cli("configure", "--policy", tiny_policy, "--out", src, "--env.command.speed_integral_gain", "2",
             "--env.action.heading_correction_tau", "0.1", "--env.action.foot_placement_gain", "0.58",
-            "--env.action.foot_placement_legs", "swing")
+            "--env.action.foot_placement_legs", "swing", "--env.tg.amplitude_rate", "1.5")
     assert r.returncode == 0, r.stderr
     out = tmp_path / "export"
     r = cli("export", "--policy", src, "--out", out)

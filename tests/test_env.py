@@ -15,7 +15,7 @@ from hopftrack.env.config import EnvConfig
 from hopftrack.env.gym_env import Go1SpeedEnv, Go1SpeedVectorEnv
 from hopftrack.env.locomotion import LocomotionEnv
 from hopftrack.env.mirror import mirror_state
-from hopftrack.env.observation import ACTION_DIM, OBS_DIM, obs_slices
+from hopftrack.env.observation import ACTION, ACTION_DIM, OBS_DIM, obs_slices
 from hopftrack.errors import UsageError
 
 S = obs_slices()
@@ -687,3 +687,29 @@ def test_heading_correction_holds_the_heading_against_a_turning_disturbance(robo
     assert np.abs(q[:, thigh] - q0[:, thigh]).max() > 1e-4
     env.close()
     ref.close()
+
+
+def test_amplitude_rate_bounds_each_change_of_the_tg_amplitude(robot):
+    """env.tg.amplitude_rate r: A_h' moves by at most r dt per control step, from the zero
+    action's value at a reset, and follows the policy exactly once it has caught up; 0 leaves the
+    action's value (the paper's TG). The float and array forms agree bit for bit."""
+    from hopftrack.env.features import amplitude_rate_limit
+
+    assert amplitude_rate_limit(0.3, 0.0, 1.5, 0.01) == pytest.approx(0.015)
+    assert amplitude_rate_limit(0.0, 0.3, 1.5, 0.01) == pytest.approx(0.285)
+    assert amplitude_rate_limit(0.101, 0.1, 1.5, 0.01) == 0.101
+    for a, p in [(0.3, 0.0), (0.0, 0.3), (0.2, 0.19), (0.05, 0.2)]:
+        assert amplitude_rate_limit(a, p, 1.5, 0.01) == float(amplitude_rate_limit(np.array([a]), np.array([p]), 1.5, 0.01)[0])
+    rate = 1.5
+    free, limited = make_env(robot, num_envs=2), make_env(robot, num_envs=2, **{"tg.amplitude_rate": rate})
+    a = np.zeros((2, ACTION_DIM))
+    a[:, ACTION["tg_amplitude"].start] = [1.0, 0.4]  # a jump to a long stride from the stand
+    previous = limited.amplitude.copy()
+    wanted = free.scaling.amplitude(a[:, ACTION["tg_amplitude"].start])
+    for k in range(60):
+        _, _, _, _, fi = free.step(a)
+        _, _, _, _, li = limited.step(a)
+        np.testing.assert_array_equal(fi["amplitude"], wanted)
+        assert np.all(np.abs(li["amplitude"] - previous) <= rate * limited.dt + 1e-12)
+        previous = li["amplitude"]
+    np.testing.assert_array_equal(li["amplitude"], wanted)  # caught up: A_max / (r dt) < 60 steps

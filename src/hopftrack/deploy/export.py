@@ -112,6 +112,7 @@ def controller_spec(policy, robot=None) -> dict:
             "knee_amplitude": tg.knee_amplitude, "gait": tg.gait, "phase_offsets": fl(gait_offsets(tg.gait)),
             "oscillator": getattr(tg, "oscillator", "amplitude"),
             "knee_lift_ramp": float(getattr(tg, "knee_lift_ramp", 0.0)),
+            "amplitude_rate": float(getattr(tg, "amplitude_rate", 0.0)),
             "legs": list(LEGS),
             "box": {"name": tg.scaling, "a0": box.a0, "a1": box.a1, "t0": box.t0, "t1": box.t1,
                     "amplitude": "A_h' = a0 + a1 |a_amp| (rad)", "period": "T' = t0 + t1 |a_per| (s)"},

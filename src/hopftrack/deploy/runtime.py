@@ -95,6 +95,7 @@ class Controller:
             # limit-cycle radius: "amplitude" (the paper's, mu = A_h'^2) or "unit" (signals scaled by A_h')
             self.unit = tg.get("oscillator", "amplitude") == "unit"
             self.lift_ramp = float(tg.get("knee_lift_ramp", 0.0)) if self.unit else 0.0
+            self.amplitude_rate = float(tg.get("amplitude_rate", 0.0))  # absent in older exports: none
             self.phase_offsets = np.asarray(tg["phase_offsets"], dtype=np.float64)
             self.nominal = np.asarray(robot["nominal_pose"], dtype=np.float64)
             self.lower = np.asarray(robot["joint_limits"]["lower"], dtype=np.float64)
@@ -261,7 +262,10 @@ class Controller:
         a = np.asarray(action, dtype=np.float64)
         a = np.minimum(np.maximum(np.where(a == a, a, 0.0), -1.0), 1.0)  # NaN -> 0, clip (the env's rule)
         self.action = a
-        self.amplitude = float(self.box.amplitude(a[self._amp]))
+        amplitude = float(self.box.amplitude(a[self._amp]))
+        if self.amplitude_rate:
+            amplitude = features.amplitude_rate_limit(amplitude, self.amplitude, self.amplitude_rate, self.dt)
+        self.amplitude = amplitude
         self.period = float(self.box.period(a[self._per]))
         # One leg at a time on floats: on 4-element arrays NumPy's per-call overhead is twice the
         # arithmetic; the values are bitwise those of the array form the env runs (tested).

@@ -80,6 +80,17 @@ def speed_integral_step(correction, target, measured, previous_target, dt: float
     return np.where(target > 0.0, u, 0.0)
 
 
+def amplitude_rate_limit(amplitude, previous, rate: float, dt: float):
+    """The TG amplitude with a bounded rate: ``A_t = clip(A_policy, A_{t-1} - r dt, A_{t-1} + r dt)``
+    (``r`` rad/s; ``A_{t-1}`` the amplitude the TG ran with in the last control step, the zero
+    action's at a reset). The stride then grows from a stand over ``A / r`` seconds instead of
+    at once: with the oscillators reset to the ends of their swing, a step in ``A`` would move
+    every thigh target by ``A`` in one control step."""
+    if isinstance(amplitude, float):
+        return min(max(amplitude, previous - rate * dt), previous + rate * dt)
+    return np.clip(amplitude, previous - rate * dt, previous + rate * dt)
+
+
 def commanded_speed(target, correction):
     """The speed the policy is commanded: ``v_c = max(v_T + u, 0)`` (``u``: :func:`speed_integral_step`)."""
     if isinstance(target, float):

@@ -29,7 +29,7 @@ import numpy as np
 from hopftrack.env.config import CONTROL_HZ, EnvConfig
 from hopftrack.env.metrics import tracking_error
 from hopftrack.env.mirror import MirrorMaps
-from hopftrack.env.features import (commanded_speed, ema_step, foot_placement_offsets, heading_stride_scale,
+from hopftrack.env.features import (amplitude_rate_limit, commanded_speed, ema_step, foot_placement_offsets, heading_stride_scale,
                                     lateral_foot_placement, speed_integral_step)
 from hopftrack.env.observation import ACTION, ACTION_DIM, obs_dim, obs_layout, obs_slices
 from hopftrack.env.physics import BatchedPhysics
@@ -265,7 +265,10 @@ class LocomotionEnv:
         self.prev_prev_actions[:] = self.prev_actions
         self.prev_actions[:] = self.actions
         self.actions[:] = a
-        self.amplitude[:] = self.scaling.amplitude(a[:, ACTION["tg_amplitude"]][:, 0])
+        amplitude = self.scaling.amplitude(a[:, ACTION["tg_amplitude"]][:, 0])
+        if self.cfg.tg.amplitude_rate:
+            amplitude = amplitude_rate_limit(amplitude, self.amplitude, self.cfg.tg.amplitude_rate, self.dt)
+        self.amplitude[:] = amplitude
         self.period[:] = self.scaling.period(a[:, ACTION["tg_period"]][:, 0])
         self.tg.step(self.amplitude, self.period, self.dt)
         offsets = self.tg.joint_offsets(self.robot.thigh_sign, self.robot.knee_sign)

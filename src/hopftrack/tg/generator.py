@@ -45,6 +45,8 @@ class TGConfig(Section):
     """[low, high] of A_h' (rad) the policy's action maps to (null: the scaling's)"""
     period_range: tuple[float, float] | None = None
     """[low, high] of T' (s) the policy's action maps to (null: the scaling's)"""
+    amplitude_rate: float = Field(0.0, ge=0.0, le=1e3)
+    """largest change of A_h' per second (rad/s) the TG follows (0: none, the paper's)"""
 
     @field_validator("amplitude_range", "period_range")
     @classmethod
