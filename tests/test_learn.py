@@ -2,6 +2,7 @@
 
 import json
 import os
+import stat
 
 import numpy as np
 import pytest
@@ -317,6 +318,9 @@ def test_configure_writes_the_same_weights_with_changed_env_settings(tiny_policy
     with open(out / "config.json") as f:
         meta = json.load(f)
     assert meta["configured"]["changes"]["env.command.speed_integral_gain"] == [0.0, 2.0]
+    umask = os.umask(0)
+    os.umask(umask)
+    assert stat.S_IMODE(os.stat(out).st_mode) == 0o777 & ~umask  # not the private mode of a temp folder
     obs = np.random.default_rng(0).normal(size=(4, 58))
     np.testing.assert_array_equal(p(obs), src(obs))  # the same actor
     for args in (["--out", out, "--env.command.speed_integral_gain", "1"],  # --out not empty

@@ -121,7 +121,11 @@ def atomic_savefig(fig, path: str, dpi: int = 110) -> None:
 
 def move_folder_into_place(tmp: str, out: str) -> None:
     """The folder ``tmp`` becomes ``out`` (written whole or not at all); a previous folder in
-    ``out`` is moved aside first, then removed (and put back if the move fails)."""
+    ``out`` is moved aside first, then removed (and put back if the move fails). The folder gets
+    the permissions of one made with ``os.mkdir`` (``tempfile.mkdtemp`` makes it private)."""
+    umask = os.umask(0)
+    os.umask(umask)
+    os.chmod(tmp, 0o777 & ~umask)
     old = None
     if os.path.isdir(out):
         if os.listdir(out):
