@@ -306,3 +306,27 @@ def test_the_robust_track_preset_and_configure_reproduce_the_shipped_default_pol
     differ = [p for p, _, _ in changed_fields(shipped, preset)]
     assert all(p.startswith("runner.") or p == "env.physics.nthread" for p in differ), differ
     assert shipped.env.randomization.latency_steps == (0, 1) and shipped.env.action.heading_correction_tau == 0.1
+
+
+def test_the_robust_level_preset_and_configure_reproduce_go1_level():
+    """go1_level is `train --config robust_level --seed 6 --init_from RUN` (RUN go1_robust's, as for
+    go1_track), then `configure --env.command.speed_integral_gain 2`: the trees differ only in
+    threads and bookkeeping; its reward has the trunk-angle terms, go1_track's has not."""
+    from hopftrack.config import load_config_text
+    from hopftrack.learn.policy import POLICIES_DIR
+    from hopftrack.learn.trainer import changed_fields
+
+    with open(os.path.join(POLICIES_DIR, "go1_level", "config.json")) as f:
+        meta = json.load(f)
+    shipped = from_saved(meta["config"], "go1_level")
+    assert meta["configured"]["changes"] == {"env.command.speed_integral_gain": [0.0, 2.0]}
+    preset = TrainConfig.build(load_config_text("robust_level"), {"seed": 6, "init_from": shipped.init_from})
+    preset = preset.replace(**{"env.command.speed_integral_gain": 2.0})
+    differ = [p for p, _, _ in changed_fields(shipped, preset)]
+    assert all(p.startswith("runner.") or p == "env.physics.nthread" for p in differ), differ
+    w = shipped.env.reward.weights
+    assert (w.roll, w.pitch) == (-3.0, -3.0)
+    with open(os.path.join(POLICIES_DIR, "go1_track", "config.json")) as f:
+        track = from_saved(json.load(f)["config"], "go1_track")
+    assert (track.env.reward.weights.roll, track.env.reward.weights.pitch) == (0.0, 0.0)
+    assert track.init_from == shipped.init_from
