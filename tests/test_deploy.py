@@ -142,7 +142,7 @@ def _tg_variants():
             "action.foot_placement_deadband": 0.05, "action.foot_placement_legs": "swing"},
            {"action.foot_placement_gain": 0.58, "action.foot_placement_legs": "swing_hold"},
            {"action.heading_correction_tau": 0.1, "action.foot_placement_gain": 0.58},
-           {"tg.amplitude_rate": 1.5}]
+           {"tg.amplitude_rate": 1.5, "tg.start_phase": 0.25}]
     if "oscillator" in TGConfig.model_fields:  # both limit-cycle forms of HopfTG
         out += [{"tg.oscillator": "amplitude", "tg.scaling": "go1"},
                 {"tg.oscillator": "unit", "tg.knee_lift_ramp": 0.3}]

@@ -100,6 +100,28 @@ def test_trot_pairs_diagonal_legs():
     assert phase_angle(0.3, 0.6) == pytest.approx(np.pi * 0.5)
 
 
+@pytest.mark.parametrize("beta", [0.5, 0.6])
+def test_start_phase_puts_the_legs_at_that_cycle_fraction(beta):
+    """start_phase s: leg i at cycle fraction s + offset_i. s = beta / 2 puts FR, RL mid-stance
+    and FL, RR mid-swing (when swing and stance take the same share: half a cycle apart), with
+    every thigh signal x = 0; s = 0 is the old reset, FR at touch-down (x = r, z = 0)."""
+    r = 0.2
+    x0, z0 = initial_state("trot", r, beta)
+    np.testing.assert_allclose([x0[0], z0[0]], [r, 0.0], atol=1e-12)
+    x, z = initial_state("trot", r, beta, beta / 2)
+    np.testing.assert_allclose(np.arctan2(z, x)[[0, 3]], np.pi / 2)  # FR, RL mid-stance
+    np.testing.assert_allclose(x[[0, 3]], 0.0, atol=1e-12)
+    np.testing.assert_allclose(z[[0, 3]], r)
+    swing_mid = phase_angle(beta / 2 + 0.5, beta)  # FL, RR half a cycle later
+    np.testing.assert_allclose(np.arctan2(z, x)[[1, 2]] % (2 * np.pi), swing_mid)
+    assert np.all(z[[1, 2]] < 0)  # in swing
+    if beta == 0.5:
+        np.testing.assert_allclose(x, 0.0, atol=1e-12)
+    tg = HopfTG(3, TGConfig(start_phase=beta / 2, beta=beta))
+    tg.reset(r)  # the env's TG resets there too (on its limit cycle, whatever its radius)
+    np.testing.assert_allclose(np.arctan2(tg.z, tg.x), np.broadcast_to(np.arctan2(z, x), (3, 4)), atol=1e-12)
+
+
 def _foot_x_in_trunk(robot, q12):
     import mujoco
 

@@ -113,13 +113,15 @@ def controller_spec(policy, robot=None) -> dict:
             "oscillator": getattr(tg, "oscillator", "amplitude"),
             "knee_lift_ramp": float(getattr(tg, "knee_lift_ramp", 0.0)),
             "amplitude_rate": float(getattr(tg, "amplitude_rate", 0.0)),
+            "start_phase": float(getattr(tg, "start_phase", 0.0)),
             "legs": list(LEGS),
             "box": {"name": tg.scaling, "a0": box.a0, "a1": box.a1, "t0": box.t0, "t1": box.t1,
                     "amplitude": "A_h' = a0 + a1 |a_amp| (rad)", "period": "T' = t0 + t1 |a_per| (s)"},
             "reference_speed": "v_ref = 4 link_length cos(theta0) sin(A_h') / (beta T')",
             "limit_cycle": "radius A_h' (oscillator 'amplitude', the paper's mu = A_h'^2) or 1 (oscillator 'unit': "
                            "thigh signal A_h' x, knee lift scaled by clip(A_h' / knee_lift_ramp, 0, 1))",
-            "reset": "oscillators on the limit cycle at the gait's phase offsets, A_h' = a0, T' = t0",
+            "reset": "oscillators on the limit cycle at cycle fractions start_phase + the gait's phase offsets, "
+                     "A_h' = a0, T' = t0",
         },
         "robot": {
             "joint_order": list(JOINT_NAMES),

@@ -96,6 +96,7 @@ class Controller:
             self.unit = tg.get("oscillator", "amplitude") == "unit"
             self.lift_ramp = float(tg.get("knee_lift_ramp", 0.0)) if self.unit else 0.0
             self.amplitude_rate = float(tg.get("amplitude_rate", 0.0))  # absent in older exports: none
+            self.start_phase = float(tg.get("start_phase", 0.0))  # absent in older exports: touch-down
             self.phase_offsets = np.asarray(tg["phase_offsets"], dtype=np.float64)
             self.nominal = np.asarray(robot["nominal_pose"], dtype=np.float64)
             self.lower = np.asarray(robot["joint_limits"]["lower"], dtype=np.float64)
@@ -167,7 +168,7 @@ class Controller:
         self.action = np.zeros(self.action_dim)
         self.amplitude = float(self.box.amplitude(0.0))
         self.period = float(self.box.period(0.0))
-        self.x, self.z = gaits.initial_state(self.phase_offsets, self._radius(), self.beta)
+        self.x, self.z = gaits.initial_state(self.phase_offsets, self._radius(), self.beta, self.start_phase)
         self.yaw0 = 0.0 if sensors is None else float(np.asarray(sensors["rpy"], dtype=np.float64)[2])
         self.speed_error_ema = np.zeros(len(self.ema_taus))
         self.lateral_speed = 0.0  # v_y of the last observation (the foot placement's input)

@@ -35,12 +35,13 @@ def phase_angle(cycle_fraction, beta):
     return np.where(c < beta, np.pi * c / beta, np.pi + np.pi * (c - beta) / (1.0 - beta))
 
 
-def initial_state(gait, amplitude, beta):
-    """Oscillator states (x, z) on the limit cycle for the gait, shape (..., 4) each.
+def initial_state(gait, amplitude, beta, start: float = 0.0):
+    """Oscillator states (x, z) on the limit cycle for the gait, shape (..., 4) each: leg i at
+    cycle fraction ``start + offset_i`` (``start`` 0: FR at touch-down).
 
     ``gait``: a name of :data:`GAITS` or the four phase offsets themselves (an exported
     controller carries the offsets, not the table)."""
     offsets = gait_offsets(gait) if isinstance(gait, str) else np.asarray(gait, dtype=np.float64)
-    theta = phase_angle(offsets, beta)
+    theta = phase_angle(offsets + start, beta)
     amplitude = np.asarray(amplitude, dtype=np.float64)[..., None]
     return amplitude * np.cos(theta), amplitude * np.sin(theta)

@@ -45,6 +45,9 @@ class TGConfig(Section):
     """[low, high] of A_h' (rad) the policy's action maps to (null: the scaling's)"""
     period_range: tuple[float, float] | None = None
     """[low, high] of T' (s) the policy's action maps to (null: the scaling's)"""
+    start_phase: float = Field(0.0, ge=0.0, lt=1.0)
+    """cycle fraction FR is at when an episode starts (0: touch-down, every thigh at an end of
+    its swing; beta / 2: one pair mid-stance, the other mid-swing, every thigh at the nominal)"""
     amplitude_rate: float = Field(0.0, ge=0.0, le=1e3)
     """largest change of A_h' per second (rad/s) the TG follows (0: none, the paper's)"""
 
@@ -112,7 +115,7 @@ class HopfTG:
         amplitude = np.broadcast_to(np.asarray(amplitude, dtype=float), (self.num_envs,))
         check_tg_parameters(amplitude, 1.0, self.unit)
         mask = np.ones(self.num_envs, bool) if mask is None else np.asarray(mask, bool)
-        x, z = initial_state(self.config.gait, self._radius(amplitude)[mask], self.config.beta)
+        x, z = initial_state(self.config.gait, self._radius(amplitude)[mask], self.config.beta, self.config.start_phase)
         self.x[mask], self.z[mask] = x, z
         self.amplitude[mask] = amplitude[mask]
 
