@@ -288,45 +288,42 @@ def test_the_robust_fp_preset_reproduces_go1_robust_fp():
     assert shipped.env.action.foot_placement_legs == "swing" and shipped.init_from is not None
 
 
-def test_the_robust_track_preset_and_configure_reproduce_the_shipped_default_policy():
-    """The default go1_track is `train --config robust_track --seed 6 --init_from RUN` (RUN a
-    `--config robust --seed 0` run: go1_robust's), then `configure --env.command.speed_integral_gain 2`: the
-    trees differ only in threads and bookkeeping, and config.json records the configured change."""
-    from hopftrack.config import load_config_text
-    from hopftrack.learn.policy import DEFAULT_POLICY
-    from hopftrack.learn.trainer import changed_fields
-
-    assert os.path.basename(DEFAULT_POLICY) == "go1_track"
-    with open(os.path.join(DEFAULT_POLICY, "config.json")) as f:
-        meta = json.load(f)
-    shipped = from_saved(meta["config"], "go1_track")
-    assert meta["configured"]["changes"] == {"env.command.speed_integral_gain": [0.0, 2.0]}
-    preset = TrainConfig.build(load_config_text("robust_track"), {"seed": 6, "init_from": shipped.init_from})
-    preset = preset.replace(**{"env.command.speed_integral_gain": 2.0})
-    differ = [p for p, _, _ in changed_fields(shipped, preset)]
-    assert all(p.startswith("runner.") or p == "env.physics.nthread" for p in differ), differ
-    assert shipped.env.randomization.latency_steps == (0, 1) and shipped.env.action.heading_correction_tau == 0.1
-
-
-def test_the_robust_level_preset_and_configure_reproduce_go1_level():
-    """go1_level is `train --config robust_level --seed 6 --init_from RUN` (RUN go1_robust's, as for
-    go1_track), then `configure --env.command.speed_integral_gain 2`: the trees differ only in
-    threads and bookkeeping; its reward has the trunk-angle terms, go1_track's has not."""
+def _shipped_from_preset_and_configure(name: str, preset_name: str, seed: int):
+    """The shipped policy ``name`` against `train --config PRESET --seed SEED --init_from RUN`
+    then `configure --env.command.speed_integral_gain 2`: the trees may differ only in threads
+    and bookkeeping, and config.json records the configured change. Returns the shipped tree."""
     from hopftrack.config import load_config_text
     from hopftrack.learn.policy import POLICIES_DIR
     from hopftrack.learn.trainer import changed_fields
 
-    with open(os.path.join(POLICIES_DIR, "go1_level", "config.json")) as f:
+    with open(os.path.join(POLICIES_DIR, name, "config.json")) as f:
         meta = json.load(f)
-    shipped = from_saved(meta["config"], "go1_level")
+    shipped = from_saved(meta["config"], name)
     assert meta["configured"]["changes"] == {"env.command.speed_integral_gain": [0.0, 2.0]}
-    preset = TrainConfig.build(load_config_text("robust_level"), {"seed": 6, "init_from": shipped.init_from})
+    preset = TrainConfig.build(load_config_text(preset_name), {"seed": seed, "init_from": shipped.init_from})
     preset = preset.replace(**{"env.command.speed_integral_gain": 2.0})
     differ = [p for p, _, _ in changed_fields(shipped, preset)]
     assert all(p.startswith("runner.") or p == "env.physics.nthread" for p in differ), differ
+    return shipped
+
+
+def test_the_robust_track_preset_and_configure_reproduce_the_shipped_default_policy():
+    """The default go1_track is `train --config robust_track --seed 6 --init_from RUN` (RUN a
+    `--config robust --seed 0` run: go1_robust's), then `configure --env.command.speed_integral_gain 2`."""
+    from hopftrack.learn.policy import DEFAULT_POLICY
+
+    assert os.path.basename(DEFAULT_POLICY) == "go1_track"
+    shipped = _shipped_from_preset_and_configure("go1_track", "robust_track", 6)
+    assert shipped.env.randomization.latency_steps == (0, 1) and shipped.env.action.heading_correction_tau == 0.1
+    w = shipped.env.reward.weights
+    assert (w.roll, w.pitch) == (0.0, 0.0)
+
+
+def test_the_robust_level_preset_and_configure_reproduce_go1_level():
+    """go1_level is `train --config robust_level --seed 6 --init_from RUN` (RUN go1_robust's, as for
+    go1_track), then the same configure; its reward has the trunk-angle terms."""
+    shipped = _shipped_from_preset_and_configure("go1_level", "robust_level", 6)
     w = shipped.env.reward.weights
     assert (w.roll, w.pitch) == (-3.0, -3.0)
-    with open(os.path.join(POLICIES_DIR, "go1_track", "config.json")) as f:
-        track = from_saved(json.load(f)["config"], "go1_track")
-    assert (track.env.reward.weights.roll, track.env.reward.weights.pitch) == (0.0, 0.0)
+    track = _shipped_from_preset_and_configure("go1_track", "robust_track", 6)
     assert track.init_from == shipped.init_from
