@@ -29,8 +29,8 @@ import numpy as np
 from hopftrack.env.config import CONTROL_HZ, EnvConfig
 from hopftrack.env.metrics import tracking_error
 from hopftrack.env.mirror import MirrorMaps
-from hopftrack.env.features import (amplitude_rate_limit, commanded_speed, ema_step, foot_placement_offsets, heading_stride_scale,
-                                    lateral_foot_placement, speed_integral_step)
+from hopftrack.env.features import (amplitude_rate_limit, commanded_speed, ema_step, foot_placement_offsets,
+                                    heading_stride_scale, lateral_foot_placement, speed_integral_step)
 from hopftrack.env.observation import ACTION, ACTION_DIM, obs_dim, obs_layout, obs_slices
 from hopftrack.env.physics import BatchedPhysics
 from hopftrack.env.randomization import Randomizer

@@ -18,7 +18,7 @@ import numpy as np
 
 from hopftrack.env.config import CONTROL_HZ
 from hopftrack.env.metrics import recovery_time
-from hopftrack.evaluate.protocol import check_seconds, evaluate, run_policy
+from hopftrack.evaluate.protocol import START_SECONDS, check_seconds, evaluate, run_policy
 
 RANGE_SPEEDS = tuple(round(0.1 * k, 1) for k in range(16))
 STEP_SPEEDS = (0.0, 0.3, 0.6, 1.0, 1.5)
@@ -65,7 +65,7 @@ def range_suite(policy, seconds: float = 50.0, seed: int = 0, robot=None, hold: 
 
 def range_table(result: dict) -> str:
     lines = ["| target (m/s) | tracking error | mean speed | yaw dev. (rad) | max roll | max pitch "
-             "| roll, pitch after 2 s | fell | A_h' (rad) | T' (s) |",
+             f"| roll, pitch after {START_SECONDS:g} s | fell | A_h' (rad) | T' (s) |",
              "|---|---|---|---|---|---|---|---|---|---|"]
     g = result["goals"]
 
@@ -82,7 +82,7 @@ def range_table(result: dict) -> str:
     lines.append(f"| **mean** | **{p['tracking_error']:.3f}** | | **{p['yaw_deviation']:.3f}** | | | | {p['falls']} falls | | |")
     lines.append("")
     lines.append("x: misses the goal (tracking error <= 0.030 m/s, yaw <= 0.007 rad, |roll|, |pitch| <= 0.05 rad, "
-                 "over the whole run). After 2 s: the maxima without the start from rest.")
+                 f"over the whole run). After {START_SECONDS:g} s: the maxima without the start from rest.")
     if result["steps"]:
         speeds = sorted({r["from"] for r in result["steps"]})
         lines += ["", "Settling time (s) after a step from the row's target to the column's (goal <= 0.5 s; - never):", "",
