@@ -84,6 +84,11 @@ REVIEWED = [
     ("env.command.speed_integral_gain", -1.0), ("env.command.speed_integral_gain", float("nan")),
     ("env.command.speed_integral_limit", 2.0), ("env.command.speed_integral_band", 0.0),
     ("env.command.speed_integral_band", "x"),
+    # the trunk-angle terms and the TG's start and amplitude rate
+    ("env.reward.tilt_limit", 0.0), ("env.reward.tilt_limit", -0.1), ("env.reward.tilt_limit", float("nan")),
+    ("env.reward.weights.roll", float("inf")), ("env.reward.weights.pitch", "x"),
+    ("env.tg.start_phase", 1.0), ("env.tg.start_phase", -0.1), ("env.tg.amplitude_rate", -1.0),
+    ("env.tg.amplitude_rate", float("nan")),
     # the heading correction
     ("env.action.heading_correction_tau", -0.1), ("env.action.heading_correction_tau", 0.005),
     ("env.action.heading_correction_tau", float("nan")), ("env.action.heading_correction_tau", "x"),

@@ -106,6 +106,7 @@ def test_other_terms_by_hand():
     assert R.balance_penalty(-0.3, 0.2) == pytest.approx(0.5)
     assert R.torque_penalty(np.array([1.0, -2.0, 3.0])) == pytest.approx(6.0)
     assert R.tilt_penalty(np.array([0.1, -0.1])) == pytest.approx([0.1, 0.1])  # a lean either way
+    assert R.tilt_penalty(np.array([0.03, -0.3]), 0.05) == pytest.approx([0.03, 0.05])  # a push's tilt capped
 
 
 def test_total_reward_paper_weights():

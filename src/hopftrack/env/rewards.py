@@ -57,6 +57,9 @@ class RewardConfig(Section):
     """speed that sets C in R_vel: target (ours, C = 1/(2|v_T|)) or robot (paper, C = 1/(2|v_R|))"""
     c_gain: float = Field(4.0, gt=0.0, le=1e3)
     """multiplies C of R_vel (1 = paper)"""
+    tilt_limit: float | None = Field(None, gt=0.0, le=3.2)
+    """rad at which R_roll and R_pitch stop growing (null: they never do): a lean is charged in
+    full, a push's large tilt only up to the limit"""
     heading_gain: float = Field(1.0, ge=0.0, le=1e3)
     """yaw-rate command -k (yaw - yaw0) that holds the heading in R_ori (0 = paper's command 0)"""
     weights: RewardWeights = RewardWeights()
@@ -117,10 +120,13 @@ def balance_penalty(roll_rate, pitch_rate):
     return np.abs(roll_rate) + np.abs(pitch_rate)
 
 
-def tilt_penalty(angle):
-    """``R_roll = |roll|``, ``R_pitch = |pitch|`` (trunk angles, rad): keep the trunk level, where
-    ``R_balance`` only damps the rates (a constant lean costs it nothing)."""
-    return np.abs(angle)
+def tilt_penalty(angle, limit: float | None = None):
+    """``R_roll = min(|roll|, l)``, ``R_pitch = min(|pitch|, l)`` (trunk angles, rad; no ``l``:
+    ``|roll|``, ``|pitch|``): keep the trunk level, where ``R_balance`` only damps the rates (a
+    constant lean costs it nothing). The limit ``l`` keeps the large tilt of a push from
+    outweighing everything else while the robot recovers."""
+    a = np.abs(angle)
+    return a if limit is None else np.minimum(a, limit)
 
 
 def torque_penalty(torque):
@@ -167,10 +173,10 @@ REWARD_TERMS: tuple[RewardTerm, ...] = (
     RewardTerm("balance", "abs(roll rate) + abs(pitch rate)",
                lambda i, c: balance_penalty(i.angvel[:, 0], i.angvel[:, 1])),
     RewardTerm("torque", "sum abs(tau)", lambda i, c: torque_penalty(i.torque)),
-    RewardTerm("roll", "abs(roll) (trunk angle; ours, weight 0 = the paper's reward)",
-               lambda i, c: tilt_penalty(i.roll)),
-    RewardTerm("pitch", "abs(pitch) (trunk angle; ours, weight 0 = the paper's reward)",
-               lambda i, c: tilt_penalty(i.pitch)),
+    RewardTerm("roll", "min(abs(roll), tilt_limit) (trunk angle; ours, weight 0 = the paper's reward)",
+               lambda i, c: tilt_penalty(i.roll, c.tilt_limit)),
+    RewardTerm("pitch", "min(abs(pitch), tilt_limit) (trunk angle; ours, weight 0 = the paper's reward)",
+               lambda i, c: tilt_penalty(i.pitch, c.tilt_limit)),
 )
 
 
