@@ -88,7 +88,8 @@ REVIEWED = [
     ("env.reward.tilt_limit", 0.0), ("env.reward.tilt_limit", -0.1), ("env.reward.tilt_limit", float("nan")),
     ("env.reward.weights.roll", float("inf")), ("env.reward.weights.pitch", "x"),
     ("env.tg.start_phase", 1.0), ("env.tg.start_phase", -0.1), ("env.tg.amplitude_rate", -1.0),
-    ("env.tg.amplitude_rate", float("nan")),
+    ("env.tg.amplitude_rate", float("nan")), ("env.command.slow_probability", 1.5),
+    ("env.command.slow_probability", -0.1), ("env.command.slow_range", [0.3, 0.1]), ("env.command.slow_range", [0.0, 2.0]),
     # the heading correction
     ("env.action.heading_correction_tau", -0.1), ("env.action.heading_correction_tau", 0.005),
     ("env.action.heading_correction_tau", float("nan")), ("env.action.heading_correction_tau", "x"),

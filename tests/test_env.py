@@ -714,3 +714,25 @@ def test_amplitude_rate_bounds_each_change_of_the_tg_amplitude(robot):
         assert np.all(np.abs(li["amplitude"] - previous) <= rate * limited.dt + 1e-12)
         previous = li["amplitude"]
     np.testing.assert_array_equal(li["amplitude"], wanted)  # caught up: A_max / (r dt) < 60 steps
+
+
+def test_target_draws_stand_and_slow_shares(robot):
+    """env.command: zero_probability of the draws are v_T = 0; slow_probability of the moving
+    draws are uniform in slow_range; slow_probability 0 draws exactly as before (same stream)."""
+    env = make_env(robot, num_envs=2, **{"command.zero_probability": 0.1, "command.slow_probability": 0.3,
+                                         "command.speed_range": (0.0, 1.5)})
+    idx = np.arange(20000) % 2
+    v = np.concatenate([env._draw_targets(idx[:2]) for _ in range(10000)])
+    assert np.all((v >= 0.0) & (v <= 1.5))
+    assert abs(np.mean(v == 0.0) - 0.1) < 0.01
+    moving = v[v > 0]
+    slow_share = np.mean(moving <= 0.2)  # uniform alone: 0.2 / 1.5 = 0.133; with 30 % slow: 0.3 + 0.7 * 0.133
+    assert abs(slow_share - (0.3 + 0.7 * 0.2 / 1.5)) < 0.02
+    plain = make_env(robot, num_envs=2, seed=5, **{"command.zero_probability": 0.1})
+    rng = np.random.default_rng()
+    rng.bit_generator.state = plain.rng.bit_generator.state
+    got = plain._draw_targets(np.arange(2))
+    lo, hi = plain.cfg.command.speed_range
+    want = rng.uniform(lo, hi, size=2)
+    want = np.where(rng.uniform(size=2) < 0.1, 0.0, want)
+    np.testing.assert_array_equal(got, want)

@@ -109,6 +109,10 @@ class CommandConfig(Section):
     """> 0: draw a new v_T every this many control steps mid-episode"""
     zero_probability: float = Field(0.0, ge=0.0, le=1.0)
     """share of the draws that are v_T = 0 (stand still) instead of uniform in speed_range"""
+    slow_probability: float = Field(0.0, ge=0.0, le=1.0)
+    """share of the moving draws that are uniform in slow_range instead (0: none, the old draw)"""
+    slow_range: tuple[float, float] = (0.0, 0.2)
+    """range (m/s) of the slow draws: slow walking is where a policy's gait changes"""
     speed_integral_gain: float = Field(0.0, ge=0.0, le=100.0)
     """1/s: integral correction of the command the policy sees, v_c = v_T + u,
     du/dt = gain (v_T - v_x) (``features.speed_integral_step``; 0: off, the paper's)"""
@@ -117,7 +121,7 @@ class CommandConfig(Section):
     speed_integral_band: float = Field(0.25, gt=0.0, le=1.5)
     """the integral correction only moves while |v_T - v_x| is at most this (m/s): no wind-up in transients"""
 
-    @field_validator("speed_range")
+    @field_validator("speed_range", "slow_range")
     @classmethod
     def _ordered(cls, v: tuple[float, float]) -> tuple[float, float]:
         lo, hi = v

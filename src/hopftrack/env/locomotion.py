@@ -142,6 +142,9 @@ class LocomotionEnv:
         c = self.cfg.command
         lo, hi = c.speed_range
         v = self.rng.uniform(lo, hi, size=envs.size)
+        if c.slow_probability > 0:  # more slow walking than a uniform draw gives (draws as before at 0)
+            slow = self.rng.uniform(*c.slow_range, size=envs.size)
+            v = np.where(self.rng.uniform(size=envs.size) < c.slow_probability, np.clip(slow, lo, hi), v)
         if c.zero_probability > 0:  # standing still is a command of its own, not a rare draw
             v = np.where(self.rng.uniform(size=envs.size) < c.zero_probability, 0.0, v)
         if self._target_override is not None:
