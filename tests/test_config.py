@@ -90,6 +90,11 @@ REVIEWED = [
     ("env.tg.start_phase", 1.0), ("env.tg.start_phase", -0.1), ("env.tg.amplitude_rate", -1.0),
     ("env.tg.amplitude_rate", float("nan")), ("env.command.slow_probability", 1.5),
     ("env.command.slow_probability", -0.1), ("env.command.slow_range", [0.3, 0.1]), ("env.command.slow_range", [0.0, 2.0]),
+    ("env.tg.start_phase", float("nan")), ("env.tg.start_phase", float("inf")), ("env.tg.start_phase", "x"),
+    ("env.tg.amplitude_rate", float("inf")), ("env.tg.amplitude_rate", "x"), ("env.reward.tilt_limit", float("inf")),
+    ("env.reward.tilt_limit", "x"), ("env.reward.weights.roll", float("nan")), ("env.reward.weights.pitch", -float("inf")),
+    ("env.command.slow_probability", float("nan")), ("env.command.slow_probability", "x"),
+    ("env.command.slow_range", [float("nan"), 0.1]), ("env.command.slow_range", "x"),
     # the heading correction
     ("env.action.heading_correction_tau", -0.1), ("env.action.heading_correction_tau", 0.005),
     ("env.action.heading_correction_tau", float("nan")), ("env.action.heading_correction_tau", "x"),

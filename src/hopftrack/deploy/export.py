@@ -113,6 +113,8 @@ def controller_spec(policy, robot=None) -> dict:
             "oscillator": getattr(tg, "oscillator", "amplitude"),
             "knee_lift_ramp": float(getattr(tg, "knee_lift_ramp", 0.0)),
             "amplitude_rate": float(getattr(tg, "amplitude_rate", 0.0)),
+            "amplitude_rate_equation": "amplitude_rate r > 0: A_h' = clip(a0 + a1 |a_amp|, A_prev - r dt, "
+                                       "A_prev + r dt), A_prev the last step's A_h' (a0 after a reset)",
             "start_phase": float(getattr(tg, "start_phase", 0.0)),
             "legs": list(LEGS),
             "box": {"name": tg.scaling, "a0": box.a0, "a1": box.a1, "t0": box.t0, "t1": box.t1,
