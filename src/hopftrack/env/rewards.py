@@ -3,7 +3,8 @@
 ``R = sum_k w_k r_k`` over the registry :data:`REWARD_TERMS` (name, formula, function), with
 the signed weights of :class:`RewardWeights` (penalties negative); the defaults are the paper's:
 ``R = R_vel + 0.5 R_ori + 0.2 R_motion - 0.001 R_smooth - 0.2 R_balance - 0.00002 R_torque``
-(and ours, off by default: ``R_roll`` and ``R_pitch``, the trunk's angles).
+(and ours, off by default: ``R_roll`` and ``R_pitch``, the trunk's angles, and ``R_yaw``, the
+heading error).
 Vectors are reduced with the L1 norm (sum of absolute values). The reward table of the docs
 and docstrings is generated from the registry (:func:`reward_table`).
 """
@@ -41,6 +42,8 @@ class RewardWeights(Section):
     """weight of R_roll (trunk roll angle; ours, 0 = the paper's reward)"""
     pitch: float = Field(0.0, ge=-1e3, le=1e3)
     """weight of R_pitch (trunk pitch angle; ours, 0 = the paper's reward)"""
+    yaw: float = Field(0.0, ge=-1e3, le=1e3)
+    """weight of R_yaw (heading error yaw - yaw0; ours, 0 = the paper's reward)"""
 
 
 #: Which speed sets C: "robot" is the paper's C = 1 / (2 |v_R|); "target" uses C = 1 / (2 |v_T|).
@@ -129,6 +132,13 @@ def tilt_penalty(angle, limit: float | None = None):
     return a if limit is None else np.minimum(a, limit)
 
 
+def heading_penalty(yaw_error):
+    """``R_yaw = |yaw - yaw0|`` (rad, wrapped): the evaluation's yaw deviation itself. ``R_ori``'s
+    kernel ``exp(-24 |omega_z - omega_cmd|)`` is flat at the yaw rates of a trot's stride
+    (~0.3 rad/s: ``exp(-7)``), so it cannot ask for a smaller in-stride yaw swing; this term can."""
+    return np.abs(yaw_error)
+
+
 def torque_penalty(torque):
     """``R_torque = |tau|`` (L1 over the joints)."""
     return np.sum(np.abs(torque), axis=-1)
@@ -177,6 +187,8 @@ REWARD_TERMS: tuple[RewardTerm, ...] = (
                lambda i, c: tilt_penalty(i.roll, c.tilt_limit)),
     RewardTerm("pitch", "min(abs(pitch), tilt_limit) (trunk angle; ours, weight 0 = the paper's reward)",
                lambda i, c: tilt_penalty(i.pitch, c.tilt_limit)),
+    RewardTerm("yaw", "abs(yaw - yaw0) (heading error; ours, weight 0 = the paper's reward)",
+               lambda i, c: heading_penalty(i.yaw_error)),
 )
 
 
