@@ -93,6 +93,7 @@ REVIEWED = [
     ("env.tg.start_phase", float("nan")), ("env.tg.start_phase", float("inf")), ("env.tg.start_phase", "x"),
     ("env.tg.amplitude_rate", float("inf")), ("env.tg.amplitude_rate", "x"), ("env.reward.tilt_limit", float("inf")),
     ("env.reward.tilt_limit", "x"), ("env.reward.weights.roll", float("nan")), ("env.reward.weights.pitch", -float("inf")),
+    ("env.reward.weights.yaw", float("nan")), ("env.reward.weights.yaw", "x"), ("env.reward.weights.yaw", -1e4),
     ("env.command.slow_probability", float("nan")), ("env.command.slow_probability", "x"),
     ("env.command.slow_range", [float("nan"), 0.1]), ("env.command.slow_range", "x"),
     # the heading correction

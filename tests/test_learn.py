@@ -37,7 +37,7 @@ def test_tiny_training_runs_logs_and_checkpoints(tmp_path):
     ea = EventAccumulator(str(run / "tb"))
     ea.Reload()
     tags = set(ea.Tags()["scalars"])
-    wanted = {f"reward/{k}" for k in ("vel", "ori", "motion", "smooth", "balance", "torque", "roll", "pitch", "total")}
+    wanted = {f"reward/{k}" for k in ("vel", "ori", "motion", "smooth", "balance", "torque", "roll", "pitch", "yaw", "total")}
     wanted |= {"tg/amplitude", "tg/period", "tg/v_ref", "track/tracking_error", "train/learning_rate",
                "loss/kl", "loss/value", "loss/symmetry", "loss/surrogate",
                "Train/mean_reward", "Train/mean_episode_length", "hparam/tracking_error"}

@@ -133,9 +133,10 @@ def tilt_penalty(angle, limit: float | None = None):
 
 
 def heading_penalty(yaw_error):
-    """``R_yaw = |yaw - yaw0|`` (rad, wrapped): the evaluation's yaw deviation itself. ``R_ori``'s
-    kernel ``exp(-24 |omega_z - omega_cmd|)`` is flat at the yaw rates of a trot's stride
-    (~0.3 rad/s: ``exp(-7)``), so it cannot ask for a smaller in-stride yaw swing; this term can."""
+    """``R_yaw = |yaw - yaw0|`` (rad, wrapped): the evaluation's yaw deviation itself. ``R_ori``
+    charges the yaw *rate* through ``exp(-24 |omega_z - omega_cmd|)``, whose slope fades with its
+    value; at a trot's in-stride yaw rates it averages only 0.11-0.35 (go1_track, 0.3-1.5 m/s),
+    out on the kernel's flat tail."""
     return np.abs(yaw_error)
 
 
