@@ -142,6 +142,8 @@ def _tg_variants():
             "action.foot_placement_deadband": 0.05, "action.foot_placement_legs": "swing"},
            {"action.foot_placement_gain": 0.58, "action.foot_placement_legs": "swing_hold"},
            {"action.heading_correction_tau": 0.1, "action.foot_placement_gain": 0.58},
+           {"action.heading_turn_gain": 0.5, "action.heading_correction_tau": 0.1, "action.foot_placement_gain": 0.58,
+            "action.foot_placement_legs": "swing"},
            {"tg.amplitude_rate": 1.5, "tg.start_phase": 0.25}]
     if "oscillator" in TGConfig.model_fields:  # both limit-cycle forms of HopfTG
         out += [{"tg.oscillator": "amplitude", "tg.scaling": "go1"},
@@ -420,7 +422,8 @@ def test_export_of_a_policy_with_every_outer_loop_passes_its_replay_check(tiny_p
     src = tmp_path / "loops"
     r = cli("configure", "--policy", tiny_policy, "--out", src, "--env.command.speed_integral_gain", "2",
             "--env.action.heading_correction_tau", "0.1", "--env.action.foot_placement_gain", "0.58",
-            "--env.action.foot_placement_legs", "swing", "--env.tg.amplitude_rate", "1.5")
+            "--env.action.foot_placement_legs", "swing", "--env.tg.amplitude_rate", "1.5",
+            "--env.action.heading_turn_gain", "0.5")
     assert r.returncode == 0, r.stderr
     out = tmp_path / "export"
     r = cli("export", "--policy", src, "--out", out)

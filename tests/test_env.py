@@ -655,6 +655,72 @@ def test_heading_stride_scale_by_hand_and_under_the_mirror(robot):
     assert 0.15 < robot.track_width < 0.3  # our Go1: the feet 0.20 m apart
 
 
+def test_heading_turn_offsets_by_hand_and_under_the_mirror(robot):
+    """features.heading_turn_offsets: turned left (e > 0) the swing legs' ab/ad go to
+    -g e at the front and +g e at the rear (front feet land to the right: the robot turns right),
+    stance legs 0, clipped to +-0.15 rad; mirroring (e -> -e, legs swapped, ab/ad negated)
+    mirrors the offsets; the float form (the runtime's) is the array form."""
+    from hopftrack.env.features import heading_turn_offsets
+    from hopftrack.robot.model import FRONT_LEGS, LEGS
+
+    assert FRONT_LEGS == (True, True, False, False) and LEGS == ("FR", "FL", "RR", "RL")
+    swing = np.array([-0.5, -0.5, -0.5, -0.5])
+    np.testing.assert_allclose(heading_turn_offsets(0.04, 0.5, FRONT_LEGS, swing), [-0.02, -0.02, 0.02, 0.02])
+    z = np.array([-0.3, 0.4, 0.2, -0.1])  # FR and RL in swing
+    np.testing.assert_allclose(heading_turn_offsets(0.04, 0.5, FRONT_LEGS, z), [-0.02, 0.0, 0.0, 0.02])
+    np.testing.assert_allclose(heading_turn_offsets(1.0, 0.5, FRONT_LEGS, swing), [-0.15, -0.15, 0.15, 0.15])
+    e = np.array([0.03, -0.08, 0.5])
+    zz = np.array([[-0.3, 0.4, 0.2, -0.1], [0.1, -0.2, -0.3, 0.4], [-1.0, -1.0, 1.0, 1.0]])
+    d = heading_turn_offsets(e, 0.7, FRONT_LEGS, zz)
+    m = heading_turn_offsets(-e, 0.7, FRONT_LEGS, zz[:, robot.leg_mirror])
+    np.testing.assert_array_equal(m, -d[:, robot.leg_mirror])
+    for k in range(3):
+        np.testing.assert_array_equal(heading_turn_offsets(float(e[k]), 0.7, FRONT_LEGS, zz[k]), d[k])
+
+
+def test_heading_turn_restores_the_heading_where_the_stride_is_too_short_to_steer(robot):
+    """env.action.heading_turn_gain: the TG alone in slow walking (A_h' ~ 0.01 rad) is turned
+    0.1 rad by a yaw-rate kick; the stride-length correction (tau 0.1 s) cannot bring it back
+    (its authority is the stride's length), the foot-placement turn (gain 0.5) does. Only the
+    swing legs' ab/ad targets change."""
+    def run(gain, tau):
+        env = make_env(robot, num_envs=2, init_joint_noise=0.0, episode_length=10 ** 6,
+                       **{"action.heading_turn_gain": gain, "action.heading_correction_tau": tau})
+        env.set_target_speed([0.1, 0.1])
+        env.reset_all()
+        a = np.zeros((2, ACTION_DIM))
+        a[:, 12], a[:, 13] = 0.03, 0.3
+        yaw = []
+        for k in range(500):
+            if k == 50:  # the kick: +-3 rad/s of yaw rate
+                qpos, qvel = env.physics.qpos.copy(), env.physics.qvel.copy()
+                qvel[:, 5] += [3.0, -3.0]
+                env.physics.set_state(np.arange(2), qpos, qvel)
+            _, _, term, _, info = env.step(a)
+            assert not term.any()
+            yaw.append(info["yaw"].copy())
+        env.close()
+        return np.abs(np.array(yaw)[300:]).mean(axis=0)
+
+    off, stride, turn = run(0.0, 0.0), run(0.0, 0.1), run(0.5, 0.0)
+    assert np.all(off > 0.08) and np.all(stride > 0.08), (off, stride)  # turned, and it stays turned
+    assert np.all(turn < 0.3 * stride), (turn, stride)
+    env = make_env(robot, num_envs=2, **{"action.heading_turn_gain": 0.5})
+    env.reset_all()
+    env.measured_yaw_error[:] = 0.05
+    ref = make_env(robot, num_envs=2)
+    ref.reset_all()
+    a = smooth_action(0, 2)
+    q, q0 = env._apply_action(a), ref._apply_action(a)
+    swing_abad = [3 * leg for leg in range(4) if env.tg.z[0, leg] <= 0.0]
+    assert swing_abad and len(swing_abad) < 4
+    others = [i for i in range(12) if i not in swing_abad]
+    np.testing.assert_array_equal(q[:, others], q0[:, others])
+    assert np.all(np.abs(q[:, swing_abad] - q0[:, swing_abad]) > 1e-3)
+    env.close()
+    ref.close()
+
+
 def test_heading_correction_holds_the_heading_against_a_turning_disturbance(robot):
     """env.action.heading_correction_tau: the TG alone with a residual that turns the robot
     (one front ab/ad pushed) drifts off its heading; with the correction (tau 0.1 s) the mean

@@ -148,6 +148,11 @@ def controller_spec(policy, robot=None) -> dict:
                                 "(FL, RL) and -1 on the right, k e clipped to +-0.5, k = track_width / "
                                 "(2 tau max(|v_T|, 0.1)), e = the observation's rpy[2] (yaw - yaw0) and v_T the "
                                 "target speed of the step's observation",
+            "heading_turn_gain": env.action.heading_turn_gain,
+            "heading_turn_equation": "g > 0: each leg whose TG state has z < 0 after this step gets a hip ab/ad "
+                                     "offset -clip(g e, -0.15, 0.15) on the front legs (FR, FL) and "
+                                     "+clip(g e, -0.15, 0.15) on the rear legs (RR, RL), the stance legs 0, "
+                                     "e = the observation's rpy[2] (yaw - yaw0); added before the foot placement",
             "equation": "q* = clip(nominal_pose + TG offsets + residual_scale * residual, joint_limits) "
                         "(residual_scale per joint, joint_order); every hip ab/ad target also gets "
                         "foot_placement_gain * sign(v_y) max(|v_y| - foot_placement_deadband, 0), v_y the "

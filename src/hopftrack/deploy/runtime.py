@@ -116,6 +116,8 @@ class Controller:
             # the heading correction (absent in exports made before it: off)
             self.heading_tau = float(spec["action_to_targets"].get("heading_correction_tau", 0.0))
             self.track_width = float(robot.get("track_width", 0.0))
+            self.heading_turn_gain = float(spec["action_to_targets"].get("heading_turn_gain", 0.0))
+            self._front = [name.split("_")[0][0] == "F" for name in robot["joint_order"][::3]]
             self.speed_range = tuple(float(v) for v in spec["command"]["speed_range"])
             # the integral speed correction (absent in exports made before it: off)
             self.speed_integral = tuple(float(spec["command"].get(k, d)) for k, d in
@@ -283,6 +285,9 @@ class Controller:
         if self.heading_tau:
             offsets[self._thigh] *= features.heading_stride_scale(self.yaw_error, self.heading_speed, self.heading_tau,
                                                                   self.track_width, self._left)
+        if self.heading_turn_gain:
+            offsets[self._abad] += features.heading_turn_offsets(self.yaw_error, self.heading_turn_gain, self._front,
+                                                                 self.z)
         if self.foot_placement_gain:
             abad = features.lateral_foot_placement(self.lateral_speed, self.foot_placement_gain,
                                                    self.foot_placement_deadband)

@@ -85,6 +85,12 @@ class ActionConfig(Section):
     swing of the legs on one side x (1 + k e), the other x (1 - k e), e the measured yaw error
     (``features.heading_stride_scale``); 0: off (the paper's)"""
 
+    heading_turn_gain: float = Field(0.0, ge=0.0, le=10.0)
+    """rad of hip ab/ad per rad of measured yaw error on the swing legs, front legs against the
+    rear ones, that steers the robot back to its heading by where its feet land
+    (``features.heading_turn_offsets``; it keeps working where the TG's stride is too short for
+    the heading correction, in slow walking); 0: off (the paper's)"""
+
     @field_validator("foot_placement_tau", "heading_correction_tau")
     @classmethod
     def _tau(cls, v: float) -> float:

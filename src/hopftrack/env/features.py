@@ -98,6 +98,28 @@ def commanded_speed(target, correction):
     return np.maximum(np.asarray(target, dtype=np.float64) + correction, 0.0)
 
 
+def heading_turn_offsets(yaw_error, gain: float, front, stance, limit: float = 0.15):
+    """Hip ab/ad offset of each leg (..., 4) that turns the robot back to its heading by where the
+    swing feet land (a slow-walking complement to :func:`heading_stride_scale`):
+
+        ``delta_front = -clip(g e, -l, l)``, ``delta_rear = +clip(g e, -l, l)``  on the legs in swing,
+
+    0 on the legs in stance (``stance``: the TG's z > 0 after this step), ``e`` the measured yaw
+    minus the episode's initial yaw (rad, + = turned left), ``g`` the gain (rad of ab/ad per rad),
+    ``front`` (4,) marks the front legs. A positive ab/ad angle moves a foot to +y (left), so a
+    robot turned left puts its front feet down to its right and its rear feet to its left; as
+    the trunk moves over them it turns right. The turn comes from each step's placement, not
+    from the stride's length, so it keeps its authority when the TG's amplitude is near 0 (slow
+    walking), where the differential stride has almost none. Mirror-equivariant: mirroring
+    negates ``e`` and the ab/ad angles and keeps front and rear."""
+    if isinstance(yaw_error, float):  # one robot: the same arithmetic on floats
+        d = min(max(gain * yaw_error, -limit), limit)
+        return np.array([0.0 if st else (-d if is_front else d) for is_front, st in zip(front, stance > 0.0)])
+    d = np.clip(gain * np.asarray(yaw_error, dtype=np.float64), -limit, limit)[..., None]
+    side = np.where(np.asarray(front, bool), -1.0, 1.0)
+    return np.where(np.asarray(stance) > 0.0, 0.0, d * side)
+
+
 def heading_stride_scale(yaw_error, speed, time_constant: float, track_width: float, left,
                          speed_floor: float = 0.1, max_change: float = 0.5):
     """Per-leg factor (..., 4) on the TG's thigh swing that steers the robot back to its heading

@@ -30,7 +30,8 @@ from hopftrack.env.config import CONTROL_HZ, EnvConfig
 from hopftrack.env.metrics import tracking_error
 from hopftrack.env.mirror import MirrorMaps
 from hopftrack.env.features import (amplitude_rate_limit, commanded_speed, ema_step, foot_placement_offsets,
-                                    heading_stride_scale, lateral_foot_placement, speed_integral_step)
+                                    heading_stride_scale, heading_turn_offsets, lateral_foot_placement,
+                                    speed_integral_step)
 from hopftrack.env.observation import ACTION, ACTION_DIM, obs_dim, obs_layout, obs_slices
 from hopftrack.env.physics import BatchedPhysics
 from hopftrack.env.randomization import Randomizer
@@ -39,7 +40,7 @@ from hopftrack.env.state import RobotState, wrap_angle
 from hopftrack.env.termination import fallen
 from hopftrack.errors import UsageError
 from hopftrack.robot import Robot, load_robot
-from hopftrack.robot.model import ABAD_JOINTS, LEFT_LEGS, THIGH_JOINTS
+from hopftrack.robot.model import ABAD_JOINTS, FRONT_LEGS, LEFT_LEGS, THIGH_JOINTS
 from hopftrack.tg import HopfTG, reference_speed
 
 
@@ -101,6 +102,7 @@ class LocomotionEnv:
         self.heading_speed = np.zeros(config.num_envs)
         self._thigh = list(THIGH_JOINTS)
         self._track_width = self.robot.track_width if config.action.heading_correction_tau else 0.0
+        self._heading_loop = bool(config.action.heading_correction_tau or config.action.heading_turn_gain)
         self.rng = np.random.default_rng(seed)
         # per-env episode state
         self.episode_length = np.zeros(n, dtype=np.int64)
@@ -185,7 +187,7 @@ class LocomotionEnv:
                 + (("speed_correction", "speed_correction_target") if self.cfg.command.speed_integral_gain else ())
                 + (("measured_lateral_speed",) if self.cfg.action.foot_placement_gain else ())
                 + (("foot_placement_held",) if self.cfg.action.foot_placement_legs == "swing_hold" else ())
-                + (("measured_yaw_error", "heading_speed") if self.cfg.action.heading_correction_tau else ()))
+                + (("measured_yaw_error", "heading_speed") if self._heading_loop else ()))
 
     def get_state(self) -> dict[str, np.ndarray | str]:
         """Everything that determines the future of the env (for checkpoints): physics rows,
@@ -248,7 +250,7 @@ class LocomotionEnv:
         lateral speed and yaw (and the v_T of now) are also what the foot placement and the
         heading correction of the next action use (the measurement, as on the robot)."""
         out = obs if self.randomizer is None else self.randomizer.noisy(obs, self.rng)
-        if self.cfg.action.heading_correction_tau:
+        if self._heading_loop:
             self.measured_yaw_error[:] = out[:, self._slices["rpy"].start + 2]
             self.heading_speed[:] = self.target_speed
         if not self.cfg.action.foot_placement_gain:
@@ -279,6 +281,9 @@ class LocomotionEnv:
         if act.heading_correction_tau:
             offsets[:, self._thigh] *= heading_stride_scale(self.measured_yaw_error, self.heading_speed,
                                                             act.heading_correction_tau, self._track_width, LEFT_LEGS)
+        if act.heading_turn_gain:
+            offsets[:, self._abad] += heading_turn_offsets(self.measured_yaw_error, act.heading_turn_gain, FRONT_LEGS,
+                                                           self.tg.z)
         if act.foot_placement_gain:
             abad = lateral_foot_placement(self.measured_lateral_speed, act.foot_placement_gain,
                                           act.foot_placement_deadband)[:, None]

@@ -43,6 +43,8 @@ ABAD_JOINTS = tuple(i for i, name in enumerate(JOINT_NAMES) if name.endswith("_h
 #: Canonical indices of the four thigh joints, and which legs are on the left (+y) side.
 THIGH_JOINTS = tuple(i for i, name in enumerate(JOINT_NAMES) if name.endswith("_thigh"))
 LEFT_LEGS = tuple(leg[1] == "L" for leg in LEGS)
+#: Which legs are at the front.
+FRONT_LEGS = tuple(leg[0] == "F" for leg in LEGS)
 
 #: Default gains of our Go1 servos (N m / rad, N m s / rad); docs/robot.md says why.
 DEFAULT_KP = 100.0
