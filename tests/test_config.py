@@ -302,10 +302,11 @@ def test_the_robust_fp_preset_reproduces_go1_robust_fp():
     assert shipped.env.action.foot_placement_legs == "swing" and shipped.init_from is not None
 
 
-def _shipped_from_preset_and_configure(name: str, preset_name: str, seed: int):
+def _shipped_from_preset_and_configure(name: str, preset_name: str, seed: int, configured=None):
     """The shipped policy ``name`` against `train --config PRESET --seed SEED --init_from RUN`
-    then `configure --env.command.speed_integral_gain 2`: the trees may differ only in threads
-    and bookkeeping, and config.json records the configured change. Returns the shipped tree."""
+    then `configure --env.command.speed_integral_gain 2` (and the fields of ``configured``, a
+    dict path -> value): the trees may differ only in threads and bookkeeping, and config.json
+    records the configured changes. Returns the shipped tree."""
     from hopftrack.config import load_config_text
     from hopftrack.learn.policy import POLICIES_DIR
     from hopftrack.learn.trainer import changed_fields
@@ -313,20 +314,34 @@ def _shipped_from_preset_and_configure(name: str, preset_name: str, seed: int):
     with open(os.path.join(POLICIES_DIR, name, "config.json")) as f:
         meta = json.load(f)
     shipped = from_saved(meta["config"], name)
-    assert meta["configured"]["changes"] == {"env.command.speed_integral_gain": [0.0, 2.0]}
+    changes = {"env.command.speed_integral_gain": 2.0} | (configured or {})
+    assert meta["configured"]["changes"] == {k: [0.0, v] for k, v in changes.items()}
     preset = TrainConfig.build(load_config_text(preset_name), {"seed": seed, "init_from": shipped.init_from})
-    preset = preset.replace(**{"env.command.speed_integral_gain": 2.0})
+    preset = preset.replace(**changes)
     differ = [p for p, _, _ in changed_fields(shipped, preset)]
     assert all(p.startswith("runner.") or p == "env.physics.nthread" for p in differ), differ
     return shipped
 
 
-def test_the_robust_track_preset_and_configure_reproduce_the_shipped_default_policy():
-    """The default go1_track is `train --config robust_track --seed 6 --init_from RUN` (RUN a
-    `--config robust --seed 0` run: go1_robust's), then `configure --env.command.speed_integral_gain 2`."""
+def test_the_robust_range_preset_and_configure_reproduce_the_shipped_default_policy():
+    """The default go1_range is `train --config robust_range --seed 7 --init_from RUN` (RUN a
+    `--config robust --seed 1` run), then `configure --env.command.speed_integral_gain 2
+    --env.action.heading_turn_gain 0.5`: robust_level (the trunk-angle terms) with the trot
+    started mid-stride."""
     from hopftrack.learn.policy import DEFAULT_POLICY
 
-    assert os.path.basename(DEFAULT_POLICY) == "go1_track"
+    assert os.path.basename(DEFAULT_POLICY) == "go1_range"
+    shipped = _shipped_from_preset_and_configure("go1_range", "robust_range", 7, {"env.action.heading_turn_gain": 0.5})
+    assert shipped.init_from.endswith("robust-seed1")
+    assert shipped.env.tg.start_phase == 0.25 and shipped.env.action.heading_correction_tau == 0.1
+    w = shipped.env.reward.weights
+    assert (w.roll, w.pitch, w.yaw) == (-3.0, -3.0, 0.0)
+
+
+def test_the_robust_track_preset_and_configure_reproduce_go1_track():
+    """go1_track (the default before go1_range) is `train --config robust_track --seed 6 --init_from
+    RUN` (RUN a `--config robust --seed 0` run: go1_robust's), then `configure
+    --env.command.speed_integral_gain 2`."""
     shipped = _shipped_from_preset_and_configure("go1_track", "robust_track", 6)
     assert shipped.env.randomization.latency_steps == (0, 1) and shipped.env.action.heading_correction_tau == 0.1
     w = shipped.env.reward.weights

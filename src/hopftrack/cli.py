@@ -356,7 +356,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--version", action="version", version=f"hopftrack {_version()}")
     sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
     policy_help = ("policy folder, run folder, checkpoint.pt, export folder (export --out) or the name of a "
-                   "shipped policy (go1_track, go1_robust_fp, go1_robust, go1_full); default: go1_track")
+                   "shipped policy (go1_range, go1_track, go1_level, go1_robust_fp, go1_robust, go1_full); "
+                   "default: go1_range")
 
     tg = sub.add_parser("tg", help="run the Hopf TG alone (no policy) on the robot and measure its speed")
     tg.add_argument("--amplitude", type=float, required=True, help="A_h' (rad), physical thigh amplitude")

@@ -14,7 +14,7 @@ from hopftrack.learn.config import TrainConfig, from_saved
 from hopftrack.learn.network import build_actor, observation_td
 
 POLICIES_DIR = os.path.join(os.path.dirname(os.path.dirname(__file__)), "policies")
-DEFAULT_POLICY = os.path.join(POLICIES_DIR, "go1_track")
+DEFAULT_POLICY = os.path.join(POLICIES_DIR, "go1_range")
 
 
 class Policy:
