@@ -3,8 +3,9 @@ and its speed where it was not measured?
 
 For each policy, 50 s protocol runs (from standing, deterministic policy, the env it was trained
 in) at 0.03-0.17 m/s (dense: slow walking is where a policy's gait changes) and at the midpoints
-0.25, 0.35, ..., 1.45 m/s. Per target: the tracking error and the yaw deviation (mean |yaw -
-yaw(0)|); per policy: the mean and max of both, the targets whose yaw deviation is over
+0.25, 0.35, ..., 1.45 m/s. Per target: the tracking error, the yaw deviation (mean |yaw -
+yaw(0)|) and the speed's standard deviation after the first 2 s (an uneven gait shows there);
+per policy: the mean and max of the first two, the targets whose yaw deviation is over
 ``--yaw-limit`` (0.03 rad: four times the goal of 0.007), and the falls. Writes
 bench/results/between_targets.json.
 
@@ -20,7 +21,8 @@ import sys
 import numpy as np
 
 from hopftrack.errors import UsageError, exit_code_of
-from hopftrack.evaluate.protocol import run_policy
+from hopftrack.env.config import CONTROL_HZ
+from hopftrack.evaluate.protocol import START_SECONDS, run_policy
 from hopftrack.env.metrics import run_metrics
 from hopftrack.files import atomic_write_json
 from hopftrack.learn.policy import load_policy
@@ -34,10 +36,12 @@ def between(policy, seconds: float = 50.0) -> list[dict]:
     lo, hi = policy.config.env.command.speed_range
     speeds = np.array([v for v in SPEEDS if lo <= v <= hi])
     s = run_policy(policy, speeds, seconds)
+    k = int(round(START_SECONDS * CONTROL_HZ))  # the speed's spread is taken after the start from rest
     rows = []
     for i, v in enumerate(speeds):
         m = run_metrics(s["v_robot"][:, i], v, s["yaw"][:, i], s["roll"][:, i], s["pitch"][:, i])
         rows.append({"target": float(v), "tracking_error": m["tracking_error"], "yaw_deviation": m["yaw_deviation"],
+                     "speed_std_after_start": float(s["v_robot"][k:, i].std()),
                      "final_yaw": float(s["yaw"][-1, i]), "fell": bool(not s["alive"][-1, i])})
     return rows
 
