@@ -16,7 +16,6 @@ bench/results/step_limits.json.
 from __future__ import annotations
 
 import argparse
-import itertools
 import os
 import sys
 
@@ -25,8 +24,7 @@ import numpy as np
 from hopftrack.env.config import CONTROL_HZ
 from hopftrack.env.metrics import recovery_time
 from hopftrack.errors import exit_code_of
-from hopftrack.evaluate.protocol import run_policy
-from hopftrack.evaluate.speed_range import STEP_SPEEDS
+from hopftrack.evaluate.speed_range import STEP_SPEEDS, step_runs
 from hopftrack.files import atomic_write_json
 from hopftrack.learn.policy import load_policy
 
@@ -53,10 +51,7 @@ def needed_accel(v0: float, v1: float, goal: float = 0.5) -> float:
 
 
 def step_limits(policy) -> list[dict]:
-    pairs = [(a, b) for a, b in itertools.permutations(STEP_SPEEDS, 2)]
-    first, second = np.array([a for a, _ in pairs]), np.array([b for _, b in pairs])
-    s = run_policy(policy, first, 2 * HOLD, schedule=lambda t: first if t < HOLD - 1e-9 else second)
-    k = int(round(HOLD * CONTROL_HZ))
+    pairs, s, k = step_runs(policy, STEP_SPEEDS, HOLD)  # the range suite's step runs
     rows = []
     for i, (a, b) in enumerate(pairs):
         # the policy's own acceleration: 80 % of the change over its 10-90 % rise time (0.1 s running mean)

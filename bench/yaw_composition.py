@@ -9,7 +9,8 @@ trained in), this splits it after the start (the first 2 s, ``START_SECONDS``) i
 - the *in-stride swing*: the standard deviation of the yaw about that running mean, and the
   frequency that holds most of its power (a trot's swing sits at 1 / T');
 
-and reports the start's share (mean |yaw| of the first 2 s). ``--heading-tau`` reruns every
+and reports the start's share (mean |yaw| of the first 2 s) and the mean of the paper's yaw-rate
+term ``R_ori = exp(-24 |omega_z - omega_cmd|)`` after the start (1: no yaw-rate error). ``--heading-tau`` reruns every
 policy with the heading correction's time constant set to each value given (0: off), to see
 whether the loop's gain moves either part. Writes bench/results/yaw_composition.json.
 
@@ -39,7 +40,7 @@ def composition(policy, seconds: float = 50.0, heading_tau: float | None = None)
     lo, hi = policy.config.env.command.speed_range
     speeds = np.array([v for v in SPEEDS if lo - 1e-9 <= v <= hi + 1e-9])
     env_cfg = None if heading_tau is None else evaluation_env(policy, **{"action.heading_correction_tau": heading_tau})
-    s = run_policy(policy, speeds, seconds, env_cfg=env_cfg)
+    s = run_policy(policy, speeds, seconds, env_cfg=env_cfg, reward_terms=("ori",))
     k, w = int(round(START_SECONDS * CONTROL_HZ)), CONTROL_HZ
     rows = []
     for i, v in enumerate(speeds):
@@ -56,6 +57,7 @@ def composition(policy, seconds: float = 50.0, heading_tau: float | None = None)
             "drift": float(np.abs(slow).mean()), "swing_std": float(swing.std()),
             "swing_frequency_hz": float(freq[1:][np.argmax(power[1:])]),
             "stride_frequency_hz": float(1.0 / s["period"][k:, i].mean()),
+            "mean_r_ori_after": float(s["reward_ori"][k:, i].mean()),
             "fell": bool(not s["alive"][-1, i]),
         })
     return rows
@@ -88,16 +90,16 @@ def main(argv=None) -> int:
             label = name if tau is None else f"{name} tau={tau:g}"
             rows = composition(policy, heading_tau=tau)
             summary = {key: float(np.mean([r[key] for r in rows]))
-                       for key in ("yaw_deviation", "drift", "swing_std", "start_mean_abs_yaw")}
+                       for key in ("yaw_deviation", "drift", "swing_std", "start_mean_abs_yaw", "mean_r_ori_after")}
             result["policies"][label] = {"summary": summary, "rows": rows}
             print(f"{label}: yaw deviation {summary['yaw_deviation']:.4f} (range mean); after the start: drift "
                   f"{summary['drift']:.4f}, in-stride swing std {summary['swing_std']:.4f}; first 2 s "
-                  f"{summary['start_mean_abs_yaw']:.4f}")
+                  f"{summary['start_mean_abs_yaw']:.4f}; R_ori {summary['mean_r_ori_after']:.2f}")
             for r in rows:
                 print(f"  {r['target']:.1f} m/s: yaw dev. {r['yaw_deviation']:.4f} = start {r['start_mean_abs_yaw']:.4f} "
                       f"(2 s) + after {r['mean_abs_yaw_after']:.4f} (mean {r['mean_yaw_after']:+.4f}, drift "
                       f"{r['drift']:.4f}, swing std {r['swing_std']:.4f} at {r['swing_frequency_hz']:.1f} Hz; "
-                      f"1/T' {r['stride_frequency_hz']:.1f} Hz)")
+                      f"1/T' {r['stride_frequency_hz']:.1f} Hz; R_ori {r['mean_r_ori_after']:.2f})")
     atomic_write_json(args.out, result)
     print(f"wrote {args.out}")
     return 0

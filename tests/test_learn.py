@@ -351,3 +351,18 @@ def test_range_suite_reports_the_maxima_with_and_without_the_start(tiny_policy):
     assert f"{rows[0]['max_roll_after_start']:.3f}, {rows[0]['max_pitch_after_start']:.3f}" in table
     n = len({s["from"] for s in res["steps"]})
     assert len(res["steps"]) == n * (n - 1)
+
+
+def test_run_policy_records_the_reward_terms_asked_for(tiny_policy):
+    """run_policy(reward_terms=...): the series "reward_NAME" are the env's unweighted terms; R_ori
+    is exp(-24 |.|), so it lies in (0, 1]; unasked terms are not recorded."""
+    import numpy as np
+
+    from hopftrack.evaluate.protocol import run_policy
+    from hopftrack.learn.policy import load_policy
+
+    policy = load_policy(tiny_policy)
+    s = run_policy(policy, np.array([0.4, 0.8]), 0.3, reward_terms=("ori", "yaw"))
+    assert s["reward_ori"].shape == (30, 2) and np.all((s["reward_ori"] > 0) & (s["reward_ori"] <= 1))
+    np.testing.assert_array_equal(s["reward_yaw"], np.abs(s["yaw"]))  # R_yaw = |yaw - yaw0|
+    assert "reward_vel" not in s and "reward_ori" not in run_policy(policy, np.array([0.4]), 0.1)

@@ -135,8 +135,8 @@ def tilt_penalty(angle, limit: float | None = None):
 def heading_penalty(yaw_error):
     """``R_yaw = |yaw - yaw0|`` (rad, wrapped): the evaluation's yaw deviation itself. ``R_ori``
     charges the yaw *rate* through ``exp(-24 |omega_z - omega_cmd|)``, whose slope fades with its
-    value; at a trot's in-stride yaw rates it averages only 0.11-0.35 (go1_track, 0.3-1.5 m/s),
-    out on the kernel's flat tail."""
+    value; at a trot's in-stride yaw rates it averages only 0.06-0.35 (go1_track, 0.1-1.5 m/s;
+    ``bench/yaw_composition.py``), out on the kernel's flat tail."""
     return np.abs(yaw_error)
 
 

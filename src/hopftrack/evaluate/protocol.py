@@ -75,10 +75,11 @@ def evaluation_env(policy, **changes) -> EnvConfig:
 
 
 def run_policy(policy, targets: np.ndarray, seconds: float, env_cfg: EnvConfig | None = None,
-               schedule=None, seed: int = 0, on_step=None, robot=None):
+               schedule=None, seed: int = 0, on_step=None, robot=None, reward_terms: tuple[str, ...] = ()):
     """Runs the policy on one env per row of ``targets``; ``schedule(t_seconds) -> speeds`` (optional)
     changes the command during the run; ``on_step(k, env)`` (optional) is called after each step
-    (e.g. to record ``env.physics.qpos`` for a video). Returns the time series (dict of (steps, N) arrays)."""
+    (e.g. to record ``env.physics.qpos`` for a video); each name in ``reward_terms`` also records
+    that unweighted reward term as ``"reward_NAME"``. Returns the time series (dict of (steps, N) arrays)."""
     n = len(targets)
     steps = int(round(seconds * CONTROL_HZ))
     base = env_cfg or evaluation_env(policy)
@@ -90,6 +91,8 @@ def run_policy(policy, targets: np.ndarray, seconds: float, env_cfg: EnvConfig |
     series = {k: np.zeros((steps, n)) for k in keys}
     series["foot_contact"] = np.zeros((steps, n, 4))
     series["alive"] = np.zeros((steps, n), bool)
+    for name in reward_terms:
+        series[f"reward_{name}"] = np.zeros((steps, n))
     if env.randomizer is not None:
         series["pushes"] = np.zeros((steps, n), np.int64)
     alive = np.ones(n, bool)
@@ -102,6 +105,8 @@ def run_policy(policy, targets: np.ndarray, seconds: float, env_cfg: EnvConfig |
             series[key][k] = info[key]
         series["foot_contact"][k] = info["foot_contact"]
         series["alive"][k] = alive
+        for name in reward_terms:
+            series[f"reward_{name}"][k] = info["reward_terms"][name]
         if "pushes" in series:
             series["pushes"][k] = info["pushes"]
         if on_step is not None:

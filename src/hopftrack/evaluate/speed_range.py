@@ -30,18 +30,25 @@ def _in_range(speeds, policy) -> list[float]:
     return [v for v in speeds if lo - 1e-9 <= v <= hi + 1e-9]
 
 
-def step_responses(policy, speeds=STEP_SPEEDS, hold: float = 5.0, seed: int = 0, robot=None) -> list[dict]:
+def step_runs(policy, speeds=STEP_SPEEDS, hold: float = 5.0, seed: int = 0, robot=None):
+    """One env per ordered pair (a, b) of ``speeds`` in the policy's range: ``hold`` s at a, then
+    ``hold`` s at b. Returns (pairs, the time series of ``run_policy``, the step index of the
+    change); no pairs: ([], None, 0)."""
     pairs = [(a, b) for a, b in itertools.permutations(_in_range(speeds, policy), 2)]
     if not pairs:
-        return []
+        return [], None, 0
     first = np.array([a for a, _ in pairs])
     second = np.array([b for _, b in pairs])
-    steps = int(round(hold * CONTROL_HZ))
 
     def schedule(t):
         return first if t < hold - 1e-9 else second
 
     s = run_policy(policy, first, 2 * hold, schedule=schedule, seed=seed, robot=robot)
+    return pairs, s, int(round(hold * CONTROL_HZ))
+
+
+def step_responses(policy, speeds=STEP_SPEEDS, hold: float = 5.0, seed: int = 0, robot=None) -> list[dict]:
+    pairs, s, steps = step_runs(policy, speeds, hold, seed, robot)
     dt = 1.0 / CONTROL_HZ
     rows = []
     for i, (a, b) in enumerate(pairs):
