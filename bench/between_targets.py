@@ -4,8 +4,8 @@ and its speed where it was not measured?
 For each policy, 50 s protocol runs (from standing, deterministic policy, the env it was trained
 in) at 0.03-0.17 m/s (dense: slow walking is where a policy's gait changes) and at the midpoints
 0.25, 0.35, ..., 1.45 m/s. Per target: the tracking error, the yaw deviation (mean |yaw -
-yaw(0)|), and after the first 2 s the speed's standard deviation and each foot's share of time
-on the ground (an uneven gait shows there);
+yaw(0)|), and after the first 2 s the speed's standard deviation, the mean A_h' and each foot's share
+of time on the ground (an uneven gait shows there);
 per policy: the mean and max of the first two, the targets whose yaw deviation is over
 ``--yaw-limit`` (0.03 rad: four times the goal of 0.007), and the falls. Writes
 bench/results/between_targets.json.
@@ -44,6 +44,7 @@ def between(policy, seconds: float = 50.0) -> list[dict]:
         m = run_metrics(s["v_robot"][:, i], v, s["yaw"][:, i], s["roll"][:, i], s["pitch"][:, i])
         rows.append({"target": float(v), "tracking_error": m["tracking_error"], "yaw_deviation": m["yaw_deviation"],
                      "speed_std_after_start": float(s["v_robot"][k:, i].std()),
+                     "amplitude_after_start": float(s["amplitude"][k:, i].mean()),
                      "foot_contact_share": dict(zip(LEGS, s["foot_contact"][k:, i].mean(axis=0).round(3).tolist())),
                      "final_yaw": float(s["yaw"][-1, i]), "fell": bool(not s["alive"][-1, i])})
     return rows

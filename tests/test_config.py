@@ -101,7 +101,8 @@ REVIEWED = [
     ("env.action.heading_correction_tau", float("nan")), ("env.action.heading_correction_tau", "x"),
     ("env.action.heading_correction_tau", float("inf")), ("env.action.heading_turn_gain", -0.1),
     ("env.action.heading_turn_gain", 11.0), ("env.action.heading_turn_gain", float("nan")),
-    ("env.action.heading_turn_gain", "x"), ("env.command.speed_integral_gain", float("inf")),
+    ("env.action.heading_turn_gain", "x"), ("env.action.heading_turn_gain", float("inf")),
+    ("env.reward.weights.yaw", float("inf")), ("env.command.speed_integral_gain", float("inf")),
     ("env.command.speed_integral_gain", "x"), ("env.command.speed_integral_limit", float("nan")),
     ("env.command.speed_integral_limit", -0.1), ("env.command.speed_integral_band", float("inf")),
 ]
