@@ -7,29 +7,24 @@ in) at 0.03-0.17 m/s (dense: slow walking is where a policy's gait changes) and 
 yaw(0)|), and after the first 2 s the speed's standard deviation, the mean A_h' and each foot's share
 of time on the ground (an uneven gait shows there);
 per policy: the mean and max of the first two, the targets whose yaw deviation is over
-``--yaw-limit`` (0.03 rad: four times the goal of 0.007), and the falls. Writes
-bench/results/between_targets.json.
+``--yaw-limit`` (0.03 rad: four times the goal of 0.007), and the falls. Writes the record
+``between_targets`` (``--name``) of bench/results/results.jsonl.
 
     .venv/bin/python bench/between_targets.py go1_track go1_level
 """
 
 from __future__ import annotations
 
-import argparse
-import os
-import sys
-
 import numpy as np
 
-from hopftrack.errors import UsageError, exit_code_of
+from _runner import Bench
+from hopftrack.errors import UsageError
 from hopftrack.env.config import CONTROL_HZ
 from hopftrack.evaluate.protocol import START_SECONDS, run_policy
 from hopftrack.env.metrics import run_metrics
-from hopftrack.files import atomic_write_json
-from hopftrack.learn.policy import load_policy
 from hopftrack.robot.model import LEGS
 
-OUT = os.path.join(os.path.dirname(__file__), "results")
+BENCH = Bench(__file__, __doc__)
 SPEEDS = (0.03, 0.05, 0.07, 0.09, 0.095, 0.1, 0.105, 0.11, 0.13, 0.15, 0.17) + tuple(
     round(0.25 + 0.1 * k, 2) for k in range(13))
 
@@ -51,16 +46,14 @@ def between(policy, seconds: float = 50.0) -> list[dict]:
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("policies", nargs="+", help="policies (folders or shipped names)")
+    ap = BENCH.parser(policies="positional")
     ap.add_argument("--yaw-limit", type=float, default=0.03, help="yaw deviation (rad) that counts as losing the heading")
-    ap.add_argument("--out", default=os.path.join(OUT, "between_targets.json"))
-    args = ap.parse_args(argv)
+    args = BENCH.parse(ap, argv)
     if not np.isfinite(args.yaw_limit) or args.yaw_limit <= 0:
         raise UsageError(f"--yaw-limit {args.yaw_limit}: give a positive number of radians, e.g. 0.03")
     result = {"speeds": list(SPEEDS), "yaw_limit": args.yaw_limit, "policies": {}}
-    for name in args.policies:
-        rows = between(load_policy(name))
+    for name, policy in BENCH.policies(args.policies):
+        rows = between(policy)
         err, yaw = [r["tracking_error"] for r in rows], [r["yaw_deviation"] for r in rows]
         lost = [(r["target"], round(r["yaw_deviation"], 3)) for r in rows if r["yaw_deviation"] > args.yaw_limit]
         summary = {"tracking_error_mean": float(np.mean(err)), "tracking_error_max": float(np.max(err)),
@@ -70,10 +63,9 @@ def main(argv=None) -> int:
         print(f"{name}: tracking error {summary['tracking_error_mean']:.4f} mean, {summary['tracking_error_max']:.3f} max; "
               f"yaw {summary['yaw_deviation_mean']:.4f} mean, {summary['yaw_deviation_max']:.3f} max; "
               f"heading lost (yaw > {args.yaw_limit:g} rad) at {lost or 'no target'}; falls {summary['falls']}")
-    atomic_write_json(args.out, result)
-    print(f"wrote {args.out}")
+    BENCH.save(args, result)
     return 0
 
 
 if __name__ == "__main__":
-    sys.exit(exit_code_of(main, os.path.basename(__file__)))
+    BENCH.run(main)

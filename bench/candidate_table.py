@@ -1,33 +1,41 @@
-"""The fine-tune candidates of docs/speed_range.md side by side, from their evaluation files.
+"""The fine-tune candidates of docs/speed_range.md side by side, from their evaluation results.
 
-Each candidate NAME has three files, written by `hopftrack eval` on its configured copy:
-NAME.range.json (`--suite range`), NAME.eval.json (the protocol) and NAME.suite.json
-(`--suite robust`). The default folder is docs/speed_range/level/; a `DIR/NAME` argument reads
-another folder. Prints the Markdown table of docs/speed_range.md and writes its rows to
-bench/results/candidate_table.json.
+Each candidate has three results, written by `hopftrack eval` on its configured copy: `--suite
+range`, the protocol and `--suite robust`. A candidate is named as
 
-    .venv/bin/python bench/candidate_table.py docs/robustness/track/recipe/track-s0-ft6-g docs/robustness/track/recipe/track-s1-ft7-g ang1-s0-ft6 ...
+- `NAME`: the records `level/NAME.range`, `level/NAME.eval`, `level/NAME.suite` of
+  docs/data/speed_range.jsonl (the candidates of docs/speed_range.md);
+- `STUDY:PATH`: the records `PATH.range`, `PATH.eval`, `PATH.suite` of docs/data/STUDY.jsonl,
+  e.g. `robustness:track/recipe/track-s0-ft6-g` or `speed_range:turn/go1_track-t0.5`;
+- `DIR/NAME`: the files DIR/NAME.range.json, DIR/NAME.eval.json, DIR/NAME.suite.json (a new
+  candidate, evaluated with `hopftrack eval --json`).
+
+Prints the Markdown table of docs/speed_range.md and writes its rows to the record
+``candidate_table`` (``--name``) of bench/results/results.jsonl.
+
+    .venv/bin/python bench/candidate_table.py robustness:track/recipe/track-s0-ft6-g robustness:track/recipe/track-s1-ft7-g ang1-s0-ft6 ...
 """
 
 from __future__ import annotations
 
-import argparse
 import json
 import os
-import sys
 
-from hopftrack.errors import UsageError, exit_code_of
-from hopftrack.files import atomic_write_json
+from _runner import Bench, read_doc_record
+from hopftrack.errors import UsageError
 
-ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-LEVEL = os.path.join(ROOT, "docs", "speed_range", "level")
-OUT = os.path.join(os.path.dirname(__file__), "results", "candidate_table.json")
+BENCH = Bench(__file__, __doc__)
 COLUMNS = ("fine-tune", "range mean", "targets <= 0.030", "yaw <= 0.007", "max roll, pitch (whole run)",
            "after 2 s", "slowest step (s)", "protocol", "suite mean / max", "suite falls", "longest recovery (s)")
 
 
-def _load(base: str, kind: str) -> dict:
-    path = f"{base}.{kind}.json"
+def _load(name: str, kind: str) -> dict:
+    if ":" in name:  # STUDY:PATH, a record of docs/data/STUDY.jsonl
+        study, path = name.split(":", 1)
+        return read_doc_record(study, f"{path}.{kind}")
+    if os.sep not in name:
+        return read_doc_record("speed_range", f"level/{name}.{kind}")
+    path = f"{name}.{kind}.json"
     try:
         with open(path) as f:
             return json.load(f)
@@ -36,10 +44,9 @@ def _load(base: str, kind: str) -> dict:
 
 
 def candidate_row(name: str) -> dict:
-    base = name if os.sep in name else os.path.join(LEVEL, name)
-    r, e, s = (_load(base, k) for k in ("range", "eval", "suite"))
+    r, e, s = (_load(name, k) for k in ("range", "eval", "suite"))
     sp = r["protocol"]["speeds"]
-    return {"name": os.path.basename(name), "range": r["protocol"]["tracking_error"],
+    return {"name": os.path.basename(name.split(":", 1)[-1]), "range": r["protocol"]["tracking_error"],
             "targets_met": sum(x["tracking_error"] <= 0.030 for x in sp),
             "yaw_met": sum(x["yaw_deviation"] <= 0.007 for x in sp),
             "max_roll": max(x["max_roll"] for x in sp), "max_pitch": max(x["max_pitch"] for x in sp),
@@ -63,15 +70,15 @@ def markdown(rows: list[dict]) -> str:
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("candidates", nargs="+", help="names in docs/speed_range/level/ or DIR/NAME")
-    ap.add_argument("--out", default=OUT)
-    args = ap.parse_args(argv)
+    ap = BENCH.parser()
+    ap.add_argument("candidates", nargs="+", help="NAME (level/NAME of docs/data/speed_range.jsonl), STUDY:PATH "
+                                                  "or DIR/NAME (files)")
+    args = BENCH.parse(ap, argv)
     rows = [candidate_row(n) for n in args.candidates]
     print(markdown(rows), end="")
-    atomic_write_json(args.out, {"rows": rows})
+    BENCH.save(args, {"rows": rows})
     return 0
 
 
 if __name__ == "__main__":
-    sys.exit(exit_code_of(main, os.path.basename(__file__)))
+    BENCH.run(main)

@@ -1,7 +1,7 @@
 """One control step of the exported controller (``hopftrack export --out``): TG + observation +
 ONNX inference + action -> joint targets, batch 1, one core.
 
-    .venv/bin/python bench/control_step.py          # writes bench/results/control_step.json
+    .venv/bin/python bench/control_step.py          # the record control_step of bench/results/results.jsonl
 
 The shipped policy (or ``--policy``) is exported to a temporary folder; its runtime
 (``hopftrack_runtime.Controller``, ONNX Runtime with ``intra_op_num_threads=1``, the process pinned
@@ -15,9 +15,7 @@ timing the three stages separately (observation, ONNX, TG + joint targets). Goal
 
 from __future__ import annotations
 
-import argparse
 import importlib
-import json
 import os
 import platform
 import sys
@@ -26,7 +24,9 @@ import time
 
 import numpy as np
 
-RESULTS = os.path.join(os.path.dirname(os.path.abspath(__file__)), "results", "control_step.json")
+from _runner import Bench, shown
+
+BENCH = Bench(__file__, __doc__)
 GOAL_US = 100.0
 TARGET = 0.6
 
@@ -89,22 +89,19 @@ def time_stages(controller, recorded: list[dict], steps: int, warmup: int) -> di
     return {"observation": stats(t[:, 0]), "onnx_inference": stats(t[:, 1]), "tg_and_joint_targets": stats(t[:, 2])}
 
 
-def main() -> int:
-    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--policy", default=None, help="policy to export (default: the shipped one)")
+def main(argv=None) -> int:
+    ap = BENCH.parser(policies="option")
     ap.add_argument("--steps", type=int, default=20000)
     ap.add_argument("--warmup", type=int, default=1000)
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--record", type=int, default=1000, help="simulated steps whose sensors are replayed")
     ap.add_argument("--core", type=int, default=None, help="CPU core to pin to (default: the last one allowed)")
-    ap.add_argument("--out", default=RESULTS)
-    args = ap.parse_args()
+    args = BENCH.parse(ap, argv)
 
     from hopftrack.deploy.export import export_controller
     from hopftrack.evaluate.demo import torch_threads
-    from hopftrack.learn.policy import load_policy
 
-    policy = load_policy(args.policy)
+    policy = BENCH.policy(args.policy)
     with tempfile.TemporaryDirectory() as tmp, torch_threads(1):
         folder = os.path.join(tmp, "controller")
         export_controller(policy, folder)
@@ -126,7 +123,7 @@ def main() -> int:
     result = {
         "command": "python bench/control_step.py" + (f" --policy {args.policy}" if args.policy else ""),
         "what": "Controller.step(sensors, 0.6): observation + ONNX actor (batch 1) + TG + joint targets",
-        "policy": _shown(policy.source),
+        "policy": shown(policy.source),
         "steps": args.steps, "warmup": args.warmup, "repeats": args.repeats, "recorded_sensor_steps": args.record,
         "onnxruntime_threads": 1, "pinned_core": core,
         "step_us": best, "goal_us": GOAL_US, "meets_goal_median": best["median"] <= GOAL_US,
@@ -136,15 +133,12 @@ def main() -> int:
                     "numpy": np.__version__, "onnxruntime": onnxruntime.__version__},
         "load_average_before": list(load_before), "load_average_after": list(load_after),
     }
-    os.makedirs(os.path.dirname(os.path.abspath(args.out)), exist_ok=True)
-    with open(args.out, "w") as f:
-        json.dump(result, f, indent=2)
-        f.write("\n")
     print(f"control step (batch 1, one core): median {best['median']:.1f} us, p90 {best['p90']:.1f} us, "
           f"p99 {best['p99']:.1f} us, max {best['max']:.1f} us (goal <= {GOAL_US:g} us)")
     for name, s in stages.items():
         print(f"  {name:22s} median {s['median']:.1f} us, p99 {s['p99']:.1f} us")
-    print(f"load average {load_before[0]:.2f} before, {load_after[0]:.2f} after; wrote {args.out}")
+    print(f"load average {load_before[0]:.2f} before, {load_after[0]:.2f} after")
+    BENCH.save(args, result)
     return 0
 
 
@@ -159,12 +153,5 @@ def _cpu() -> str:
     return platform.processor() or "unknown"
 
 
-def _shown(path: str) -> str:
-    """A path inside this repository relative to it (results are committed)."""
-    repo = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-    path = os.path.abspath(path)
-    return os.path.relpath(path, repo) if path.startswith(repo + os.sep) else path
-
-
 if __name__ == "__main__":
-    sys.exit(main())
+    BENCH.run(main)

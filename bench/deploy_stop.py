@@ -1,6 +1,6 @@
 """What a stop does in simulation: the exported controller walks, then the nominal pose is sent.
 
-    .venv/bin/python bench/deploy_stop.py           # writes bench/results/deploy_stop.json
+    .venv/bin/python bench/deploy_stop.py           # the record deploy_stop of bench/results/results.jsonl
 
 The shipped policy (or ``--policy``) is exported; its runtime (``hopftrack_runtime.Controller``)
 walks the simulated robot from standing at each target speed, and at one of ``--phases`` moments
@@ -14,18 +14,17 @@ Simulation only: nothing here was run on hardware.
 
 from __future__ import annotations
 
-import argparse
 import importlib
-import json
 import os
 import sys
 import tempfile
 
 import numpy as np
 
-from control_step import _shown  # noqa: E402  (bench/ is on sys.path when a bench script runs)
+from _runner import Bench, shown
+from hopftrack.errors import UsageError
 
-RESULTS = os.path.join(os.path.dirname(os.path.abspath(__file__)), "results", "deploy_stop.json")
+BENCH = Bench(__file__, __doc__)
 
 
 def run(policy, runtime, folder, speed, walk_steps, stop_steps, ramp_steps):
@@ -55,21 +54,23 @@ def run(policy, runtime, folder, speed, walk_steps, stop_steps, ramp_steps):
             "v_end": v_end, "max_torque": torque}
 
 
-def main() -> int:
-    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--policy", default=None)
+def main(argv=None) -> int:
+    ap = BENCH.parser(policies="option")
     ap.add_argument("--speeds", default="0.2,0.6,1.0,1.2")
     ap.add_argument("--phases", type=int, default=10, help="stop moments, 0.04 s apart from 3 s on")
     ap.add_argument("--ramp", type=float, default=0.5, help="seconds of the ramp variant")
-    ap.add_argument("--out", default=RESULTS)
-    args = ap.parse_args()
+    args = BENCH.parse(ap, argv)
+    try:
+        speeds = [float(v) for v in args.speeds.split(",")]
+    except ValueError:
+        raise UsageError(f"--speeds {args.speeds!r}: give comma-separated speeds (m/s)") from None
+    if args.phases < 1:
+        raise UsageError(f"--phases {args.phases}: give at least 1")
 
     from hopftrack.deploy.export import export_controller
     from hopftrack.evaluate.demo import torch_threads
-    from hopftrack.learn.policy import load_policy
 
-    policy = load_policy(args.policy)
-    speeds = [float(v) for v in args.speeds.split(",")]
+    policy = BENCH.policy(args.policy)
     variants = {"stand": 0, "ramp": int(round(args.ramp * 100))}
     rows = []
     with tempfile.TemporaryDirectory() as tmp, torch_threads(1):
@@ -89,19 +90,15 @@ def main() -> int:
                          "max_roll": max(r["max_roll"] for r in rs), "max_pitch": max(r["max_pitch"] for r in rs),
                          "max_v_end": max(r["v_end"] for r in rs), "max_torque": max(r["max_torque"] for r in rs)}
     result = {"command": "python bench/deploy_stop.py" + (f" --policy {args.policy}" if args.policy else ""),
-              "policy": _shown(policy.source), "speeds": speeds, "phases": args.phases, "ramp_seconds": args.ramp,
+              "policy": shown(policy.source), "speeds": speeds, "phases": args.phases, "ramp_seconds": args.ramp,
               "stop_seconds": 2.0, "summary": summary, "runs": rows}
-    os.makedirs(os.path.dirname(os.path.abspath(args.out)), exist_ok=True)
-    with open(args.out, "w") as f:
-        json.dump(result, f, indent=1)
-        f.write("\n")
     for name, s in summary.items():
         print(f"{name:6s}: {s['falls']}/{s['stops']} falls, max |roll| {s['max_roll']:.2f} rad, "
               f"max |pitch| {s['max_pitch']:.2f} rad, |v_x| after 2 s <= {s['max_v_end']:.3f} m/s, "
               f"peak torque {s['max_torque']:.1f} N m")
-    print(f"wrote {args.out}")
+    BENCH.save(args, result)
     return 0
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    BENCH.run(main)

@@ -1,6 +1,6 @@
 """LocomotionEnv throughput against bare ``mujoco.mj_step`` on the same model.
 
-    .venv/bin/python bench/env_throughput.py            # writes bench/results/env_throughput.json
+    .venv/bin/python bench/env_throughput.py            # the record env_throughput of bench/results/results.jsonl
 
 Env steps/s (one env step = one 100 Hz control step of one env = ``substeps`` physics steps plus
 TG, observation, reward, termination and resets) for N in {1, 16, 64} envs with 1 and 2 physics
@@ -16,8 +16,6 @@ average is recorded with the results.
 
 from __future__ import annotations
 
-import argparse
-import json
 import os
 import platform
 import sys
@@ -29,9 +27,10 @@ import numpy as np
 
 from hopftrack.env.config import EnvConfig
 from hopftrack.env.locomotion import LocomotionEnv
+from _runner import Bench
 from hopftrack.robot import load_robot
 
-RESULTS = os.path.join(os.path.dirname(os.path.abspath(__file__)), "results", "env_throughput.json")
+BENCH = Bench(__file__, __doc__)
 
 
 def bench_env(robot, n: int, nthread: int, steps: int, warmup: int, repeats: int, seed: int = 0) -> float:
@@ -106,24 +105,14 @@ def bench_mj_step(robot, rec: dict, nthread: int, warmup: int, repeats: int) -> 
     return n * steps * sub / best
 
 
-def write_atomic(path: str, data: dict) -> None:
-    os.makedirs(os.path.dirname(path), exist_ok=True)
-    tmp = f"{path}.tmp.{os.getpid()}"
-    with open(tmp, "w") as f:
-        json.dump(data, f, indent=2)
-        f.write("\n")
-    os.replace(tmp, path)
-
-
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap = BENCH.parser()
     ap.add_argument("--steps", type=int, default=300, help="timed control steps per run")
     ap.add_argument("--warmup", type=int, default=50, help="untimed control steps first")
     ap.add_argument("--repeats", type=int, default=3, help="timed runs per config (best is kept)")
     ap.add_argument("--envs", type=int, nargs="+", default=[1, 16, 64])
     ap.add_argument("--threads", type=int, nargs="+", default=[1, 2])
-    ap.add_argument("--out", default=RESULTS)
-    args = ap.parse_args(argv)
+    args = BENCH.parse(ap, argv)
 
     robot = load_robot()
     load_before = os.getloadavg()
@@ -160,7 +149,7 @@ def main(argv=None) -> int:
     print(f"ratio_to_mj_step (N={n_bare}, {t_ref} threads): {ratio:.3f}   (target >= 0.6)")
     print(f"load average before/after: {load_before[0]:.2f} / {load_after[0]:.2f} on {os.cpu_count()} cores")
 
-    write_atomic(args.out, {
+    BENCH.save(args, {
         "command": " ".join(["python bench/env_throughput.py", *(argv if argv is not None else sys.argv[1:])]),
         "substeps": robot.substeps,
         "timestep": robot.timestep,
@@ -174,9 +163,8 @@ def main(argv=None) -> int:
         "mujoco": mujoco.__version__, "numpy": np.__version__, "python": platform.python_version(),
         "machine": platform.machine(),
     })
-    print(f"wrote {args.out}")
     return 0
 
 
 if __name__ == "__main__":
-    raise SystemExit(main())
+    BENCH.run(main)

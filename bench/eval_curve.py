@@ -3,49 +3,48 @@
     .venv/bin/python bench/eval_curve.py --run runs/go1-full [--seconds 50]
 
 A run keeps snapshots when trained with ``snapshot_every`` > 0. Each snapshot gets the paper's
-protocol (6 targets x ``--seconds``). Writes bench/results/eval_curve.json and eval_curve.png,
-with the training curve (history.json, noisy policy, random targets) drawn beside it.
+protocol (6 targets x ``--seconds``). Writes the record ``eval_curve`` (``--name``) of
+bench/results/results.jsonl and the figure bench/results/eval_curve.png (``--plot``), with the
+training curve (history.json, noisy policy, random targets) drawn beside it.
 """
 
 from __future__ import annotations
 
-import argparse
 import json
 import os
-import sys
 
 import numpy as np
 
-from hopftrack.evaluate.protocol import evaluate
-from hopftrack.learn.policy import load_policy
+from _runner import BENCH_DIR, Bench
+from hopftrack.errors import UsageError
+from hopftrack.evaluate.protocol import check_seconds, evaluate
+from hopftrack.files import atomic_savefig, writable_file
 
-OUT = os.path.join(os.path.dirname(__file__), "results")
+BENCH = Bench(__file__, __doc__)
 
 
-def main() -> int:
-    p = argparse.ArgumentParser()
+def main(argv=None) -> int:
+    p = BENCH.parser()
     p.add_argument("--run", required=True)
     p.add_argument("--seconds", type=float, default=50.0)
-    args = p.parse_args()
+    p.add_argument("--plot", default=os.path.join(BENCH_DIR, "results", "eval_curve.png"), help="the figure (PNG)")
+    args = BENCH.parse(p, argv)
+    check_seconds(args.seconds)
+    writable_file(args.plot, "--plot", ".png")
     snap_dir = os.path.join(args.run, "snapshots")
     snaps = sorted(os.listdir(snap_dir)) if os.path.isdir(snap_dir) else []
     if not snaps:
-        print(f"no snapshots in {snap_dir}: train with snapshot_every > 0", file=sys.stderr)
-        return 2
+        raise UsageError(f"no snapshots in {snap_dir}: train with snapshot_every > 0")
     rows = []
     for s in snaps:
-        r = evaluate(load_policy(os.path.join(snap_dir, s)), seconds=args.seconds)
+        r = evaluate(BENCH.policy(os.path.join(snap_dir, s)), seconds=args.seconds)
         rows.append({"env_steps": int(s), "tracking_error": r["tracking_error"], "yaw_deviation": r["yaw_deviation"],
                      "falls": r["falls"], "per_speed": [x["tracking_error"] for x in r["speeds"]]})
         print(f"{int(s):>9d} steps: tracking error {r['tracking_error']:.3f} m/s, yaw deviation "
               f"{r['yaw_deviation']:.3f} rad, falls {r['falls']}, worst bucket {max(rows[-1]['per_speed']):.3f}")
     hist_path = os.path.join(args.run, "history.json")
     hist = json.load(open(hist_path)) if os.path.isfile(hist_path) else []
-    os.makedirs(OUT, exist_ok=True)
-    path = os.path.join(OUT, "eval_curve.json")
-    with open(path + ".tmp", "w") as f:
-        json.dump({"run": args.run, "seconds": args.seconds, "evaluations": rows}, f, indent=1)
-    os.replace(path + ".tmp", path)
+    BENCH.save(args, {"run": args.run, "seconds": args.seconds, "evaluations": rows})
 
     import matplotlib
 
@@ -70,12 +69,10 @@ def main() -> int:
     ax.set_ylabel("tracking error [m/s]")
     ax.legend(fontsize=7)
     fig.tight_layout()
-    png = os.path.join(OUT, "eval_curve.png")
-    fig.savefig(png + ".tmp.png", dpi=110)
-    os.replace(png + ".tmp.png", png)
-    print(f"wrote {path} and {png}")
+    atomic_savefig(fig, args.plot)
+    print(f"wrote {args.plot}")
     return 0
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    BENCH.run(main)

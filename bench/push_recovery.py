@@ -8,25 +8,20 @@ This bench reruns the suite's push conditions (0.5 and 1.0 m/s, sideways and for
 policy: the longest recovery per seed, the share of all pushes that take over ``--limit`` s
 (a fall counts as unrecovered), the 95th percentile and the mean, and the falls. Recovery is
 ``hopftrack.env.metrics.recovery_time`` (the 0.3 s running mean of v_x back within 0.05 m/s of
-the target). Writes bench/results/push_recovery.json.
+the target). Writes the record ``push_recovery`` (``--name``) of bench/results/results.jsonl.
 
     .venv/bin/python bench/push_recovery.py go1_track go1_level --seeds 5
 """
 
 from __future__ import annotations
 
-import argparse
-import os
-import sys
-
 import numpy as np
 
-from hopftrack.errors import UsageError, exit_code_of
+from _runner import Bench, check_positive
+from hopftrack.errors import UsageError
 from hopftrack.evaluate.robustness import CONDITIONS, robustness_suite
-from hopftrack.files import atomic_write_json
-from hopftrack.learn.policy import load_policy
 
-OUT = os.path.join(os.path.dirname(__file__), "results")
+BENCH = Bench(__file__, __doc__)
 PUSHES = tuple(c for c in CONDITIONS if c[0].startswith("push"))
 
 
@@ -45,27 +40,23 @@ def push_recovery(policy, seeds: int, limit: float) -> dict:
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("policies", nargs="+", help="policies (folders or shipped names)")
+    ap = BENCH.parser(policies="positional")
     ap.add_argument("--seeds", type=int, default=5, help="env seeds 0..N-1 (default 5)")
     ap.add_argument("--limit", type=float, default=1.0, help="recovery time (s) a push should not exceed (default 1.0)")
-    ap.add_argument("--out", default=os.path.join(OUT, "push_recovery.json"))
-    args = ap.parse_args(argv)
+    args = BENCH.parse(ap, argv)
     if args.seeds < 1:
         raise UsageError(f"--seeds {args.seeds}: give at least 1")
-    if not np.isfinite(args.limit) or args.limit <= 0:
-        raise UsageError(f"--limit {args.limit}: give a positive number of seconds, e.g. 1.0")
+    check_positive(args.limit, "--limit", "number of seconds, e.g. 1.0")
     result = {"seeds": args.seeds, "limit_s": args.limit, "conditions": [name for name, _ in PUSHES], "policies": {}}
-    for name in args.policies:
-        r = push_recovery(load_policy(name), args.seeds, args.limit)
+    for name, policy in BENCH.policies(args.policies):
+        r = push_recovery(policy, args.seeds, args.limit)
         result["policies"][name] = r
         worst = ", ".join("fell" if m is None else f"{m:.2f}" for m in r["recovery_max_per_seed"])
         print(f"{name}: longest recovery per seed {worst}; {r['share_over_limit']:.1%} of {r['pushes']} pushes over "
               f"{args.limit:g} s; p95 {r['p95_s']:.2f} s, mean {r['mean_s']:.2f} s; falls {r['falls']}")
-    atomic_write_json(args.out, result)
-    print(f"wrote {args.out}")
+    BENCH.save(args, result)
     return 0
 
 
 if __name__ == "__main__":
-    sys.exit(exit_code_of(main, os.path.basename(__file__)))
+    BENCH.run(main)

@@ -8,7 +8,7 @@ contact), how long after the last push, and whether a hip ab/ad action sat at it
 (|a| >= 0.99) in the 0.3 s before. ``--no-fall-limits`` lifts the roll and pitch limits (to
 see whether a robot past 0.8 rad would have come back or rolls over). ``--foot-placement GAIN[,TAU]`` evaluates the policy with
 the foot-placement feedback switched on (``env.action.foot_placement_gain`` / ``_tau``) without
-retraining it. Writes bench/results/push_threshold_<label>.json.
+retraining it. Writes the record ``push_threshold_<label>`` (``--name``) of bench/results/results.jsonl.
 
     .venv/bin/python bench/push_threshold.py --policy go1_robust --axis lateral
     .venv/bin/python bench/push_threshold.py --policy go1_robust --foot-placement 0.58,0.03
@@ -16,18 +16,17 @@ retraining it. Writes bench/results/push_threshold_<label>.json.
 
 from __future__ import annotations
 
-import argparse
 import os
 
 import numpy as np
 
+from _runner import Bench
 from hopftrack.env.config import CONTROL_HZ
+from hopftrack.errors import UsageError
 from hopftrack.evaluate.protocol import PAPER_SPEEDS, evaluation_env, run_policy
-from hopftrack.files import atomic_write_json
-from hopftrack.learn.policy import load_policy
 from hopftrack.robot.model import ABAD_JOINTS
 
-OUT = os.path.join(os.path.dirname(__file__), "results")
+BENCH = Bench(__file__, __doc__)
 
 
 def _why(s, i: int, k: int, fall) -> dict:
@@ -74,32 +73,39 @@ def threshold(policy, pushes, axis: str, seeds: int, seconds: float = 16.0, acti
     return rows
 
 
-def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--policy", default="go1_robust")
+def _numbers(text: str, flag: str) -> list[float]:
+    try:
+        return [float(v) for v in text.split(",")]
+    except ValueError:
+        raise UsageError(f"{flag} {text!r}: give comma-separated numbers") from None
+
+
+def main(argv=None) -> int:
+    ap = BENCH.parser(policies="option", default_policy="go1_robust", name=None)
     ap.add_argument("--axis", default="lateral", choices=["lateral", "longitudinal", "any"])
     ap.add_argument("--pushes", default="0.6,0.7,0.8,0.9,1.0,1.2,1.4")
     ap.add_argument("--seeds", type=int, default=2)
     ap.add_argument("--foot-placement", default=None, help="GAIN[,TAU]: evaluate with the foot placement on")
     ap.add_argument("--no-fall-limits", action="store_true", help="lift the roll and pitch fall limits")
-    args = ap.parse_args()
+    args = BENCH.parse(ap, argv)
+    pushes = _numbers(args.pushes, "--pushes")
     action = None
     if args.foot_placement:
-        parts = [float(v) for v in args.foot_placement.split(",")]
+        parts = _numbers(args.foot_placement, "--foot-placement")
         action = {"foot_placement_gain": parts[0]} | ({"foot_placement_tau": parts[1]} if len(parts) > 1 else {})
-    policy = load_policy(args.policy)
-    rows = threshold(policy, [float(v) for v in args.pushes.split(",")], args.axis, args.seeds, action=action,
+    policy = BENCH.policy(args.policy)
+    rows = threshold(policy, pushes, args.axis, args.seeds, action=action,
                      fall_limits=not args.no_fall_limits)
     name = os.path.normpath(args.policy)
     if os.path.basename(name) == "policy":  # a run's policy/ folder: the run's name
         name = os.path.dirname(name)
     label = (os.path.basename(name) + ("_fp" if action else "") + ("_nolimits" if args.no_fall_limits else "")
              + f"_{args.axis}")
-    os.makedirs(OUT, exist_ok=True)
-    atomic_write_json(os.path.join(OUT, f"push_threshold_{label}.json"),
-                      {"policy": args.policy, "axis": args.axis, "foot_placement": action,
-                       "fall_limits": not args.no_fall_limits, "rows": rows})
+    BENCH.save(args, {"policy": args.policy, "axis": args.axis, "foot_placement": action,
+                      "fall_limits": not args.no_fall_limits, "rows": rows},
+               name=args.name or f"push_threshold_{label}")
+    return 0
 
 
 if __name__ == "__main__":
-    main()
+    BENCH.run(main)

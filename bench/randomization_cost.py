@@ -4,7 +4,8 @@ Interleaved in one process (the machine is shared and noisy: compare the ratio, 
 absolute numbers): rounds of (a) 300 env steps of 64 envs with uniform random actions, 2 physics
 threads, and (b) a few PPO iterations of ``full`` (64 envs x 32 steps), each with the nominal env
 and with the robust preset's randomisation (one MjModel per env, latency, noise, pushes,
-mid-episode commands). Best of the rounds. Writes bench/results/randomization_cost.json.
+mid-episode commands). Best of the rounds. Writes the record ``randomization_cost`` (``--name``)
+of bench/results/results.jsonl.
 
     .venv/bin/python bench/randomization_cost.py
 """
@@ -12,19 +13,18 @@ mid-episode commands). Best of the rounds. Writes bench/results/randomization_co
 from __future__ import annotations
 
 import os
-import sys
 import tempfile
 import time
 
 import numpy as np
 
+from _runner import Bench
 from hopftrack.config import load_config_text
 from hopftrack.env.locomotion import make_env
-from hopftrack.files import atomic_write_json
 from hopftrack.learn.config import TrainConfig
 from hopftrack.learn.trainer import Trainer
 
-OUT = os.path.join(os.path.dirname(__file__), "results")
+BENCH = Bench(__file__, __doc__)
 
 
 def configs() -> dict[str, TrainConfig]:
@@ -61,7 +61,8 @@ def train_samples_per_s(cfg: TrainConfig, iterations: int = 6) -> float:
                  / sum(r["collect_s"] + r["update_s"] for r in h))
 
 
-def main() -> int:
+def main(argv=None) -> int:
+    args = BENCH.parse(BENCH.parser(), argv)
     cfgs = configs()
     rows = {name: {"env_steps_per_s": [], "train_samples_per_s": []} for name in cfgs}
     for _ in range(3):
@@ -79,10 +80,9 @@ def main() -> int:
         print(f"{n:8s}: env {b['env_steps_per_s']:8.0f} steps/s, training {b['train_samples_per_s']:7.0f} samples/s")
     print(f"cost of the randomisation: env {100 * result['env_cost_fraction']:.1f} %, "
           f"training {100 * result['train_cost_fraction']:.1f} % (goal < 15 %)")
-    os.makedirs(OUT, exist_ok=True)
-    atomic_write_json(os.path.join(OUT, "randomization_cost.json"), result)
+    BENCH.save(args, result)
     return 0
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    BENCH.run(main)

@@ -5,25 +5,19 @@ env it was trained in); over the last 15 s: the tracking error (mean |v_x - v_T|
 (mean v_x - v_T), the swing (standard deviation of v_x), the share of the swing's power within
 0.3 Hz of the TG's step frequencies (1, 2 and 4 / T'), and the mean T'. A bias is what an outer
 loop removes (``env.command.speed_integral_gain``); a swing locked to the gait is what it cannot.
-Writes bench/results/speed_swing.json.
+Writes the record ``speed_swing`` (``--name``) of bench/results/results.jsonl.
 
     .venv/bin/python bench/speed_swing.py go1_robust_fp go1_full
 """
 
 from __future__ import annotations
 
-import argparse
-import os
-import sys
-
 import numpy as np
 
+from _runner import Bench
 from hopftrack.evaluate.protocol import run_policy
-from hopftrack.errors import exit_code_of
-from hopftrack.files import atomic_write_json
-from hopftrack.learn.policy import load_policy
 
-OUT = os.path.join(os.path.dirname(__file__), "results")
+BENCH = Bench(__file__, __doc__)
 SPEEDS = (0.4, 0.8, 1.0, 1.2)
 
 
@@ -47,23 +41,18 @@ def swing(policy, seconds: float = 20.0, skip: float = 5.0) -> list[dict]:
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("policies", nargs="+", help="policies (folders or shipped names)")
-    ap.add_argument("--out", default=os.path.join(OUT, "speed_swing.json"))
-    args = ap.parse_args(argv)
+    args = BENCH.parse(BENCH.parser(policies="positional"), argv)
     result = {}
-    for name in args.policies:
-        rows = swing(load_policy(name))
+    for name, policy in BENCH.policies(args.policies):
+        rows = swing(policy)
         result[name] = rows
         for r in rows:
             print(f"{name} {r['target']:.1f} m/s: error {r['tracking_error']:.3f}, bias {r['bias']:+.3f}, "
                   f"swing std {r['swing_std']:.3f} ({r['gait_band_share']:.0%} at the step frequencies), "
                   f"T' {r['period']:.3f} s")
-    os.makedirs(os.path.dirname(args.out) or ".", exist_ok=True)
-    atomic_write_json(args.out, {"speeds": list(SPEEDS), "policies": result})
-    print(f"wrote {args.out}")
+    BENCH.save(args, {"speeds": list(SPEEDS), "policies": result})
     return 0
 
 
 if __name__ == "__main__":
-    sys.exit(exit_code_of(main, os.path.basename(__file__)))
+    BENCH.run(main)

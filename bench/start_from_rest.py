@@ -6,27 +6,21 @@ in; 10 s here) at 0.4, 0.7, 1.0 and 1.5 m/s. Per target: the max |roll| and |pit
 lean, which ``R_balance``, a penalty on the rates, does not see); the yaw at 0.5 s and its mean
 |yaw| over the first 2 s and after; the tracking error the first 2 s add to a 50 s protocol run
 (their summed error / 5000 steps); and the first swing: which legs are in the air first and the
-mean T' over the first 0.15 s. Writes bench/results/start_from_rest.json.
+mean T' over the first 0.15 s. Writes the record ``start_from_rest`` (``--name``) of bench/results/results.jsonl.
 
     .venv/bin/python bench/start_from_rest.py go1_track go1_level
 """
 
 from __future__ import annotations
 
-import argparse
-import os
-import sys
-
 import numpy as np
 
+from _runner import Bench
 from hopftrack.env.config import CONTROL_HZ
 from hopftrack.evaluate.protocol import START_SECONDS, run_policy
-from hopftrack.errors import exit_code_of
-from hopftrack.files import atomic_write_json
-from hopftrack.learn.policy import load_policy
 from hopftrack.robot.model import LEGS
 
-OUT = os.path.join(os.path.dirname(__file__), "results")
+BENCH = Bench(__file__, __doc__)
 SPEEDS = (0.4, 0.7, 1.0, 1.5)
 PROTOCOL_STEPS = 50 * CONTROL_HZ
 
@@ -56,13 +50,10 @@ def start(policy, seconds: float = 10.0) -> list[dict]:
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("policies", nargs="+", help="policies (folders or shipped names)")
-    ap.add_argument("--out", default=os.path.join(OUT, "start_from_rest.json"))
-    args = ap.parse_args(argv)
+    args = BENCH.parse(BENCH.parser(policies="positional"), argv)
     result = {}
-    for name in args.policies:
-        rows = start(load_policy(name))
+    for name, policy in BENCH.policies(args.policies):
+        rows = start(policy)
         result[name] = rows
         for r in rows:
             print(f"{name} {r['target']:.1f} m/s: roll max {r['max_roll_start']:.3f} in the first 2 s "
@@ -71,10 +62,9 @@ def main(argv=None) -> int:
                   f"{r['yaw_at_0.5s']:+.3f}, mean |yaw| {r['mean_abs_yaw_start']:.3f} / {r['mean_abs_yaw_after']:.3f}; "
                   f"start adds {r['start_error_in_50s_run']:.4f} m/s to a 50 s run; first swing "
                   f"{'+'.join(r['first_swing_legs']) or 'none'}, T' {r['first_swing_period']:.3f} s")
-    atomic_write_json(args.out, result)
-    print(f"wrote {args.out}")
+    BENCH.save(args, result)
     return 0
 
 
 if __name__ == "__main__":
-    sys.exit(exit_code_of(main, os.path.basename(__file__)))
+    BENCH.run(main)

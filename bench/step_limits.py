@@ -7,28 +7,22 @@ new one settles at the first ``T >= 0.3 s`` whose window mean is within the tole
 computes that ``T(a)`` and the acceleration the 0.5 s goal needs for each of the suite's steps,
 and measures the policy's own acceleration (80 % of the change over the 10-90 % rise time of
 the 0.1 s running mean of v_x). Per step it reports the settling time measured,
-the floor at the policy's own acceleration, and the acceleration the goal needs. Writes
-bench/results/step_limits.json.
+the floor at the policy's own acceleration, and the acceleration the goal needs. Writes the
+record ``step_limits`` (``--name``) of bench/results/results.jsonl.
 
     .venv/bin/python bench/step_limits.py go1_range go1_track
 """
 
 from __future__ import annotations
 
-import argparse
-import os
-import sys
-
 import numpy as np
 
+from _runner import Bench
 from hopftrack.env.config import CONTROL_HZ
 from hopftrack.env.metrics import recovery_time
-from hopftrack.errors import exit_code_of
 from hopftrack.evaluate.speed_range import STEP_SPEEDS, step_runs
-from hopftrack.files import atomic_write_json
-from hopftrack.learn.policy import load_policy
 
-OUT = os.path.join(os.path.dirname(__file__), "results")
+BENCH = Bench(__file__, __doc__)
 HOLD = 5.0
 DT = 1.0 / CONTROL_HZ
 
@@ -67,13 +61,10 @@ def step_limits(policy) -> list[dict]:
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("policies", nargs="+", help="policies (folders or shipped names)")
-    ap.add_argument("--out", default=os.path.join(OUT, "step_limits.json"))
-    args = ap.parse_args(argv)
+    args = BENCH.parse(BENCH.parser(policies="positional"), argv)
     result = {"goal_s": 0.5, "policies": {}}
-    for name in args.policies:
-        rows = step_limits(load_policy(name))
+    for name, policy in BENCH.policies(args.policies):
+        rows = step_limits(policy)
         result["policies"][name] = rows
         for r in rows:
             settle = "never" if r["settle_s"] is None else f"{r['settle_s']:.2f} s"
@@ -82,10 +73,9 @@ def main(argv=None) -> int:
                    f"{r['floor_at_own_accel_s']:.2f} s)")
             print(f"{name} {r['from']:.1f} -> {r['to']:.1f} m/s: settles {settle}; {own}; the 0.5 s goal "
                   f"needs {r['accel_for_goal_m_s2']:.1f} m/s^2")
-    atomic_write_json(args.out, result)
-    print(f"wrote {args.out}")
+    BENCH.save(args, result)
     return 0
 
 
 if __name__ == "__main__":
-    sys.exit(exit_code_of(main, os.path.basename(__file__)))
+    BENCH.run(main)

@@ -4,7 +4,8 @@ Sweeps (A_h', T') over the first shipped policy's box (go1, paper-form oscillato
 the go1_wide box with the unit-radius oscillator from A_h' = 0 (standing), runs every setting open-loop for 10 s
 (scored on 2-10 s, through LocomotionEnv with a TG-only controller: hopftrack.evaluate.openloop),
 a physics-timestep study on a sub-grid, and a study of servo gains and knee lift over our box.
-Writes bench/results/tg_speed_map.json and bench/results/tg_speed_map.png.
+Writes the record ``tg_speed_map`` (``--name``) of bench/results/results.jsonl and the figure
+bench/results/tg_speed_map.png (``--plot``).
 
     .venv/bin/python bench/tg_speed_map.py
 """
@@ -12,17 +13,17 @@ Writes bench/results/tg_speed_map.json and bench/results/tg_speed_map.png.
 from __future__ import annotations
 
 import os
-import sys
 import time
 
 import numpy as np
 
+from _runner import BENCH_DIR, Bench
 from hopftrack.env.config import EnvConfig
 from hopftrack.evaluate.openloop import run_tg_alone
-from hopftrack.files import atomic_savefig, atomic_write_json
+from hopftrack.files import atomic_savefig, writable_file
 from hopftrack.robot import load_robot
 
-OUT = os.path.join(os.path.dirname(__file__), "results")
+BENCH = Bench(__file__, __doc__)
 
 
 def grid(scaling, na=7, nt=6):
@@ -133,8 +134,11 @@ def plot(results, path):
     atomic_savefig(fig, path)
 
 
-def main() -> int:
-    os.makedirs(OUT, exist_ok=True)
+def main(argv=None) -> int:
+    ap = BENCH.parser()
+    ap.add_argument("--plot", default=os.path.join(BENCH_DIR, "results", "tg_speed_map.png"), help="the figure (PNG)")
+    args = BENCH.parse(ap, argv)
+    writable_file(args.plot, "--plot", ".png")
     robot = load_robot()
     cfg = EnvConfig().replace(**{"tg.scaling": "go1", "tg.oscillator": "amplitude", "tg.knee_lift_ramp": 0.0})
     results = {
@@ -165,12 +169,11 @@ def main() -> int:
         ratio = "n/a" if r["ratio_mean"] is None else f"{r['ratio_mean']:.2f}"
         print(f"kp {r['kp']:>5.1f} kd {r['kd']:.1f} A_k {r['knee_amplitude']:.1f}: mean measured/v_ref {ratio}, "
               f">= 80 %: {100 * r['fraction_at_least_80pct']:.0f} % of settings, falls {r['falls']}")
-    path = os.path.join(OUT, "tg_speed_map.json")
-    atomic_write_json(path, results)
-    plot(results, os.path.join(OUT, "tg_speed_map.png"))
-    print(f"wrote {path} and tg_speed_map.png")
+    BENCH.save(args, results)
+    plot(results, args.plot)
+    print(f"wrote {args.plot}")
     return 0
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    BENCH.run(main)

@@ -21,14 +21,13 @@ mirror loss's forward pass; every comparison interleaved in one process (same ma
 
 Each variant is a Trainer of its own; the rounds visit the variants in turn (``--iterations``
 training iterations each, the first round's first iteration dropped as warm-up), and a variant's
-samples/s is its total samples over its total collection + update time. Writes
-bench/results/train_throughput.json (key ``samples_per_second``: the default configuration).
+samples/s is its total samples over its total collection + update time. Writes the record
+``train_throughput`` (``--name``) of bench/results/results.jsonl (key ``samples_per_second``: the
+default configuration).
 """
 
 from __future__ import annotations
 
-import argparse
-import json
 import os
 import sys
 import tempfile
@@ -39,14 +38,15 @@ import torch
 
 TORCH_DEFAULT_THREADS = torch.get_num_threads()  # before anything sets it
 
+from _runner import Bench  # noqa: E402
 from hopftrack.env.physics import BatchedPhysics  # noqa: E402
+from hopftrack.errors import UsageError  # noqa: E402
 from hopftrack.learn import ppo  # noqa: E402
 from hopftrack.learn.config import TrainConfig  # noqa: E402
 from hopftrack.learn.trainer import Trainer, torch_threads_for  # noqa: E402
 
 AUTO = "auto"
-
-OUT = os.path.join(os.path.dirname(__file__), "results")
+BENCH = Bench(__file__, __doc__)
 
 
 class Variant:
@@ -131,17 +131,19 @@ def physics_limit(v: Variant) -> dict:
             "substeps": phys.substeps, "samples_per_second": n / dt}
 
 
-def main() -> int:
-    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+def main(argv=None) -> int:
+    p = BENCH.parser()
     p.add_argument("--iterations", type=int, default=8, help="training iterations per variant per round (64 envs)")
     p.add_argument("--rounds", type=int, default=3)
     p.add_argument("--envs", default="64,256", help="env counts of the torch-threads comparison")
     p.add_argument("--variants", default=None,
                    help="comma-separated subset of the variants (e.g. after,full-64env-old-mirror) for a longer "
                         "look at a few")
-    p.add_argument("--out", default=os.path.join(OUT, "train_throughput.json"))
-    args = p.parse_args()
-    envs = [int(e) for e in args.envs.split(",")]
+    args = BENCH.parse(p, argv)
+    try:
+        envs = [int(e) for e in args.envs.split(",")]
+    except ValueError:
+        raise UsageError(f"--envs {args.envs!r}: give comma-separated env counts, e.g. 64,256") from None
     auto = {n: torch_threads_for(TrainConfig.build({}, {"env.num_envs": n})) for n in envs}
     d = TORCH_DEFAULT_THREADS
     kinds = {"1-1": (1, 1), "2-2": (2, 2), f"{d}-{d}": (d, d), "1-2": (1, 2)}  # the default once only
@@ -160,7 +162,9 @@ def main() -> int:
             keep = [v.strip() for v in args.variants.split(",")]
             unknown = [k for k in keep if k not in vs]
             if unknown:
-                raise SystemExit(f"unknown variant {unknown[0]!r}; choose from {', '.join(vs)}")
+                for v in vs.values():
+                    v.close()
+                raise UsageError(f"--variants: unknown variant {unknown[0]!r}; choose from {', '.join(vs)}")
             for k in [k for k in vs if k not in keep]:
                 vs.pop(k).close()
         limits: dict[int, list[dict]] = {n: [] for n in envs}
@@ -174,7 +178,7 @@ def main() -> int:
                   + ", ".join(f"{k} {v.samples / max(v.collect + v.update, 1e-9):.0f}" for k, v in vs.items()),
                   flush=True)
             res = summary(vs, limits, kinds, envs, auto, args, r + 1)
-            write(res, args.out)  # after every round: a cut-short run still leaves its numbers
+            BENCH.save(args, res, quiet=True)  # after every round: a cut-short run still leaves its numbers
         for v in vs.values():
             v.close()
     for r in res["runs"]:
@@ -187,7 +191,7 @@ def main() -> int:
         ("before -> after", res["before_after"]["speedup"]), ("mirror forward reused", res["mirror_reuse_speedup"]),
         ("foreach Adam", res["adam_foreach_speedup"]), ("same configuration twice", res["same_config_noise"]))
         if v is not None))
-    print(f"wrote {args.out}")
+    BENCH.save(args, res)
     return 0
 
 
@@ -222,12 +226,5 @@ def summary(vs: dict, limits: dict, kinds: dict, envs: list, auto: dict, args, r
     }
 
 
-def write(res: dict, path: str) -> None:
-    os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
-    with open(path + ".tmp", "w") as f:
-        json.dump(res, f, indent=1)
-    os.replace(path + ".tmp", path)
-
-
 if __name__ == "__main__":
-    sys.exit(main())
+    BENCH.run(main)

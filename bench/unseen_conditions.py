@@ -6,7 +6,7 @@ latencies, frictions, payloads, servo gains and motor strengths, pushes in betwe
 the suite's, and combinations, at the target speeds 0.3, 0.7, 1.1 and 1.4 m/s, 20 s from
 standing, ``--seeds`` seeds (the env's seed sets the push directions and times). Per condition:
 the tracking error (mean over speeds and seeds; the metrics stop at a fall) and the falls.
-Writes bench/results/unseen_<label>.json.
+Writes the record ``unseen_<label>`` (``--name``) of bench/results/results.jsonl.
 
     .venv/bin/python bench/unseen_conditions.py --policy go1_robust_fp
     .venv/bin/python bench/unseen_conditions.py --policy runs/x/policy --label x --speed-integral 2.0
@@ -14,19 +14,16 @@ Writes bench/results/unseen_<label>.json.
 
 from __future__ import annotations
 
-import argparse
 import os
-import sys
 
 import numpy as np
 
+from _runner import Bench
 from hopftrack.evaluate.protocol import check_seconds
 from hopftrack.evaluate.robustness import fixed_condition, push_condition, run_condition
-from hopftrack.errors import UsageError, exit_code_of
-from hopftrack.files import atomic_write_json
-from hopftrack.learn.policy import load_policy
+from hopftrack.errors import UsageError
 
-OUT = os.path.join(os.path.dirname(__file__), "results")
+BENCH = Bench(__file__, __doc__)
 SPEEDS = (0.3, 0.7, 1.1, 1.4)
 
 
@@ -59,20 +56,19 @@ CONDITIONS = (
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--policy", default=None, help="policy (default: the shipped default)")
-    ap.add_argument("--label", default=None, help="name of the result file (default: the policy's folder name)")
+    ap = BENCH.parser(policies="option", name=None)
+    ap.add_argument("--label", default=None, help="the record is unseen_LABEL (default: the policy's folder name)")
     ap.add_argument("--seeds", type=int, default=2, help="seeds per condition (default 2)")
     ap.add_argument("--seconds", type=float, default=20.0)
     ap.add_argument("--speed-integral", type=float, default=None,
                     help="evaluate with env.command.speed_integral_gain set to this (without retraining)")
-    args = ap.parse_args(argv)
+    args = BENCH.parse(ap, argv)
     if not 1 <= args.seeds <= 100:
         raise UsageError(f"--seeds {args.seeds}: give 1 to 100 seeds")
     check_seconds(args.seconds)
     if args.speed_integral is not None and not (np.isfinite(args.speed_integral) and args.speed_integral >= 0):
         raise UsageError(f"--speed-integral {args.speed_integral}: give a gain >= 0 (1/s)")
-    policy = load_policy(args.policy)
+    policy = BENCH.policy(args.policy)
     label = args.label or os.path.basename(os.path.normpath(policy.source)).replace("policy", "") or "policy"
     extra = {} if args.speed_integral is None else {"command.speed_integral_gain": args.speed_integral}
     rows = []
@@ -88,12 +84,9 @@ def main(argv=None) -> int:
            "tracking_error_mean": float(np.mean([r["tracking_error"] for r in rows])),
            "falls": int(sum(r["falls"] for r in rows))}
     print(f"mean {out['tracking_error_mean']:.3f} m/s, falls {out['falls']}")
-    os.makedirs(OUT, exist_ok=True)
-    path = os.path.join(OUT, f"unseen_{label}.json")
-    atomic_write_json(path, out)
-    print(f"wrote {path}")
+    BENCH.save(args, out, name=args.name or f"unseen_{label}")
     return 0
 
 
 if __name__ == "__main__":
-    sys.exit(exit_code_of(main, os.path.basename(__file__)))
+    BENCH.run(main)

@@ -12,27 +12,23 @@ trained in), this splits it after the start (the first 2 s, ``START_SECONDS``) i
 and reports the start's share (mean |yaw| of the first 2 s) and the mean of the paper's yaw-rate
 term ``R_ori = exp(-24 |omega_z - omega_cmd|)`` after the start (1: no yaw-rate error). ``--heading-tau`` reruns every
 policy with the heading correction's time constant set to each value given (0: off), to see
-whether the loop's gain moves either part. Writes bench/results/yaw_composition.json.
+whether the loop's gain moves either part. Writes the record ``yaw_composition`` (``--name``) of
+bench/results/results.jsonl.
 
     .venv/bin/python bench/yaw_composition.py go1_track go1_level --heading-tau 0.05,0.1,0.2
 """
 
 from __future__ import annotations
 
-import argparse
-import os
-import sys
-
 import numpy as np
 
+from _runner import Bench
 from hopftrack.env.config import CONTROL_HZ
-from hopftrack.errors import UsageError, exit_code_of
+from hopftrack.errors import UsageError
 from hopftrack.evaluate.protocol import START_SECONDS, evaluation_env, run_policy
 from hopftrack.env.metrics import running_mean
-from hopftrack.files import atomic_write_json
-from hopftrack.learn.policy import load_policy
 
-OUT = os.path.join(os.path.dirname(__file__), "results")
+BENCH = Bench(__file__, __doc__)
 SPEEDS = tuple(round(0.1 * k, 1) for k in range(16))
 
 
@@ -76,16 +72,13 @@ def _taus(text: str | None) -> list[float | None]:
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("policies", nargs="+", help="policies (folders or shipped names)")
+    ap = BENCH.parser(policies="positional")
     ap.add_argument("--heading-tau", help="comma-separated heading-correction time constants (s) to rerun with "
                                           "(default: each policy's own)")
-    ap.add_argument("--out", default=os.path.join(OUT, "yaw_composition.json"))
-    args = ap.parse_args(argv)
+    args = BENCH.parse(ap, argv)
     taus = _taus(args.heading_tau)
     result = {"speeds": list(SPEEDS), "policies": {}}
-    for name in args.policies:
-        policy = load_policy(name)
+    for name, policy in BENCH.policies(args.policies):
         for tau in taus:
             label = name if tau is None else f"{name} tau={tau:g}"
             rows = composition(policy, heading_tau=tau)
@@ -100,10 +93,9 @@ def main(argv=None) -> int:
                       f"(2 s) + after {r['mean_abs_yaw_after']:.4f} (mean {r['mean_yaw_after']:+.4f}, drift "
                       f"{r['drift']:.4f}, swing std {r['swing_std']:.4f} at {r['swing_frequency_hz']:.1f} Hz; "
                       f"1/T' {r['stride_frequency_hz']:.1f} Hz; R_ori {r['mean_r_ori_after']:.2f})")
-    atomic_write_json(args.out, result)
-    print(f"wrote {args.out}")
+    BENCH.save(args, result)
     return 0
 
 
 if __name__ == "__main__":
-    sys.exit(exit_code_of(main, os.path.basename(__file__)))
+    BENCH.run(main)
