@@ -173,10 +173,14 @@ def presets() -> list[str]:
 
 def load_config_text(text: str | None, flag: str = "--config", _chain: tuple = ()) -> dict:
     """``--config NAME|FILE|JSON``: a shipped preset by name, a JSON file, or a JSON object; one
-    with ``"extends": PRESET`` is that preset's fields with its own merged over them."""
+    with ``"extends": PRESET`` is that preset's fields with its own merged over them. Presets are
+    flat: a preset extends at most one preset, which itself extends none (a chain deeper than
+    that, or a circle, is a ConfigError naming it)."""
     if not text:
         return {}
     src = "inline JSON"
+    if text in presets() and not _chain:
+        _chain = (text,)  # a preset asked for by name: the first link of its chain
     if text in presets():
         text = os.path.join(PRESETS_DIR, f"{text}.json")
     if not text.lstrip().startswith("{"):
@@ -201,6 +205,9 @@ def load_config_text(text: str | None, flag: str = "--config", _chain: tuple = (
             raise ConfigError(f"{flag} ({src}): extends {base!r}, which is not a preset ({', '.join(presets())})")
         if base in _chain:
             raise ConfigError(f"{flag} ({src}): presets extend each other in a circle ({' -> '.join(_chain + (base,))})")
+        if len(_chain) >= 2:
+            raise ConfigError(f"{flag} ({src}): preset {_chain[-2]!r} extends {_chain[-1]!r}, which extends {base!r}; "
+                              "a preset may extend only a preset that extends nothing")
         data = deep_merge(load_config_text(base, flag, _chain + (base,)), data)
     return data
 
