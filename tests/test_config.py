@@ -253,25 +253,55 @@ def test_docs_env_md_tables_are_generated_from_the_code():
     assert docs.main(["--check"]) == 0, "run `python -m hopftrack.docs`"
 
 
-def test_the_robust_preset_reproduces_go1_robust():
-    """`train --config robust` is how go1_robust was trained: the preset pins every setting whose
-    default has moved since (the sweep's defaults), so the trees differ only in threads and
-    bookkeeping (runner.*, env.physics.nthread)."""
+# ------------------------------------------------------------------------------- presets: flat, named
+def _raw_preset(name):
+    from hopftrack.config import PRESETS_DIR
+
+    with open(os.path.join(PRESETS_DIR, f"{name}.json")) as f:
+        return json.load(f)
+
+
+def test_presets_are_flat_one_base_at_most():
+    """A preset extends at most one preset, and that one extends none: no chains to follow."""
+    from hopftrack.config import presets
+
+    for name in presets():
+        base = _raw_preset(name).get("extends")
+        if base is not None:
+            assert base in presets() and "extends" not in _raw_preset(base), (name, base)
+
+
+# each preset against the one it was built on before the presets were made flat: the fields it adds
+PRESET_STEPS = [
+    ("robust", "robust_fp", {"steps": (5_000_000, 2_000_000), "env.action.foot_placement_gain": (0.0, 0.58),
+                             "env.action.foot_placement_tau": (0.0, 0.03),
+                             "env.action.foot_placement_legs": ("all", "swing")}),
+    ("robust_fp", "robust_track", {"env.randomization.latency_steps": ((0, 3), (0, 1)),
+                                   "env.action.heading_correction_tau": (0.0, 0.1)}),
+    ("robust_track", "robust_level", {"env.reward.weights.roll": (0.0, -3.0), "env.reward.weights.pitch": (0.0, -3.0)}),
+    ("robust_level", "robust_range", {"env.tg.start_phase": (0.0, 0.25)}),
+]
+
+
+@pytest.mark.parametrize("base,preset,added", PRESET_STEPS, ids=[p for _, p, _ in PRESET_STEPS])
+def test_each_flat_preset_is_its_predecessor_plus_its_own_fields(base, preset, added):
+    """robust_range = robust_level + the trot started mid-stride, robust_level = robust_track + the
+    trunk-angle terms, robust_track = robust_fp + latency 0-1 and the heading correction,
+    robust_fp = robust + the swing-leg foot placement and a 2M budget: written out flat, each tree
+    differs from its predecessor's in exactly these fields."""
     from hopftrack.config import load_config_text
-    from hopftrack.learn.policy import DEFAULT_POLICY
     from hopftrack.learn.trainer import changed_fields
 
-    with open(os.path.join(os.path.dirname(DEFAULT_POLICY), "go1_robust", "config.json")) as f:
-        shipped = from_saved(json.load(f)["config"], "go1_robust")
-    preset = TrainConfig.build(load_config_text("robust"), {})
-    differ = [p for p, _, _ in changed_fields(shipped, preset)]
-    assert all(p.startswith("runner.") or p == "env.physics.nthread" for p in differ), differ
+    a = TrainConfig.build(load_config_text(base), {})
+    b = TrainConfig.build(load_config_text(preset), {})
+    assert {p: (x, y) for p, x, y in changed_fields(a, b)} == added
 
 
 def test_a_preset_extends_another_and_bad_extends_are_one_line(tmp_path, monkeypatch):
     """``"extends": PRESET``: the base preset's fields with the preset's own merged over them
-    (robust_fp = robust + the foot placement + its budget); an unknown base or a circle is a
-    ConfigError naming the problem."""
+    (robust_fp = robust + the foot placement + its budget); an unknown base, a circle or a chain
+    deeper than one base is a ConfigError naming the problem. A file of one's own may extend any
+    preset (that one's base included)."""
     from hopftrack import config as C
     from hopftrack.config import ConfigError, load_config_text
 
@@ -279,81 +309,238 @@ def test_a_preset_extends_another_and_bad_extends_are_one_line(tmp_path, monkeyp
     assert fp["env"]["randomization"] == robust["env"]["randomization"] and fp["ppo"] == robust["ppo"]
     assert fp["env"]["action"]["foot_placement_legs"] == "swing" and fp["steps"] == 2_000_000
     assert "extends" not in fp
+    mine = load_config_text('{"extends": "robust_range", "seed": 3}')
+    assert mine == load_config_text("robust_range") | {"seed": 3}
     with pytest.raises(ConfigError, match="extends 'nope', which is not a preset"):
         load_config_text('{"extends": "nope"}')
     (tmp_path / "a.json").write_text('{"extends": "b"}')
     (tmp_path / "b.json").write_text('{"extends": "a"}')
+    (tmp_path / "c.json").write_text('{"extends": "d", "seed": 1}')
+    (tmp_path / "d.json").write_text('{"extends": "e", "seed": 2}')
+    (tmp_path / "e.json").write_text('{"seed": 3}')
     monkeypatch.setattr(C, "PRESETS_DIR", str(tmp_path))
     with pytest.raises(ConfigError, match="in a circle"):
         load_config_text("a")
+    with pytest.raises(ConfigError, match="preset 'c' extends 'd', which extends 'e'; a preset may extend only"):
+        load_config_text("c")
+    assert load_config_text("d") == {"seed": 2}
 
 
-def test_the_robust_fp_preset_reproduces_go1_robust_fp():
-    """go1_robust_fp is `train --config robust_fp --seed 2 --init_from RUN`, RUN a
-    `--config robust --seed 2` run: the trees differ only in threads and bookkeeping."""
-    from hopftrack.config import load_config_text
+# ------------------------------------------------------------------------------- recipes
+def _shipped(name):
     from hopftrack.learn.policy import POLICIES_DIR
-    from hopftrack.learn.trainer import changed_fields
-
-    with open(os.path.join(POLICIES_DIR, "go1_robust_fp", "config.json")) as f:
-        shipped = from_saved(json.load(f)["config"], "go1_robust_fp")
-    preset = TrainConfig.build(load_config_text("robust_fp"), {"seed": 2, "init_from": shipped.init_from})
-    differ = [p for p, _, _ in changed_fields(shipped, preset)]
-    assert all(p.startswith("runner.") or p == "env.physics.nthread" for p in differ), differ
-    assert shipped.env.action.foot_placement_legs == "swing" and shipped.init_from is not None
-
-
-def _shipped_from_preset_and_configure(name: str, preset_name: str, seed: int, configured=None):
-    """The shipped policy ``name`` against `train --config PRESET --seed SEED --init_from RUN`
-    then `configure --env.command.speed_integral_gain 2` (and the fields of ``configured``, a
-    dict path -> value): the trees may differ only in threads and bookkeeping, and config.json
-    records the configured changes. Returns the shipped tree."""
-    from hopftrack.config import load_config_text
-    from hopftrack.learn.policy import POLICIES_DIR
-    from hopftrack.learn.trainer import changed_fields
 
     with open(os.path.join(POLICIES_DIR, name, "config.json")) as f:
         meta = json.load(f)
-    shipped = from_saved(meta["config"], name)
-    changes = {"env.command.speed_integral_gain": 2.0} | (configured or {})
-    assert meta["configured"]["changes"] == {k: [0.0, v] for k, v in changes.items()}
-    preset = TrainConfig.build(load_config_text(preset_name), {"seed": seed, "init_from": shipped.init_from})
-    preset = preset.replace(**changes)
-    differ = [p for p, _, _ in changed_fields(shipped, preset)]
-    assert all(p.startswith("runner.") or p == "env.physics.nthread" for p in differ), differ
-    return shipped
+    return meta, from_saved(meta["config"], name)
 
 
-def test_the_robust_range_preset_and_configure_reproduce_the_shipped_default_policy():
-    """The default go1_range is `train --config robust_range --seed 7 --init_from RUN` (RUN a
-    `--config robust --seed 1` run), then `configure --env.command.speed_integral_gain 2
-    --env.action.heading_turn_gain 0.5`: robust_level (the trunk-angle terms) with the trot
-    started mid-stride."""
-    from hopftrack.learn.policy import DEFAULT_POLICY
+def test_every_shipped_policy_has_a_recipe():
+    from hopftrack.learn.policy import DEFAULT_POLICY, shipped_policies
+    from hopftrack.recipes import load_recipes
 
+    assert sorted(load_recipes()) == shipped_policies()
     assert os.path.basename(DEFAULT_POLICY) == "go1_range"
-    shipped = _shipped_from_preset_and_configure("go1_range", "robust_range", 7, {"env.action.heading_turn_gain": 0.5})
-    assert shipped.init_from.endswith("robust-seed1")
-    assert shipped.env.tg.start_phase == 0.25 and shipped.env.action.heading_correction_tau == 0.1
-    w = shipped.env.reward.weights
-    assert (w.roll, w.pitch, w.yaw) == (-3.0, -3.0, 0.0)
 
 
-def test_the_robust_track_preset_and_configure_reproduce_go1_track():
-    """go1_track (the default before go1_range) is `train --config robust_track --seed 6 --init_from
-    RUN` (RUN a `--config robust --seed 0` run: go1_robust's), then `configure
-    --env.command.speed_integral_gain 2`."""
-    shipped = _shipped_from_preset_and_configure("go1_track", "robust_track", 6)
-    assert shipped.env.randomization.latency_steps == (0, 1) and shipped.env.action.heading_correction_tau == 0.1
-    w = shipped.env.reward.weights
-    assert (w.roll, w.pitch) == (0.0, 0.0)
+@pytest.mark.parametrize("name", ["go1_full", "go1_robust", "go1_robust_fp", "go1_track", "go1_level", "go1_range"])
+def test_recipe_builds_the_shipped_policys_tree(name):
+    """The recipe's last train step's tree (preset + method, seed, steps, overrides), with its
+    configure step's env overrides applied, is the shipped config.json's tree, leaf for leaf,
+    except ``init_from``: that names the recipe's step folder (DIR/<step>) where the shipped one
+    names the run folder the step stands for (the step's ``was``). The shipped ``configured``
+    record holds exactly the configure step's changes, made from the train step's run."""
+    from hopftrack.learn.trainer import changed_fields
+    from hopftrack.recipes import load_recipes, plan, previous, recipe_config
+
+    recipes = load_recipes()
+    meta, shipped = _shipped(name)
+    built = recipe_config(recipes, name, "DIR")
+    assert [p for p, _, _ in changed_fields(shipped, built)] == (["init_from"] if shipped.init_from else [])
+    steps = plan(recipes, name)
+    last_train = [s for s in steps if s.kind == "train"][-1]
+    if shipped.init_from is None:
+        assert last_train.init_from is None and built.init_from is None
+    else:
+        source = next(s for s in steps if (s.recipe, s.name) == last_train.init_from)
+        assert built.init_from == os.path.join("DIR", source.name)
+        assert source.was == shipped.init_from  # the runs/ folder the step stands for
+    configure = [s for s in recipes[name].steps if s.kind == "configure"]
+    if "configured" in meta:
+        (step,) = configure
+        got = {k: v[1] for k, v in meta["configured"]["changes"].items()}
+        assert got == step.overrides
+        assert meta["configured"]["from"] == previous(recipes, step).was
+    else:
+        assert not configure
 
 
-def test_the_robust_level_preset_and_configure_reproduce_go1_level():
-    """go1_level is `train --config robust_level --seed 6 --init_from RUN` (RUN go1_robust's, as for
-    go1_track), then the same configure; its reward has the trunk-angle terms."""
-    shipped = _shipped_from_preset_and_configure("go1_level", "robust_level", 6)
-    w = shipped.env.reward.weights
-    assert (w.roll, w.pitch) == (-3.0, -3.0)
-    track = _shipped_from_preset_and_configure("go1_track", "robust_track", 6)
-    assert track.init_from == shipped.init_from
+def test_recipes_chain_into_each_other_as_recorded():
+    """go1_track and go1_level start from go1_robust's own run (runs/robust-ema, go1_robust's
+    eval.json names it); go1_range from a seed-1 and go1_robust_fp from a seed-2 robust run, which
+    are not shipped (their commands are in the docs)."""
+    from hopftrack.recipes import load_recipes, plan
+
+    recipes = load_recipes()
+    assert [s.name for s in plan(recipes, "go1_track")] == ["robust_s0", "track_s6", "track_outer"]
+    assert [s.name for s in plan(recipes, "go1_level")] == ["robust_s0", "level_s6", "level_outer"]
+    assert plan(recipes, "go1_track")[0] is recipes["go1_robust"].steps[0]
+    assert [s.name for s in plan(recipes, "go1_range")] == ["robust_s1", "range_s7", "range_outer"]
+    with open(os.path.join(os.path.dirname(__file__), "..", "src", "hopftrack", "policies", "go1_robust",
+                           "eval.json")) as f:
+        assert json.load(f)["policy"] == recipes["go1_robust"].steps[0].was + "/policy"
+
+
+@pytest.mark.parametrize("name", ["go1_full", "go1_robust_fp", "go1_range"])
+def test_dry_run_commands_build_the_recipes_trees(name, cli):
+    """`recipe NAME --dry-run` prints commands that, given to `hopftrack train` / `configure`,
+    make exactly the recipe's trees (parsed by the CLI's own parser, nothing trained)."""
+    import shlex
+
+    from hopftrack import cli as cli_mod
+    from hopftrack.recipes import load_recipes, plan, step_configs
+
+    recipes = load_recipes()
+    steps = plan(recipes, name)
+    cfgs = step_configs(steps, "/tmp/D")
+    r = cli("recipe", name, "--dry-run", "--out", "/tmp/D")
+    assert r.returncode == 0, r.stderr
+    commands = [ln for ln in r.stdout.splitlines() if ln.startswith("hopftrack ")]
+    assert len(commands) == len(steps)
+    for step, line in zip(steps, commands):
+        args = cli_mod.build_parser().parse_args(cli_mod._normalise(shlex.split(line)[1:]))
+        if step.kind == "train":
+            cfg, _ = cli_mod.train_config(args)
+            assert cfg == cfgs[step.name] and args.out == f"/tmp/D/{step.name}"
+        else:
+            assert args.command == "configure" and cli_mod.config_overrides(args) == step.overrides
+            assert args.out == f"/tmp/D/{step.name}"
+    assert r.stdout.splitlines()[-1].startswith("# then /tmp/D/policy: a copy of ")
+
+
+def test_recipe_cli_lists_and_refuses_bad_input_in_one_line(cli, tmp_path):
+    from hopftrack.recipes import load_recipes
+
+    r = cli("recipe", "--list")
+    assert r.returncode == 0
+    for name in load_recipes():
+        assert any(line.startswith(name + " ") for line in r.stdout.splitlines()), name
+    assert "robust_s1 -> range_s7 -> range_outer" in r.stdout
+    f = tmp_path / "file"
+    f.write_text("x")
+    for argv, msg in [(("recipe", "nope", "--out", tmp_path / "o"), "unknown recipe 'nope'"),
+                      (("recipe",), "give a recipe name"),
+                      (("recipe", "go1_full"), "give --out DIR"),
+                      (("recipe", "go1_full", "--out", f), "is a file, not a folder"),
+                      (("recipe", "go1_full", "--out", f / "sub"), "so the folder cannot be created"),
+                      (("recipe", "go1_full", "--out", tmp_path / "o", "--threads", "0"), "--threads 0"),
+                      (("recipe", "--list", "go1_full"), "--list takes no recipe name")]:
+        r = cli(*argv)
+        assert r.returncode == 2 and msg in r.stderr and len(r.stderr.strip().splitlines()) == 1, (argv, r.stderr)
+    assert not (tmp_path / "o").exists()
+
+
+BAD_RECIPES = [
+    ({"r": {"about": "", "steps": []}}, "non-empty list"),
+    ({"r": {"steps": [{"name": "a", "configure": {"env.command.speed_integral_gain": 2}}]}}, "needs an earlier step"),
+    ({"r": {"steps": [{"name": "a", "train": {"preset": "nope", "seed": 0, "steps": 1}}]}}, "'nope' is not a preset"),
+    ({"r": {"steps": [{"name": "a", "train": {"preset": "robust", "seed": 0, "steps": 1, "init_from": "b"}}]}},
+     "not an earlier step of r"),
+    ({"r": {"steps": [{"name": "a", "train": {"preset": "robust", "seed": 0, "steps": 1, "init_from": "runs/x"}}]}},
+     "not an earlier step"),
+    ({"r": {"steps": [{"name": "a", "train": {"preset": "robust", "seed": -1, "steps": 1}}]}}, "seed must be"),
+    ({"r": {"steps": [{"name": "a", "train": {"preset": "robust", "seed": 0, "steps": 1, "overrides": {"seed": 2}}}]}},
+     "give seed as the train step's own key"),
+    ({"r": {"steps": [{"name": "policy", "train": {"preset": "robust", "seed": 0, "steps": 1}}]}}, "and not 'policy'"),
+    ({"r": {"steps": [{"name": "a", "train": {"preset": "robust", "seed": 0, "steps": 1}}]},
+      "s": {"steps": [{"name": "a", "train": {"preset": "robust", "seed": 0, "steps": 1}}]}}, "already a step of r"),
+    ({"r": {"steps": [{"name": "a", "train": {"preset": "robust", "seed": 0, "steps": 1, "init_from": "s:b"}}]},
+      "s": {"steps": [{"name": "b", "train": {"preset": "robust", "seed": 0, "steps": 1, "init_from": "r:a"}}]}},
+     "in a circle"),
+    ({"r": {"steps": [{"name": "a", "train": {"preset": "robust", "seed": 0, "steps": 1, "init_from": "s:b"}}]}},
+     "s:b is not a train step"),
+    ({"r": {"steps": [{"name": "a", "train": {"preset": "robust", "seed": 0, "steps": 1}},
+                      {"name": "b", "configure": {"ppo.gamma": 0.9}}]}}, "env settings"),
+]
+
+
+@pytest.mark.parametrize("data,msg", BAD_RECIPES)
+def test_bad_recipe_data_is_one_line(data, msg):
+    from hopftrack.recipes import parse_recipes
+
+    with pytest.raises(ConfigError) as e:
+        parse_recipes(data)
+    assert msg in str(e.value) and "\n" not in str(e.value), str(e.value)
+
+
+def _tiny_recipes():
+    from conftest import TINY
+
+    from hopftrack.recipes import parse_recipes
+
+    ov = {k: v for k, v in TINY.items() if k != "steps"}
+    return parse_recipes({"tiny": {"about": "two tiny trainings and a configure", "steps": [
+        {"name": "a", "train": {"preset": "go1_full", "seed": 3, "steps": TINY["steps"], "overrides": ov}},
+        {"name": "b", "train": {"preset": "go1_full", "seed": 4, "steps": TINY["steps"], "overrides": ov,
+                                "init_from": "a"}},
+        {"name": "c", "configure": {"env.command.speed_integral_gain": 2.0}}]}})
+
+
+def _weights(folder):
+    from safetensors.numpy import load_file
+
+    return load_file(os.path.join(folder, "policy.safetensors"))
+
+
+def test_recipe_runs_its_steps_resumes_a_killed_one_and_skips_finished_ones(tmp_path, monkeypatch):
+    """A tiny recipe (train, fine-tune from it, configure) run whole, and run again after a kill
+    in its second step: the killed step resumes from its checkpoint, the finished one is skipped,
+    and the final policy (DIR/policy, the configure step's) has the same weights as the
+    uninterrupted run's; a third run trains nothing. A step folder holding a run of other
+    settings is refused in one line, before anything is trained."""
+    from hopftrack.learn import trainer as T
+    from hopftrack.learn.policy import load_policy
+    from hopftrack.recipes import run_recipe
+
+    recipes = _tiny_recipes()
+    whole = tmp_path / "whole"
+    assert run_recipe(recipes, "tiny", str(whole), log=lambda m: None) == str(whole / "policy")
+    assert load_policy(str(whole / "policy")).config.env.command.speed_integral_gain == 2.0
+    assert load_policy(str(whole / "policy")).config.init_from == str(whole / "a")
+    ref = _weights(whole / "policy")
+    assert set(ref) and all(np.array_equal(ref[k], _weights(whole / "c")[k]) for k in ref)
+
+    killed = tmp_path / "killed"
+    save, calls = T.Trainer.save, []
+
+    def save_then_kill(self):
+        save(self)
+        calls.append(self.out_dir)
+        if self.out_dir.endswith("/b"):
+            raise KeyboardInterrupt
+
+    monkeypatch.setattr(T.Trainer, "save", save_then_kill)
+    with pytest.raises(KeyboardInterrupt):
+        run_recipe(recipes, "tiny", str(killed), log=lambda m: None)
+    monkeypatch.setattr(T.Trainer, "save", save)
+    assert not (killed / "policy").exists()
+    logs = []
+    run_recipe(recipes, "tiny", str(killed), log=logs.append)
+    assert "a: done before, skipped" in logs[0] and "--resume" in logs[1] and "iteration 1 of 2" in logs[1]
+    got = _weights(killed / "policy")
+    assert all(np.array_equal(ref[k], got[k]) for k in ref)
+
+    monkeypatch.setattr(T.Trainer, "train", lambda self: pytest.fail("a finished recipe trains nothing"))
+    logs.clear()
+    run_recipe(recipes, "tiny", str(killed), log=logs.append)
+    assert all("skipped" in line for line in logs) and len(logs) == 3
+
+    from hopftrack.errors import UsageError
+    from hopftrack.recipes import parse_recipes
+
+    other = parse_recipes({"tiny": {"steps": [
+        {"name": "a", "train": {"preset": "go1_full", "seed": 5, "steps": 256, "overrides": {}}}]}})
+    before = sorted(os.listdir(killed / "a"))
+    with pytest.raises(UsageError, match=r"holds a run with seed=3, not the recipe's 5; give another --out"):
+        run_recipe(other, "tiny", str(killed), log=lambda m: None)
+    assert sorted(os.listdir(killed / "a")) == before

@@ -338,6 +338,34 @@ def cmd_configure(args) -> int:
     return 0
 
 
+# ------------------------------------------------------------------------------------ recipe
+def cmd_recipe(args) -> int:
+    from hopftrack.files import check_out_dir
+    from hopftrack.recipes import dry_run, get_recipe, list_recipes, load_recipes, run_recipe
+
+    recipes = load_recipes()
+    if args.list:
+        if args.name is not None:
+            raise UsageError("--list takes no recipe name")
+        print(list_recipes(recipes), end="")
+        return 0
+    if args.name is None:
+        raise UsageError(f"give a recipe name ({', '.join(recipes)}) or --list")
+    get_recipe(recipes, args.name)
+    if args.threads is not None and not 1 <= args.threads <= 256:
+        raise UsageError(f"--threads {args.threads}: must be in 1..256")
+    if args.out is not None:
+        check_out_dir(args.out)
+    if args.dry_run:
+        print(dry_run(recipes, args.name, args.out, args.threads), end="")
+        return 0
+    if args.out is None:
+        raise UsageError("give --out DIR: the folder the recipe's steps run into (DIR/<step>, DIR/policy)")
+    final = run_recipe(recipes, args.name, args.out, args.threads)
+    print(f"recipe {args.name}: done; the policy is in {final} (each step's run in {args.out}/<step>)")
+    return 0
+
+
 # ------------------------------------------------------------------------------------ parser
 def _version() -> str:
     from importlib.metadata import PackageNotFoundError, version
@@ -449,6 +477,18 @@ def build_parser() -> argparse.ArgumentParser:
     co.add_argument("--out", required=True, help="the new policy folder (new or empty)")
     add_config_flags(co, EnvConfig, "env.")
     co.set_defaults(func=cmd_configure)
+
+    re_ = sub.add_parser("recipe", help="rebuild a shipped policy: run its recipe's train and configure steps "
+                                        "(src/hopftrack/recipes.json) in order, resumable")
+    re_.add_argument("name", nargs="?", default=None, help="the recipe (the shipped policy's name; --list lists them)")
+    re_.add_argument("--out", default=None, help="folder of the steps' runs (DIR/<step>) and the final policy (DIR/policy)")
+    re_.add_argument("--list", action="store_true", help="list the recipes and their steps")
+    re_.add_argument("--dry-run", action="store_true",
+                     help="print the steps as the equivalent hopftrack commands (and, with --out, each step's state)")
+    re_.add_argument("--threads", type=int, default=None,
+                     help="runner.torch_threads and env.physics.nthread of every train step (speed only; "
+                          "default: the recipe's)")
+    re_.set_defaults(func=cmd_recipe)
     return p
 
 
