@@ -544,3 +544,10 @@ def test_recipe_runs_its_steps_resumes_a_killed_one_and_skips_finished_ones(tmp_
     with pytest.raises(UsageError, match=r"holds a run with seed=3, not the recipe's 5; give another --out"):
         run_recipe(other, "tiny", str(killed), log=lambda m: None)
     assert sorted(os.listdir(killed / "a")) == before
+
+
+def test_docs_training_md_holds_the_generated_recipes_table():
+    from hopftrack.recipes import load_recipes, markdown_table
+
+    with open(os.path.join(os.path.dirname(__file__), "..", "docs", "training.md")) as f:
+        assert markdown_table(load_recipes()) in f.read(), "paste `hopftrack recipe --list --markdown` into docs/training.md"

@@ -341,13 +341,16 @@ def cmd_configure(args) -> int:
 # ------------------------------------------------------------------------------------ recipe
 def cmd_recipe(args) -> int:
     from hopftrack.files import check_out_dir
-    from hopftrack.recipes import dry_run, get_recipe, list_recipes, load_recipes, run_recipe
+    from hopftrack.recipes import dry_run, get_recipe, list_recipes, load_recipes, markdown_table, run_recipe
 
     recipes = load_recipes()
     if args.list:
         if args.name is not None:
             raise UsageError("--list takes no recipe name")
-        print(list_recipes(recipes), end="")
+    elif args.markdown:
+        raise UsageError("--markdown belongs to --list")
+    if args.list:
+        print(markdown_table(recipes) if args.markdown else list_recipes(recipes), end="")
         return 0
     if args.name is None:
         raise UsageError(f"give a recipe name ({', '.join(recipes)}) or --list")
@@ -483,6 +486,7 @@ def build_parser() -> argparse.ArgumentParser:
     re_.add_argument("name", nargs="?", default=None, help="the recipe (the shipped policy's name; --list lists them)")
     re_.add_argument("--out", default=None, help="folder of the steps' runs (DIR/<step>) and the final policy (DIR/policy)")
     re_.add_argument("--list", action="store_true", help="list the recipes and their steps")
+    re_.add_argument("--markdown", action="store_true", help="with --list: as the Markdown table of docs/training.md")
     re_.add_argument("--dry-run", action="store_true",
                      help="print the steps as the equivalent hopftrack commands (and, with --out, each step's state)")
     re_.add_argument("--threads", type=int, default=None,

@@ -325,7 +325,8 @@ def dry_run(recipes: dict[str, Recipe], name: str, out: str | None, threads: int
     base = out if out is not None else "DIR"
     cfgs = step_configs(steps, base, threads)
     lines = [f"# recipe {name}: {recipe.about}",
-             f"# {len(steps)} steps, {sum(s.steps for s in steps if s.kind == 'train'):,} env steps of training"]
+             f"# {len(steps)} step{'s' if len(steps) > 1 else ''}, "
+             f"{sum(s.steps for s in steps if s.kind == 'train'):,} env steps of training"]
     for i, s in enumerate(steps, 1):
         state, detail = step_state(s, base, cfgs[s.name]) if out is not None and os.path.isdir(out) else ("todo", "")
         mark = {"done": "done: skipped", "partial": f"started ({detail}): resumes", "todo": ""}[state]
@@ -343,6 +344,26 @@ def list_recipes(recipes: dict[str, Recipe]) -> str:
         total = sum(s.steps for s in steps if s.kind == "train")
         chain = " -> ".join(f"{s.name}" for s in steps)
         rows.append(f"{name:<14} {total / 1e6:>4.1f} M steps  {chain}\n{'':<15}{r.about}")
+    return "\n".join(rows) + "\n"
+
+
+def markdown_table(recipes: dict[str, Recipe]) -> str:
+    """The recipes as a Markdown table, a row per step (docs/training.md holds it; runner.* and
+    thread overrides, which change only the speed, are left out: ``--dry-run`` shows them)."""
+    rows = ["| recipe | step | what it runs | env steps |", "|---|---|---|---|"]
+    for name in recipes:
+        for s in plan(recipes, name):
+            shown = {k: v for k, v in s.overrides.items() if not k.startswith(BOOKKEEPING)}
+            flags = " ".join(f"--{k} {_flag_value(v)}" for k, v in shown.items())
+            if s.kind == "configure":
+                what = f"`configure {flags}` (the previous step's policy)"
+            else:
+                what = f"`train --config {s.preset} --seed {s.seed}" + (f" {flags}" if flags else "") + "`"
+                if s.init_from is not None:
+                    what += f" from `{s.init_from[1]}`"
+            if s.recipe != name:
+                what += f", {s.recipe}'s step"
+            rows.append(f"| {name} | `{s.name}` | {what} | {f'{s.steps / 1e6:g} M' if s.kind == 'train' else '-'} |")
     return "\n".join(rows) + "\n"
 
 
