@@ -392,7 +392,7 @@ def test_recipes_chain_into_each_other_as_recorded():
 
 
 @pytest.mark.parametrize("name", ["go1_full", "go1_robust_fp", "go1_range"])
-def test_dry_run_commands_build_the_recipes_trees(name, cli):
+def test_dry_run_commands_build_the_recipes_trees(name, cli, tmp_path):
     """`recipe NAME --dry-run` prints commands that, given to `hopftrack train` / `configure`,
     make exactly the recipe's trees (parsed by the CLI's own parser, nothing trained)."""
     import shlex
@@ -402,8 +402,9 @@ def test_dry_run_commands_build_the_recipes_trees(name, cli):
 
     recipes = load_recipes()
     steps = plan(recipes, name)
-    cfgs = step_configs(steps, "/tmp/D")
-    r = cli("recipe", name, "--dry-run", "--out", "/tmp/D")
+    out = str(tmp_path / "D")  # need not exist
+    cfgs = step_configs(steps, out)
+    r = cli("recipe", name, "--dry-run", "--out", out)
     assert r.returncode == 0, r.stderr
     commands = [ln for ln in r.stdout.splitlines() if ln.startswith("hopftrack ")]
     assert len(commands) == len(steps)
@@ -411,11 +412,11 @@ def test_dry_run_commands_build_the_recipes_trees(name, cli):
         args = cli_mod.build_parser().parse_args(cli_mod._normalise(shlex.split(line)[1:]))
         if step.kind == "train":
             cfg, _ = cli_mod.train_config(args)
-            assert cfg == cfgs[step.name] and args.out == f"/tmp/D/{step.name}"
+            assert cfg == cfgs[step.name] and args.out == f"{out}/{step.name}"
         else:
             assert args.command == "configure" and cli_mod.config_overrides(args) == step.overrides
-            assert args.out == f"/tmp/D/{step.name}"
-    assert r.stdout.splitlines()[-1].startswith("# then /tmp/D/policy: a copy of ")
+            assert args.out == f"{out}/{step.name}"
+    assert r.stdout.splitlines()[-1].startswith(f"# then {out}/policy: a copy of ")
 
 
 def test_recipe_cli_lists_and_refuses_bad_input_in_one_line(cli, tmp_path):

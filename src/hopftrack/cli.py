@@ -379,16 +379,14 @@ def _version() -> str:
         return "unknown"
 
 
-def build_parser() -> argparse.ArgumentParser:
-    from hopftrack.env.config import EnvConfig
-    from hopftrack.learn.config import TrainConfig
+POLICY_HELP = ("policy folder, run folder, checkpoint.pt, export folder (export --out) or the name of a "
+               "shipped policy (go1_range, go1_track, go1_level, go1_robust_fp, go1_robust, go1_full); "
+               "default: go1_range")
 
-    p = _Parser(prog="hopftrack", description=__doc__.split("\n\n")[0])
-    p.add_argument("--version", action="version", version=f"hopftrack {_version()}")
-    sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
-    policy_help = ("policy folder, run folder, checkpoint.pt, export folder (export --out) or the name of a "
-                   "shipped policy (go1_range, go1_track, go1_level, go1_robust_fp, go1_robust, go1_full); "
-                   "default: go1_range")
+
+def _tg_parser(sub) -> None:
+    """``hopftrack tg``."""
+    from hopftrack.env.config import EnvConfig
 
     tg = sub.add_parser("tg", help="run the Hopf TG alone (no policy) on the robot and measure its speed")
     tg.add_argument("--amplitude", type=float, required=True, help="A_h' (rad), physical thigh amplitude")
@@ -400,6 +398,11 @@ def build_parser() -> argparse.ArgumentParser:
                      aliases={"env.tg.beta": ["--beta"], "env.tg.gait": ["--gait"],
                               "env.tg.knee_amplitude": ["--knee-amplitude"]})
     tg.set_defaults(func=cmd_tg)
+
+
+def _train_parser(sub) -> None:
+    """``hopftrack train``."""
+    from hopftrack.learn.config import TrainConfig
 
     tr = sub.add_parser("train", help="train a PMTG policy with PPO")
     tr.add_argument("--out", default=None, help="run folder (default runs/METHOD-SEED)")
@@ -413,8 +416,11 @@ def build_parser() -> argparse.ArgumentParser:
     add_config_flags(tr, TrainConfig, aliases={"env.num_envs": ["--num-envs"]})
     tr.set_defaults(func=cmd_train)
 
+
+def _eval_parser(sub) -> None:
+    """``hopftrack eval``."""
     ev = sub.add_parser("eval", help="evaluate a policy with the paper's protocol")
-    ev.add_argument("--policy", default=None, help=policy_help)
+    ev.add_argument("--policy", default=None, help=POLICY_HELP)
     ev.add_argument("--speeds", default="0.2,0.4,0.6,0.8,1.0,1.2", help="comma-separated target speeds (m/s)")
     ev.add_argument("--seconds", type=float, default=None, help="seconds per target (default: 50, the paper's; "
                                                                  "20 with --suite)")
@@ -426,6 +432,11 @@ def build_parser() -> argparse.ArgumentParser:
     ev.add_argument("--plot", default=None, help="with --suite: write the suite's plot (PNG) here")
     _robot_args(ev)
     ev.set_defaults(func=cmd_eval)
+
+
+def _ablate_parser(sub) -> None:
+    """``hopftrack ablate``."""
+    from hopftrack.learn.config import TrainConfig
 
     ab = sub.add_parser("ablate", help="train and evaluate the four methods x seeds on Ray")
     ab.add_argument("--seeds", type=int, default=3)
@@ -443,7 +454,11 @@ def build_parser() -> argparse.ArgumentParser:
     add_config_flags(ab, TrainConfig, skip=("method", "seed"))
     ab.set_defaults(func=cmd_ablate)
 
+
+def _sweep_parser(sub) -> None:
+    """``hopftrack sweep``."""
     from hopftrack.experiments.sweep import add_arguments as sweep_arguments
+    from hopftrack.learn.config import TrainConfig
 
     sw = sub.add_parser("sweep", help="hyperparameter search on Ray Tune + Optuna, objective = tracking error "
                                       "over seeds at --steps (docs/sweep.md)")
@@ -451,8 +466,11 @@ def build_parser() -> argparse.ArgumentParser:
     add_config_flags(sw, TrainConfig, skip=("seed",))
     sw.set_defaults(func=cmd_sweep)
 
+
+def _demo_parser(sub) -> None:
+    """``hopftrack demo``."""
     de = sub.add_parser("demo", help="a policy following a speed profile, the evaluation protocol, plots (and a video)")
-    de.add_argument("--policy", default=None, help=policy_help)
+    de.add_argument("--policy", default=None, help=POLICY_HELP)
     de.add_argument("--out", default="out/demo", help="folder for the plots, eval.json and eval.md")
     de.add_argument("--profile", default=None, help="comma-separated target speeds (m/s), in turn (default: "
                                                     "0,0.6,1.5,0,0.3,1.0 within the policy's range: a start and a stop)")
@@ -461,26 +479,40 @@ def build_parser() -> argparse.ArgumentParser:
     de.add_argument("--video", default=None, help="also render the profile run to this MP4 (offscreen, 640x360, 30 fps)")
     de.set_defaults(func=cmd_demo)
 
+
+def _play_parser(sub) -> None:
+    """``hopftrack play``."""
     pl = sub.add_parser("play", help="the policy in MuJoCo's interactive viewer; arrow keys set the speed")
-    pl.add_argument("--policy", default=None, help=policy_help)
+    pl.add_argument("--policy", default=None, help=POLICY_HELP)
     pl.add_argument("--speed", type=float, default=0.6, help="initial target speed (m/s)")
     pl.set_defaults(func=cmd_play)
 
+
+def _export_parser(sub) -> None:
+    """``hopftrack export``."""
     ex = sub.add_parser("export", help="export a deployable controller folder (--out) or the actor alone (--onnx)")
-    ex.add_argument("--policy", default=None, help=policy_help)
+    ex.add_argument("--policy", default=None, help=POLICY_HELP)
     exo = ex.add_mutually_exclusive_group(required=True)
     exo.add_argument("--out", default=None, help="controller folder: actor.onnx, controller.json and the "
                                                  "NumPy + ONNX Runtime runtime (docs/deploy.md)")
     exo.add_argument("--onnx", default=None, help="output file (.onnx): the actor alone")
     ex.set_defaults(func=cmd_export)
 
+
+def _configure_parser(sub) -> None:
+    """``hopftrack configure``."""
+    from hopftrack.env.config import EnvConfig
+
     co = sub.add_parser("configure", help="a copy of a policy (same weights) with changed env settings that keep "
                                           "its observation layout, e.g. the outer loops around it")
-    co.add_argument("--policy", default=None, help=policy_help)
+    co.add_argument("--policy", default=None, help=POLICY_HELP)
     co.add_argument("--out", required=True, help="the new policy folder (new or empty)")
     add_config_flags(co, EnvConfig, "env.")
     co.set_defaults(func=cmd_configure)
 
+
+def _recipe_parser(sub) -> None:
+    """``hopftrack recipe``."""
     re_ = sub.add_parser("recipe", help="rebuild a shipped policy: run its recipe's train and configure steps "
                                         "(src/hopftrack/recipes.json) in order, resumable")
     re_.add_argument("name", nargs="?", default=None, help="the recipe (the shipped policy's name; --list lists them)")
@@ -493,6 +525,22 @@ def build_parser() -> argparse.ArgumentParser:
                      help="runner.torch_threads and env.physics.nthread of every train step (speed only; "
                           "default: the recipe's)")
     re_.set_defaults(func=cmd_recipe)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = _Parser(prog="hopftrack", description=__doc__.split("\n\n")[0])
+    p.add_argument("--version", action="version", version=f"hopftrack {_version()}")
+    sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
+    _tg_parser(sub)
+    _train_parser(sub)
+    _eval_parser(sub)
+    _ablate_parser(sub)
+    _sweep_parser(sub)
+    _demo_parser(sub)
+    _play_parser(sub)
+    _export_parser(sub)
+    _configure_parser(sub)
+    _recipe_parser(sub)
     return p
 
 
