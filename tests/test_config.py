@@ -525,6 +525,11 @@ def test_recipe_runs_its_steps_resumes_a_killed_one_and_skips_finished_ones(tmp_
         run_recipe(recipes, "tiny", str(killed), log=lambda m: None)
     monkeypatch.setattr(T.Trainer, "save", save)
     assert not (killed / "policy").exists()
+    from hopftrack.recipes import dry_run
+
+    shown = dry_run(recipes, "tiny", str(killed))
+    assert "# 1. a: done: skipped" in shown and "# 2. b: started (iteration 1 of 2): resumes" in shown
+    assert f"--out {killed / 'b'} --resume" in shown and "# 3. c\n" in shown
     logs = []
     run_recipe(recipes, "tiny", str(killed), log=logs.append)
     assert "a: done before, skipped" in logs[0] and "--resume" in logs[1] and "iteration 1 of 2" in logs[1]
