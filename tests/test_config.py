@@ -538,7 +538,8 @@ def test_recipe_runs_its_steps_resumes_a_killed_one_and_skips_finished_ones(tmp_
 
     monkeypatch.setattr(T.Trainer, "train", lambda self: pytest.fail("a finished recipe trains nothing"))
     logs.clear()
-    run_recipe(recipes, "tiny", str(killed), log=logs.append)
+    monkeypatch.chdir(tmp_path)  # DIR spelt relative: the same steps
+    run_recipe(recipes, "tiny", "killed", log=logs.append)
     assert all("skipped" in line for line in logs) and len(logs) == 3
 
     from hopftrack.errors import UsageError

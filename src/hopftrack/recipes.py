@@ -322,7 +322,7 @@ def dry_run(recipes: dict[str, Recipe], name: str, out: str | None, threads: int
     """The recipe's steps as the equivalent CLI commands (with each step's state when ``out`` exists)."""
     recipe = get_recipe(recipes, name)
     steps = plan(recipes, name)
-    base = out if out is not None else "DIR"
+    base = os.path.abspath(out) if out is not None else "DIR"  # as run_recipe names the folders
     cfgs = step_configs(steps, base, threads)
     lines = [f"# recipe {name}: {recipe.about}",
              f"# {len(steps)} step{'s' if len(steps) > 1 else ''}, "
@@ -393,6 +393,7 @@ def run_recipe(recipes: dict[str, Recipe], name: str, out: str, threads: int | N
     log = log or (lambda msg: print(msg, file=sys.stderr, flush=True))
     get_recipe(recipes, name)
     check_out_dir(out)
+    out = os.path.abspath(out)  # init_from names DIR/<step>: the same path however DIR is spelt
     steps = plan(recipes, name)
     cfgs = step_configs(steps, out, threads)  # every tree is checked before any work
     if os.path.isdir(out):
