@@ -61,36 +61,40 @@ def test_export_folder_holds_the_contract(tiny_policy, export_dir):
     from hopftrack.robot import JOINT_NAMES
     from hopftrack.tg import gait_offsets
 
-    assert sorted(os.listdir(export_dir)) == ["actor.onnx", "controller.json", "hopftrack_runtime"]
+    assert sorted(os.listdir(export_dir)) == ["actor.onnx", "controller.json", "hopftrack_runtime", "pyproject.toml"]
     assert not [p for p in os.listdir(os.path.dirname(export_dir)) if ".tmp-" in p or ".old-" in p]
     spec = json.load(open(os.path.join(export_dir, "controller.json")))
     policy = load_policy(tiny_policy)
     env = policy.make_env(num_envs=1)
     r, cfg = env.robot, policy.config.env
-    assert spec["format"] == "hopftrack-controller-v1"
+    assert spec["format"] == "hopftrack-controller-v2"
     assert [(x["name"], x["size"]) for x in spec["observation"]["layout"]] == [(n, k) for n, k, *_ in OBS_LAYOUT]
     assert [(x["name"], x["start"]) for x in spec["action"]["layout"]] == [("residual", 0), ("tg_amplitude", 12),
                                                                           ("tg_period", 13)]
     assert len(spec["action"]["layout"]) == len(ACTION_LAYOUT)
-    assert spec["robot"]["joint_order"] == list(JOINT_NAMES)
-    np.testing.assert_array_equal(spec["robot"]["nominal_pose"], r.nominal)
-    np.testing.assert_array_equal(spec["robot"]["joint_limits"]["lower"], r.nominal_joint_range()[0])
-    np.testing.assert_array_equal(spec["robot"]["torque_limits"], r.torque_limit())
-    assert (spec["robot"]["kp"], spec["robot"]["kd"]) == (cfg.physics.kp, cfg.physics.kd)
+    c = spec["control"]
+    assert c["robot"]["joint_order"] == list(JOINT_NAMES)
+    np.testing.assert_array_equal(c["robot"]["nominal"], r.nominal)
+    np.testing.assert_array_equal(c["robot"]["lower"], r.nominal_joint_range()[0])
+    np.testing.assert_array_equal(spec["servo"]["torque_limits"], r.torque_limit())
+    assert (spec["servo"]["kp"], spec["servo"]["kd"]) == (cfg.physics.kp, cfg.physics.kd)
     box = cfg.tg.box
-    assert [spec["tg"]["box"][k] for k in ("a0", "a1", "t0", "t1")] == [box.a0, box.a1, box.t0, box.t1]
-    assert spec["tg"]["rk4_substeps"] == cfg.tg.rk4_substeps and spec["tg"]["beta"] == cfg.tg.beta
-    assert spec["tg"]["phase_offsets"] == list(gait_offsets(cfg.tg.gait))
-    assert spec["control"]["rate_hz"] == 100 and spec["command"]["speed_range"] == list(cfg.command.speed_range)
+    assert [c["tg"]["box"][k] for k in ("a0", "a1", "t0", "t1")] == [box.a0, box.a1, box.t0, box.t1]
+    assert c["tg"]["rk4_substeps"] == cfg.tg.rk4_substeps and c["tg"]["beta"] == cfg.tg.beta
+    assert c["tg"]["phase_offsets"] == list(gait_offsets(cfg.tg.gait))
+    assert c["dt"] == 0.01 and c["speed_range"] == list(cfg.command.speed_range)
+    assert set(c["terms"]) == ({"speed_error_ema"} if cfg.observation.speed_error_ema else set())
+    assert not os.path.isabs(spec["source"]) and os.sep not in spec["source"]  # no machine paths
     assert spec["config"] == policy.config.to_dict()
     v = spec["verification"]
     assert v["onnx_vs_pytorch_max_abs_action"] <= 1e-5 and v["replay_max_abs_joint_target_rad"] <= 1e-4
     env.close()
     # the ONNX file carries the same contract in its metadata
     props = {p.key: json.loads(p.value) for p in onnx.load(os.path.join(export_dir, "actor.onnx")).metadata_props}
-    assert props["observation"] == spec["observation"] and props["tg"] == spec["tg"]
-    assert props["robot"] == spec["robot"] and props["config"] == spec["config"]
-    # the runtime's TG files are hopftrack's own, copied as they are
+    assert props["observation"] == spec["observation"] and props["control"] == spec["control"]
+    assert props["servo"] == spec["servo"] and props["config"] == spec["config"]
+    # the runtime is hopftrack's controller package, every module copied as it is
+    assert {"core.py", "terms.py", "runtime.py", "hopf.py", "__init__.py"} <= set(runtime_sources())
     for name, src in runtime_sources().items():
         assert filecmp.cmp(os.path.join(export_dir, "hopftrack_runtime", name), src, shallow=False), name
 
@@ -107,8 +111,8 @@ def test_runtime_in_the_loop_reproduces_the_pytorch_policy(tiny_policy, export_d
     obs = env.reset_all()
     q_torch, v_torch = np.zeros((steps, 12)), np.zeros(steps)
     for k in range(steps):
-        q = env._apply_action(policy(obs))
-        env._simulate(q)
+        q = env.apply_action(policy(obs))
+        env.simulate(q)
         obs = env.observation()
         q_torch[k], v_torch[k] = q[0], env.state.base_linvel[0, 0]
     env.close()
@@ -178,11 +182,11 @@ def test_runtime_observation_and_targets_are_the_env_s_bit_for_bit(tiny_policy, 
     actions[7, 2], actions[9, 12], actions[11, 13] = np.nan, 1.5, -2.0
     actions[20:40, 12] = 0.0  # the smallest amplitude of the box (0 in the go1_wide box)
     for a in actions:
-        # policy_observation: what the actor gets (and the foot placement's measurement)
-        np.testing.assert_array_equal(ctl.observation(sensors(env), TARGET), env.policy_observation(env.observation())[0])
-        q = env._apply_action(a[None])
+        # the observation stage: what the actor gets (and the terms' measurements)
+        np.testing.assert_array_equal(ctl.observation(sensors(env), TARGET), env.observe(env.episode_length == 0)[1][0])
+        q = env.apply_action(a[None])
         np.testing.assert_array_equal(ctl.apply(a), q[0])
-        env._simulate(q)
+        env.simulate(q)
     np.testing.assert_array_equal(ctl.x, env.tg.x[0])
     assert ctl.reference_speed() == env.reference_speed()[0]
     env.close()
@@ -233,10 +237,10 @@ def test_runtime_checks_its_inputs_and_safety(export_dir):
     rt = _runtime(export_dir)
     ctl = rt.Controller(export_dir)
     s = {"base_linvel": [0.0] * 3, "base_height": 0.29, "rpy": [0.0] * 3, "base_angvel": [0.0] * 3,
-         "joint_pos": list(ctl.nominal), "joint_vel": [0.0] * 12}
+         "joint_pos": list(ctl.params.robot.nominal), "joint_vel": [0.0] * 12}
     ctl.reset(s)
     q = ctl.step(s, 0.6)
-    assert q.shape == (12,) and np.all(q >= ctl.lower) and np.all(q <= ctl.upper)
+    assert q.shape == (12,) and np.all(q >= ctl.params.robot.lower) and np.all(q <= ctl.params.robot.upper)
     assert ctl.observation(s, 5.0)[3] == 5.0 and ctl.steps == 1
     ctl.reset(s)
     fast = ctl.step(s, 5.0)  # clipped to the policy's supported range
@@ -251,7 +255,7 @@ def test_runtime_checks_its_inputs_and_safety(export_dir):
     assert ctl.fallen(s) is None
     assert "height" in ctl.fallen(s | {"base_height": 0.1})
     assert "pitch" in ctl.fallen(s | {"rpy": [0.0, -0.9, 0.0]})
-    np.testing.assert_array_equal(ctl.stand_targets(), ctl.nominal)
+    np.testing.assert_array_equal(ctl.stand_targets(), ctl.params.robot.nominal)
 
 
 def test_eval_on_the_export_gives_the_pytorch_numbers(tiny_policy, export_dir, tmp_path, cli):
@@ -338,7 +342,7 @@ def test_export_out_refuses_and_replaces(tiny_policy, export_dir, tmp_path, cli)
     r = cli("export", "--policy", tiny_policy, "--out", again)
     assert r.returncode == 0, r.stderr
     assert "runtime vs env" in r.stdout
-    assert sorted(os.listdir(again)) == ["actor.onnx", "controller.json", "hopftrack_runtime"]
+    assert sorted(os.listdir(again)) == ["actor.onnx", "controller.json", "hopftrack_runtime", "pyproject.toml"]
     (tmp_path / "empty").mkdir()
     assert cli("export", "--policy", tiny_policy, "--out", tmp_path / "empty").returncode == 0
     assert not [p for p in os.listdir(tmp_path) if ".tmp-" in p or ".old-" in p]
@@ -375,7 +379,7 @@ def test_runtime_speed_error_averages_are_the_env_s(tiny_policy, export_dir, tmp
 def test_runtime_speed_integral_correction_is_the_env_s(tiny_policy, export_dir, tmp_path):
     """With env.command.speed_integral_gain on (and the speed-error averages, which then average
     the commanded speed's error), the runtime commands the actor the same v_T + u as the env, bit
-    for bit, through a change of command; an export without the fields runs with it off."""
+    for bit, through a change of command; an export whose terms do not name it runs without it."""
     from types import SimpleNamespace
 
     from hopftrack.deploy.export import controller_spec, sensors
@@ -388,7 +392,7 @@ def test_runtime_speed_integral_correction_is_the_env_s(tiny_policy, export_dir,
     folder = str(tmp_path / "integral")
     shutil.copytree(export_dir, folder)
     spec = controller_spec(policy)
-    assert spec["command"]["speed_integral_gain"] == 3.0
+    assert spec["control"]["terms"]["speed_integral"] == {"gain": 3.0, "limit": 0.3, "band": 0.5}
     with open(os.path.join(folder, "controller.json"), "w") as f:
         json.dump(spec, f)
     env = _env(policy)
@@ -399,7 +403,7 @@ def test_runtime_speed_integral_correction_is_the_env_s(tiny_policy, export_dir,
     target, seen = TARGET, []
     for k, a in enumerate(actions):
         np.testing.assert_array_equal(ctl.observation(sensors(env), target), obs, err_msg=f"step {k}")
-        seen.append(obs[env._slices["target_speed"].start])
+        seen.append(obs[env.control.slices["target_speed"].start])
         ctl.apply(a)
         if k == 120:  # a new command, in the env's observation from the end of this step on
             target = 0.0  # standing: u back to 0
@@ -407,10 +411,10 @@ def test_runtime_speed_integral_correction_is_the_env_s(tiny_policy, export_dir,
         obs = env.step(a[None])[0][0]
     seen = np.array(seen)
     assert np.abs(seen[:120] - TARGET).max() > 1e-3 and seen[-1] == 0.0  # corrected; then a stand
-    del spec["command"]["speed_integral_gain"]  # an export made before the correction: off
+    del spec["control"]["terms"]["speed_integral"]  # a term that is not named is not there
     with open(os.path.join(folder, "controller.json"), "w") as f:
         json.dump(spec, f)
-    assert _runtime(folder).Controller(folder).speed_integral[0] == 0.0
+    assert [t.name for t in _runtime(folder).Controller(folder).core.terms] == ["speed_error_ema"]
     env.close()
 
 

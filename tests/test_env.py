@@ -460,15 +460,15 @@ def test_env_info_tracking_error_is_the_metric(robot):
 
 
 def test_action_layout_and_joint_targets(robot):
-    from hopftrack.env.locomotion import joint_targets
+    from hopftrack.control import joint_targets
     from hopftrack.env.observation import ACTION, ACTION_LAYOUT
 
     assert sum(n for _, n, *_ in ACTION_LAYOUT) == ACTION_DIM == 14
     assert (ACTION["residual"], ACTION["tg_amplitude"], ACTION["tg_period"]) == (slice(0, 12), slice(12, 13), slice(13, 14))
     lo, hi = robot.nominal_joint_range()
-    q = joint_targets(robot, np.zeros((1, 12)), np.ones((1, 12)), 0.1, (lo, hi))
+    q = joint_targets(robot.nominal, np.zeros((1, 12)), np.ones((1, 12)), 0.1, lo, hi)
     np.testing.assert_allclose(q[0], np.clip(robot.nominal + 0.1, lo, hi))
-    q = joint_targets(robot, np.full((1, 12), 50.0), np.zeros((1, 12)), 0.1, (lo, hi))
+    q = joint_targets(robot.nominal, np.full((1, 12), 50.0), np.zeros((1, 12)), 0.1, lo, hi)
     np.testing.assert_array_equal(q[0], hi)  # clipped to the joint range
 
 
@@ -477,7 +477,7 @@ def test_abduction_residual_scale_acts_on_the_ab_ad_joints_only_and_keeps_the_mi
     of residual (null: residual_scale, the old targets exactly); the env applies it; and the
     targets stay mirror-equivariant (the mirrored action gives the mirrored joint offsets)."""
     from hopftrack.env.config import ActionConfig
-    from hopftrack.env.locomotion import joint_targets
+    from hopftrack.control import joint_targets
     from hopftrack.robot.model import JOINT_NAMES
 
     np.testing.assert_array_equal(ActionConfig().joint_residual_scales(), np.full(12, 0.1))
@@ -486,21 +486,21 @@ def test_abduction_residual_scale_acts_on_the_ab_ad_joints_only_and_keeps_the_mi
         assert s == (0.4 if name.endswith("_hip") else 0.1), (name, s)
     big = (-10.0, 10.0)
     a = np.random.default_rng(0).uniform(-1, 1, (5, 12))
-    off = joint_targets(robot, np.zeros((5, 12)), a, scales, big) - robot.nominal
+    off = joint_targets(robot.nominal, np.zeros((5, 12)), a, scales, *big) - robot.nominal
     np.testing.assert_allclose(off, a * scales)
-    mirrored = joint_targets(robot, np.zeros((5, 12)), a[:, robot.joint_mirror] * robot.joint_mirror_sign,
-                             scales, big) - robot.nominal
+    mirrored = joint_targets(robot.nominal, np.zeros((5, 12)), a[:, robot.joint_mirror] * robot.joint_mirror_sign,
+                             scales, *big) - robot.nominal
     np.testing.assert_allclose(mirrored, off[:, robot.joint_mirror] * robot.joint_mirror_sign, atol=1e-12)
 
     env = make_env(robot, num_envs=1, **{"action.abduction_residual_scale": 0.4})
     env.reset_all()
     act = np.zeros((1, ACTION_DIM))
     act[0, :12] = 0.5
-    q_ab = env._apply_action(act)[0]
+    q_ab = env.apply_action(act)[0]
     env.close()
     env = make_env(robot, num_envs=1)
     env.reset_all()
-    q_base = env._apply_action(act)[0]
+    q_base = env.apply_action(act)[0]
     env.close()
     lo, hi = robot.nominal_joint_range()
     hips = np.array([n.endswith("_hip") for n in JOINT_NAMES])
@@ -513,12 +513,12 @@ def test_foot_placement_steps_out_by_gain_times_measured_lateral_speed(robot):
     """``env.action.foot_placement_gain``: every hip ab/ad target gets gain * v_y of the last
     observation the actor got (thigh and calf untouched); 0 (the default) changes nothing; the
     capture-point gain 1/sqrt(g h) at the Go1's standing height is 0.58 rad per m/s."""
-    from hopftrack.env.features import lateral_foot_placement
+    from hopftrack.control.terms import lateral_foot_placement
     from hopftrack.env.observation import obs_slices
     from hopftrack.robot.model import ABAD_JOINTS
 
     assert abs(1.0 / np.sqrt(9.81 * robot.standing_height) - 0.58) < 0.02
-    from hopftrack.env.features import foot_placement_offsets
+    from hopftrack.control.terms import foot_placement_offsets
 
     z, held = np.array([[0.1, -0.1, 0.2, -0.3]]), np.array([[0.05, 0.0, -0.02, 0.0]])
     off, _ = foot_placement_offsets(np.array([[0.3]]), z, "all", held)
@@ -536,9 +536,9 @@ def test_foot_placement_steps_out_by_gain_times_measured_lateral_speed(robot):
         qvel = np.zeros((1, robot.model.nv))
         qvel[0, 1] = v_y  # the trunk moving sideways (world y = trunk y at heading 0)
         env.physics.set_state([0], env.physics.qpos[:1].copy(), qvel)
-        obs = env.policy_observation(env.observation())
+        obs = env.observe(np.ones(1, bool))[1]  # the episode's first measurement
         measured = obs[0, obs_slices(env.obs_layout)["base_linvel"].start + 1]
-        q = env._apply_action(np.zeros((1, ACTION_DIM)))[0]
+        q = env.apply_action(np.zeros((1, ACTION_DIM)))[0]
         env.close()
         return q, measured
 
@@ -572,16 +572,16 @@ def test_speed_error_averages_channel(robot):
         err = info["v_target"] - info["v_robot"]
         ema = ema + (0.01 / np.array([0.2, 1.0])) * (err[:, None] - ema)
         np.testing.assert_allclose(obs[:, s["speed_error_ema"]], ema, atol=1e-12)
-    env._reset(np.array([0]))
+    env.reset_envs(np.array([0]))
     assert np.all(env.observation()[0, s["speed_error_ema"]] == 0)
     env.close()
 
 
 def test_speed_integral_step_by_hand():
-    """features.speed_integral_step: integrates gain * dt * error inside the band, holds outside
+    """terms.speed_integral_step: integrates gain * dt * error inside the band, holds outside
     it, saturates at the limit, restarts at a new command (a jump larger than the band) and is 0
     for a stand command; commanded_speed = max(v_T + u, 0)."""
-    from hopftrack.env.features import commanded_speed, speed_integral_step
+    from hopftrack.control.terms import commanded_speed, speed_integral_step
 
     step = lambda u, vt, vx, prev: float(speed_integral_step(u, vt, vx, prev, 0.01, 2.0, 0.3, 0.25))  # noqa: E731
     assert step(0.0, 1.0, 0.9, 1.0) == pytest.approx(0.002)  # 2 /s x 0.01 s x 0.1 m/s
@@ -603,7 +603,7 @@ def test_speed_integral_correction_in_the_env(robot):
     """env.command.speed_integral_gain: the actor's target channel is v_T + u with u following
     the step rule from the measured speed, the reward and info keep v_T, u is 0 at a reset and
     the correction is part of the env's state; off (gain 0) the channel is v_T exactly."""
-    from hopftrack.env.features import speed_integral_step
+    from hopftrack.control.terms import speed_integral_step
 
     env = make_env(robot, **{"command.speed_integral_gain": 2.0, "observation.speed_error_ema": (0.2,)})
     s = obs_slices(env.obs_layout)
@@ -624,8 +624,8 @@ def test_speed_integral_correction_in_the_env(robot):
     assert np.abs(u).max() > 1e-3  # it moved
     state = env.get_state()
     assert "speed_correction" in state
-    env._reset(np.array([0]))
-    assert env.speed_correction[0] == 0.0 and env.observation()[0, s["target_speed"].start] == env.target_speed[0]
+    env.reset_envs(np.array([0]))
+    assert env.control.state["speed_correction"][0] == 0.0 and env.observation()[0, s["target_speed"].start] == env.target_speed[0]
     env.close()
     off = make_env(robot)
     off.set_target_speed([0.6, 1.0])
@@ -638,10 +638,10 @@ def test_speed_integral_correction_in_the_env(robot):
 
 
 def test_heading_stride_scale_by_hand_and_under_the_mirror(robot):
-    """features.heading_stride_scale: turned left (e > 0) the left legs stride longer (the robot
+    """terms.heading_stride_scale: turned left (e > 0) the left legs stride longer (the robot
     turns right), k = W / (2 tau max(|v|, 0.1)), clipped to 1 +- 0.5; mirroring (e -> -e, sides
     swapped) mirrors the factors."""
-    from hopftrack.env.features import heading_stride_scale
+    from hopftrack.control.terms import heading_stride_scale
     from hopftrack.robot.model import LEFT_LEGS, LEGS
 
     assert LEFT_LEGS == (False, True, False, True) and LEGS == ("FR", "FL", "RR", "RL")
@@ -656,11 +656,11 @@ def test_heading_stride_scale_by_hand_and_under_the_mirror(robot):
 
 
 def test_heading_turn_offsets_by_hand_and_under_the_mirror(robot):
-    """features.heading_turn_offsets: turned left (e > 0) the swing legs' ab/ad go to
+    """terms.heading_turn_offsets: turned left (e > 0) the swing legs' ab/ad go to
     -g e at the front and +g e at the rear (front feet land to the right: the robot turns right),
     stance legs 0, clipped to +-0.15 rad; mirroring (e -> -e, legs swapped, ab/ad negated)
-    mirrors the offsets; the float form (the runtime's) is the array form."""
-    from hopftrack.env.features import heading_turn_offsets
+    mirrors the offsets; one robot's row is the batch's row."""
+    from hopftrack.control.terms import heading_turn_offsets
     from hopftrack.robot.model import FRONT_LEGS, LEGS
 
     assert FRONT_LEGS == (True, True, False, False) and LEGS == ("FR", "FL", "RR", "RL")
@@ -707,11 +707,11 @@ def test_heading_turn_restores_the_heading_where_the_stride_is_too_short_to_stee
     assert np.all(turn < 0.3 * stride), (turn, stride)
     env = make_env(robot, num_envs=2, **{"action.heading_turn_gain": 0.5})
     env.reset_all()
-    env.measured_yaw_error[:] = 0.05
+    env.control.state["measured_yaw_error"][:] = 0.05
     ref = make_env(robot, num_envs=2)
     ref.reset_all()
     a = smooth_action(0, 2)
-    q, q0 = env._apply_action(a), ref._apply_action(a)
+    q, q0 = env.apply_action(a), ref.apply_action(a)
     swing_abad = [3 * leg for leg in range(4) if env.tg.z[0, leg] <= 0.0]
     assert swing_abad and len(swing_abad) < 4
     others = [i for i in range(12) if i not in swing_abad]
@@ -747,12 +747,12 @@ def test_heading_correction_holds_the_heading_against_a_turning_disturbance(robo
     assert np.all(on[1:] < 0.5 * off[1:]), (on, off)
     env = make_env(robot, **{"action.heading_correction_tau": 0.1})
     env.reset_all()
-    env.measured_yaw_error[:] = 0.05
+    env.control.state["measured_yaw_error"][:] = 0.05
     ref = make_env(robot)
     ref.reset_all()
     a = smooth_action(0, 2)
     a[:, 12] = 0.8
-    q, q0 = env._apply_action(a), ref._apply_action(a)
+    q, q0 = env.apply_action(a), ref.apply_action(a)
     thigh = [1, 4, 7, 10]
     others = [i for i in range(12) if i not in thigh]
     np.testing.assert_array_equal(q[:, others], q0[:, others])
@@ -764,8 +764,8 @@ def test_heading_correction_holds_the_heading_against_a_turning_disturbance(robo
 def test_amplitude_rate_bounds_each_change_of_the_tg_amplitude(robot):
     """env.tg.amplitude_rate r: A_h' moves by at most r dt per control step, from the zero
     action's value at a reset, and follows the policy exactly once it has caught up; 0 leaves the
-    action's value (the paper's TG). The float and array forms agree bit for bit."""
-    from hopftrack.env.features import amplitude_rate_limit
+    action's value (the paper's TG). Scalars and arrays give the same values."""
+    from hopftrack.control.terms import amplitude_rate_limit
 
     assert amplitude_rate_limit(0.3, 0.0, 1.5, 0.01) == pytest.approx(0.015)
     assert amplitude_rate_limit(0.0, 0.3, 1.5, 0.01) == pytest.approx(0.285)
@@ -777,7 +777,7 @@ def test_amplitude_rate_bounds_each_change_of_the_tg_amplitude(robot):
     a = np.zeros((2, ACTION_DIM))
     a[:, ACTION["tg_amplitude"].start] = [1.0, 0.4]  # a jump to a long stride from the stand
     previous = limited.amplitude.copy()
-    wanted = free.scaling.amplitude(a[:, ACTION["tg_amplitude"].start])
+    wanted = free.control.box.amplitude(a[:, ACTION["tg_amplitude"].start])
     for k in range(60):
         _, _, _, _, fi = free.step(a)
         _, _, _, _, li = limited.step(a)
@@ -793,7 +793,7 @@ def test_target_draws_stand_and_slow_shares(robot):
     env = make_env(robot, num_envs=2, **{"command.zero_probability": 0.1, "command.slow_probability": 0.3,
                                          "command.speed_range": (0.0, 1.5)})
     idx = np.arange(20000) % 2
-    v = np.concatenate([env._draw_targets(idx[:2]) for _ in range(10000)])
+    v = np.concatenate([env.draw_targets(idx[:2]) for _ in range(10000)])
     assert np.all((v >= 0.0) & (v <= 1.5))
     assert abs(np.mean(v == 0.0) - 0.1) < 0.01
     moving = v[v > 0]
@@ -802,7 +802,7 @@ def test_target_draws_stand_and_slow_shares(robot):
     plain = make_env(robot, num_envs=2, seed=5, **{"command.zero_probability": 0.1})
     rng = np.random.default_rng()
     rng.bit_generator.state = plain.rng.bit_generator.state
-    got = plain._draw_targets(np.arange(2))
+    got = plain.draw_targets(np.arange(2))
     lo, hi = plain.cfg.command.speed_range
     want = rng.uniform(lo, hi, size=2)
     want = np.where(rng.uniform(size=2) < 0.1, 0.0, want)

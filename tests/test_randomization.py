@@ -45,7 +45,7 @@ def test_dynamics_are_drawn_per_env_and_per_episode():
         assert np.all(np.abs(m.body_ipos[rz.trunk, :2] - m0.body_ipos[rz.trunk, :2]) <= 0.02 + 1e-12)
     assert np.unique(np.round(rz.p["friction"], 6)).size == 4  # different per env
     before = rz.p["payload"].copy()
-    env._reset(np.array([1]))
+    env.reset_envs(np.array([1]))
     assert rz.p["payload"][1] != before[1] and np.array_equal(rz.p["payload"][[0, 2, 3]], before[[0, 2, 3]])
     env.close()
 
@@ -56,10 +56,10 @@ def test_latency_applies_the_targets_of_earlier_steps():
     computed, applied = [], []
     for k in range(6):
         a = rng.uniform(-1, 1, (4, 14))
-        q = env._apply_action(a)  # what reaches the servos
+        q = env.apply_action(a)  # what reaches the servos
         applied.append(q.copy())
         computed.append(env.randomizer.history[:, 0].copy())
-        env._simulate(q)
+        env.simulate(q)
     for k in range(2, 6):
         np.testing.assert_array_equal(applied[k], computed[k - 2])
     np.testing.assert_array_equal(applied[0], computed[0])  # a fresh episode starts undelayed

@@ -222,7 +222,7 @@ def test_tg_box_ranges_override_the_named_scaling():
     box = cfg.env.tg.box
     assert box.amplitude_range == pytest.approx((0.1, 0.42)) and box.period_range == pytest.approx((0.2, 0.45))
     assert box.amplitude(1.0) == pytest.approx(0.42) and box.period(0.0) == pytest.approx(0.2)
-    from hopftrack.tg.params import SCALINGS
+    from hopftrack.control.params import SCALINGS
 
     plain = TrainConfig.build({})
 

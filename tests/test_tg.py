@@ -182,7 +182,7 @@ def test_bad_tg_parameters_are_refused(amp, period):
 def test_unit_oscillator_gives_the_papers_signals_on_the_limit_cycle():
     """The paper's radius-A_h oscillator is the unit one scaled by A_h (with alpha A_h^2 and the
     sharpness a A_h that the scaling implies): same states, same joint signals."""
-    from hopftrack.tg.hopf import joint_signals
+    from hopftrack.control.hopf import joint_signals
 
     for amp in (0.1, 0.3):
         paper = HopfTG(1, TGConfig(oscillator="amplitude", knee_lift_ramp=0.0))
@@ -201,7 +201,7 @@ def test_unit_oscillator_gives_the_papers_signals_on_the_limit_cycle():
 
 
 def test_unit_oscillator_stands_at_zero_amplitude_and_keeps_its_phase():
-    from hopftrack.tg.hopf import lift_scale
+    from hopftrack.control.hopf import lift_scale
 
     tg = HopfTG(2, TGConfig())
     tg.reset(0.0)

@@ -17,13 +17,14 @@ DOC = os.path.join(os.path.dirname(__file__), "..", "..", "docs", "env.md")
 def generated() -> dict[str, str]:
     from hopftrack.env.observation import ACTION_LAYOUT, OBS_LAYOUT
     from hopftrack.env.rewards import reward_table
-    from hopftrack.env.tables import config_table, layout_table, optional_channels_table
+    from hopftrack.env.tables import config_table, layout_table, optional_channels_table, terms_table
     from hopftrack.learn.config import PPOConfig, PolicyNetConfig, RunnerConfig
 
     return {
         "observation": layout_table(OBS_LAYOUT, "obs") + optional_channels_table(),
         "action": layout_table(ACTION_LAYOUT, "action"),
         "reward": reward_table(),
+        "controller-terms": terms_table(),
         "env-config": config_table(prefix="env."),
         "train-config": config_table(PPOConfig, "ppo.") + "\n" + config_table(PolicyNetConfig, "policy.")
         + "\n" + config_table(RunnerConfig, "runner."),

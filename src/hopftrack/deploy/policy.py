@@ -31,7 +31,7 @@ class ExportedPolicy(Policy):
 
 def load_exported(folder: str) -> ExportedPolicy:
     """The export folder as a policy, or one UsageError line saying what is wrong with it."""
-    from hopftrack.deploy.runtime import ControllerError, load_spec
+    from hopftrack.control.runtime import ControllerError, load_spec
     from hopftrack.env.observation import ACTION_DIM, obs_dim
     from hopftrack.learn.config import from_saved
 

@@ -68,7 +68,7 @@ class ActionConfig(Section):
     foot_placement_gain: float = Field(0.0, ge=0.0, le=3.0)
     """rad of hip ab/ad per m/s of measured lateral trunk speed, added to the ab/ad targets of
     the legs ``foot_placement_legs`` names: the capture-point foot placement
-    (``features.lateral_foot_placement``; 1/sqrt(g h) = 0.58 for the Go1). 0: off (the paper's)"""
+    (``terms.lateral_foot_placement``; 1/sqrt(g h) = 0.58 for the Go1). 0: off (the paper's)"""
 
     foot_placement_tau: float = Field(0.0, ge=0.0, le=1.0)
     """time constant (s) of the moving average of the measured v_y that the foot placement uses
@@ -83,12 +83,12 @@ class ActionConfig(Section):
     heading_correction_tau: float = Field(0.0, ge=0.0, le=10.0)
     """time constant (s) of the heading correction by differential stride length: the TG's thigh
     swing of the legs on one side x (1 + k e), the other x (1 - k e), e the measured yaw error
-    (``features.heading_stride_scale``); 0: off (the paper's)"""
+    (``terms.heading_stride_scale``); 0: off (the paper's)"""
 
     heading_turn_gain: float = Field(0.0, ge=0.0, le=10.0)
     """rad of hip ab/ad per rad of measured yaw error on the swing legs, front legs against the
     rear ones, that steers the robot back to its heading by where its feet land
-    (``features.heading_turn_offsets``; it keeps working where the TG's stride is too short for
+    (``terms.heading_turn_offsets``; it keeps working where the TG's stride is too short for
     the heading correction, in slow walking); 0: off (the paper's)"""
 
     @field_validator("foot_placement_tau", "heading_correction_tau")
@@ -121,7 +121,7 @@ class CommandConfig(Section):
     """range (m/s) of the slow draws: slow walking is where a policy's gait changes"""
     speed_integral_gain: float = Field(0.0, ge=0.0, le=100.0)
     """1/s: integral correction of the command the policy sees, v_c = v_T + u,
-    du/dt = gain (v_T - v_x) (``features.speed_integral_step``; 0: off, the paper's)"""
+    du/dt = gain (v_T - v_x) (``terms.speed_integral_step``; 0: off, the paper's)"""
     speed_integral_limit: float = Field(0.3, ge=0.0, le=1.5)
     """largest |u| (m/s) of the integral correction"""
     speed_integral_band: float = Field(0.25, gt=0.0, le=1.5)

@@ -150,9 +150,9 @@ def _target_speed_option(env: LocomotionEnv, options: dict | None) -> None:
         raise UsageError(f"unknown reset option(s) {', '.join(unknown)}; supported: target_speed")
     speed = options.get("target_speed")
     if speed is None:
-        env._target_override = None  # back to v_T drawn from speed_range at every reset
+        env.clear_target_speed()  # back to v_T drawn from speed_range at every reset
     else:
-        env._target_override = None
+        env.clear_target_speed()
         env.set_target_speed(np.broadcast_to(np.asarray(speed, float), (env.num_envs,)))
 
 

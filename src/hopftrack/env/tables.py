@@ -7,6 +7,7 @@ They go into the gym env's docstring and, through ``python -m hopftrack.docs``, 
 from __future__ import annotations
 
 import json
+import re
 
 from hopftrack.env.observation import ACTION_LAYOUT, EXTRA_CHANNELS, OBS_LAYOUT
 from hopftrack.env.rewards import reward_table
@@ -32,6 +33,24 @@ def optional_channels_table() -> str:
             "| name | size | quantity | under left/right mirror |", "|---|---|---|---|"]
     rows += [f"| `{name}` | one per `env.observation.{name}` entry | {_md(what)} | {_md(mirror)} |"
              for name, (what, mirror) in EXTRA_CHANNELS.items()]
+    return "\n".join(rows) + "\n"
+
+
+def terms_table() -> str:
+    """The controller's terms (``hopftrack.control.terms.TERMS``, in the order they run): what
+    each does, its parameters and the config field that switches it on."""
+    import dataclasses
+
+    from hopftrack.control.terms import TERMS
+    from hopftrack.env.control import TERM_CONFIG
+
+    rows = ["| term | what it does | parameters (default) | present when |", "|---|---|---|---|"]
+    for name, cls in TERMS.items():
+        what = re.sub(r":\w+:`([^`]+)`", r"`\1`", " ".join((cls.__doc__ or "").split())).replace("``", "`")
+        params = ", ".join(f"`{f.name}`" + ("" if f.default is dataclasses.MISSING else f" ({f.default})")
+                           for f in dataclasses.fields(cls.Params))
+        switch = f"`env.{TERM_CONFIG[name][0]}` is set" if name in TERM_CONFIG else "(not configurable)"
+        rows.append(f"| `{name}` | {_md(what)} | {params} | {switch} |")
     return "\n".join(rows) + "\n"
 
 

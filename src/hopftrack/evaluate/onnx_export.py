@@ -75,7 +75,7 @@ def record_observations(policy, targets=(0.2, 0.6, 1.0, 1.2), seconds: float = 0
     obs = []
     with torch_threads(1):
         run_policy(policy, np.asarray(targets, dtype=float), seconds,
-                   on_step=lambda k, env: obs.append(env.observation()))
+                   on_step=lambda k, env: obs.append(env.obs.copy()))
     return np.concatenate(obs).astype(np.float32)
 
 

@@ -36,8 +36,9 @@ class RslRlVecEnv(VecEnv):
         return TensorDict({"policy": t, "critic": c}, batch_size=[self.num_envs])
 
     def get_observations(self) -> TensorDict:
-        clean = self.env.observation()
-        return self._td(self.env.policy_observation(clean), clean)
+        """The observations of the env's last step or reset (the actor's and the clean one)."""
+        env = self.env
+        return self._td(env.actor_obs, env.obs if env.randomizer is not None else None)
 
     def step(self, actions: torch.Tensor):
         obs, reward, terminated, truncated, info = self.env.step(actions.detach().cpu().numpy())

@@ -1,4 +1,5 @@
-"""HopfTG: four Hopf oscillators per environment, turned into joint offsets for a robot."""
+"""The ``env.tg`` section (``TGConfig``) and ``HopfTG``: the controller's oscillators built from it,
+with their parameters checked."""
 
 from __future__ import annotations
 
@@ -9,9 +10,10 @@ from pydantic import Field, field_validator
 
 from hopftrack.config import Section
 from hopftrack.errors import UsageError
-from hopftrack.tg.gaits import gait_offsets, initial_state
-from hopftrack.tg.hopf import ALPHA, SHARPNESS, expected_contact, hopf_step, joint_offsets
-from hopftrack.tg.params import SCALINGS, TGScaling
+from hopftrack.control.gaits import gait_offsets
+from hopftrack.control.hopf import ALPHA, SHARPNESS
+from hopftrack.control.oscillator import Oscillators
+from hopftrack.control.params import SCALINGS, TGParams, TGScaling
 
 
 class TGError(UsageError):
@@ -26,7 +28,7 @@ class TGConfig(Section):
     knee_amplitude: float = Field(0.4, ge=0.0, le=1.5)
     """A_k (rad): peak knee flexion in swing (foot lift)"""
     gait: str = "trot"
-    """phase offsets of the legs: a row of tg/gaits.py (trot, pace, bound, walk)"""
+    """phase offsets of the legs: a row of control/gaits.py (trot, pace, bound, walk)"""
     alpha: float = Field(ALPHA, gt=0.0, le=1e4)
     """convergence rate of the Hopf oscillator to its limit cycle"""
     sharpness: float = Field(SHARPNESS, gt=0.0, le=1e4)
@@ -35,7 +37,7 @@ class TGConfig(Section):
     """RK4 substeps of the oscillator per control step"""
     scaling: str = "go1_tuned"
     """TG parameter box the policy's actions map into: go1_tuned (ours since the sweep, A_h' 0-0.36 rad), go1_wide (0-0.40 rad), go1 (the first
-    shipped policy's, 0.08-0.35 rad) or paper (tg/params.py)"""
+    shipped policy's, 0.08-0.35 rad) or paper (control/params.py)"""
     oscillator: Literal["unit", "amplitude"] = "unit"
     """radius of the Hopf limit cycle: unit (signals scaled by A_h', defined down to A_h' = 0) or
     amplitude (the paper's mu = A_h'^2)"""
@@ -77,6 +79,14 @@ class TGConfig(Section):
         return v
 
     @property
+    def params(self) -> TGParams:
+        """The controller's TG parameters."""
+        return TGParams(beta=self.beta, knee_amplitude=self.knee_amplitude,
+                        phase_offsets=tuple(float(v) for v in gait_offsets(self.gait)), alpha=self.alpha,
+                        sharpness=self.sharpness, rk4_substeps=self.rk4_substeps, unit=self.oscillator == "unit",
+                        knee_lift_ramp=self.knee_lift_ramp, start_phase=self.start_phase, box=self.box)
+
+    @property
     def box(self) -> TGScaling:
         """The named scaling, with ``amplitude_range`` / ``period_range`` in place of its own."""
         s = SCALINGS[self.scaling]
@@ -96,62 +106,18 @@ def check_tg_parameters(amplitude, period, allow_zero: bool = False) -> None:
         raise TGError(f"period T must be > 0 s, got {np.min(period)}")
 
 
-class HopfTG:
-    """Oscillator state ``x, z`` of shape (num_envs, 4), legs FR, FL, RR, RL, and ``A_h'``."""
+class HopfTG(Oscillators):
+    """The controller's oscillators (:class:`hopftrack.control.oscillator.Oscillators`) of a
+    ``TGConfig``, refusing amplitudes and periods out of their domain (``TGError``)."""
 
     def __init__(self, num_envs: int, config: TGConfig = TGConfig()):
+        super().__init__(num_envs, config.params)
         self.config = config
-        self.unit = config.oscillator == "unit"
-        self.num_envs = num_envs
-        self.x = np.zeros((num_envs, 4))
-        self.z = np.zeros((num_envs, 4))
-        self.amplitude = np.zeros(num_envs)
-
-    def _radius(self, amplitude: np.ndarray) -> np.ndarray:
-        return np.ones_like(amplitude) if self.unit else amplitude
 
     def reset(self, amplitude, mask=None) -> None:
-        """Puts the oscillators of the masked envs on the limit cycle at the gait's offsets."""
-        amplitude = np.broadcast_to(np.asarray(amplitude, dtype=float), (self.num_envs,))
         check_tg_parameters(amplitude, 1.0, self.unit)
-        mask = np.ones(self.num_envs, bool) if mask is None else np.asarray(mask, bool)
-        x, z = initial_state(self.config.gait, self._radius(amplitude)[mask], self.config.beta, self.config.start_phase)
-        self.x[mask], self.z[mask] = x, z
-        self.amplitude[mask] = amplitude[mask]
+        super().reset(amplitude, mask)
 
     def step(self, amplitude, period, dt: float) -> None:
-        """One control step with the TG parameters ``A_h`` (rad) and ``T`` (s) per env."""
-        amplitude = np.broadcast_to(np.asarray(amplitude, dtype=float), (self.num_envs,))
-        period = np.broadcast_to(np.asarray(period, dtype=float), (self.num_envs,))
         check_tg_parameters(amplitude, period, self.unit)
-        c = self.config
-        self.x, self.z = hopf_step(
-            self.x, self.z, self._radius(amplitude)[:, None], period[:, None], c.beta, dt,
-            c.rk4_substeps, c.alpha, c.sharpness,
-        )
-        self.amplitude = amplitude.copy()
-
-    def joint_offsets(self, thigh_sign: float, knee_sign: float) -> np.ndarray:
-        """Joint offsets (num_envs, 12) in canonical order: ab/ad 0, thigh, knee."""
-        return joint_offsets(self.x, self.z, self.amplitude[:, None], self.config.knee_amplitude,
-                             thigh_sign, knee_sign, self.unit, self._lift_ramp)
-
-    @property
-    def _lift_ramp(self) -> float:
-        return self.config.knee_lift_ramp if self.unit else 0.0
-
-    def phase_features(self) -> np.ndarray:
-        """(num_envs, 8): cos and sin of each leg's oscillator angle, legs in canonical order."""
-        angle = np.arctan2(self.z, self.x)
-        return np.concatenate([np.cos(angle), np.sin(angle)], axis=1)
-
-    def stance(self) -> np.ndarray:
-        """(num_envs, 4) ``I_phase``: 1 where the TG expects the foot on the ground."""
-        return expected_contact(self.z, self.amplitude[:, None], self._lift_ramp)
-
-    def get_state(self) -> np.ndarray:
-        return np.stack([self.x, self.z, np.repeat(self.amplitude[:, None], 4, 1)], -1).copy()
-
-    def set_state(self, state: np.ndarray) -> None:
-        self.x, self.z = state[..., 0].copy(), state[..., 1].copy()
-        self.amplitude = state[:, 0, 2].copy()
+        super().step(amplitude, period, dt)

@@ -3,8 +3,7 @@
 Every array argument broadcasts; the usual shape is (N envs, 4 legs). Stance is z > 0,
 swing is z < 0.
 
-Imports nothing but NumPy: ``hopftrack export --out`` copies this file into the exported
-controller (``hopftrack_runtime/``), so the robot runs the same equations (tests/test_deploy.py).
+Part of the controller core (``hopftrack.control``: NumPy only).
 """
 
 from __future__ import annotations

@@ -3,8 +3,7 @@
 A new gait is a new row, not new code. The offset is the fraction of the period by which a
 leg lags FR; the oscillator state that realises it is :func:`initial_state`.
 
-Imports nothing but NumPy: ``hopftrack export --out`` copies this file into the exported
-controller (``hopftrack_runtime/``), so the robot runs the same equations (tests/test_deploy.py).
+Part of the controller core (``hopftrack.control``: NumPy only).
 """
 
 from __future__ import annotations

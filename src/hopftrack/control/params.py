@@ -1,8 +1,6 @@
 """TG parameters: the policy's affine scaling and the computable reference speed.
 
-Imports nothing but NumPy (and the standard library): ``hopftrack export --out`` copies this
-file into the exported controller (``hopftrack_runtime/``), so the robot runs the same equations
-(tests/test_deploy.py).
+Part of the controller core (``hopftrack.control``: NumPy only).
 """
 
 from __future__ import annotations
@@ -62,3 +60,35 @@ def reference_speed(amplitude, period, beta, link_length, theta0):
     foot by the stride ``S = 4 l cos(theta0) sin(A_h)`` in ``beta T`` (docs/tg.md derives it).
     """
     return 4.0 * link_length * np.cos(theta0) * np.sin(amplitude) / (beta * period)
+
+
+@dataclasses.dataclass(frozen=True)
+class TGParams:
+    """The TG's constants as the controller runs them (built from the ``env.tg`` section, or read
+    from an export's ``controller.json``): duty factor ``beta``, knee lift ``A_k``
+    (``knee_amplitude``), the gait's per-leg ``phase_offsets``, the Hopf constants, the
+    oscillator form (``unit``: radius 1, signals scaled by A_h'; else the paper's radius A_h'),
+    the knee-lift ramp, the start phase, the parameter ``box`` and the rate limit of A_h'."""
+
+    beta: float
+    knee_amplitude: float
+    phase_offsets: tuple[float, float, float, float]
+    alpha: float
+    sharpness: float
+    rk4_substeps: int
+    unit: bool
+    knee_lift_ramp: float
+    start_phase: float
+    box: TGScaling
+
+    @classmethod
+    def from_dict(cls, d: dict) -> "TGParams":
+        d = dict(d)
+        d["box"] = TGScaling(**{k: float(d["box"][k]) for k in ("a0", "a1", "t0", "t1")})
+        d["phase_offsets"] = tuple(float(v) for v in d["phase_offsets"])
+        return cls(**d)
+
+    @property
+    def lift_ramp(self) -> float:
+        """The knee-lift ramp in use (the paper's oscillator has none)."""
+        return self.knee_lift_ramp if self.unit else 0.0

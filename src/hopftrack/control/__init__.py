@@ -1,0 +1,13 @@
+"""The controller core: TG, observation assembly, the outer-loop terms, action -> joint targets
+(:mod:`.core`), for N simulated robots or one real one; NumPy only (the ONNX runtime of an
+export, :mod:`.runtime`, adds ONNX Runtime). Every module imports only its siblings, so
+``hopftrack export --out`` ships this package as it is (``hopftrack_runtime/``)."""
+
+from .core import ControllerCore, ControlParams, RobotParams, joint_targets, wrap_angle
+from .layout import ACTION, ACTION_DIM, ACTION_LAYOUT, OBS_DIM, OBS_LAYOUT, SENSORS
+from .runtime import FORMAT, Controller, ControllerError, load_spec
+from .params import TGParams, TGScaling, reference_speed
+from .terms import TERMS
+
+__all__ = ["ACTION", "ACTION_DIM", "ACTION_LAYOUT", "OBS_DIM", "OBS_LAYOUT", "SENSORS", "TERMS", "ControlParams",
+           "Controller", "ControllerCore", "ControllerError", "FORMAT", "RobotParams", "TGParams", "TGScaling", "joint_targets", "load_spec", "reference_speed", "wrap_angle"]

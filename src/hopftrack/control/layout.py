@@ -1,0 +1,60 @@
+"""The observation and action layouts, defined once (name, size, quantity, mirror rule); the
+slices, the mirror maps (``hopftrack.env.observation``) and the doc tables derive from them.
+
+Part of the controller core (``hopftrack.control``: NumPy only).
+"""
+
+from __future__ import annotations
+
+OBS_LAYOUT = (
+    ("base_linvel", 3, "base linear velocity, trunk frame (vx, vy, vz) [m/s]", "vy negated"),
+    ("target_speed", 1, "commanded speed: v_T, or v_T + u with the integral speed correction (command.speed_integral_gain) [m/s]", "kept"),
+    ("reference_speed", 1, "reference speed v_ref of the TG [m/s]", "kept"),
+    ("phase_cos", 4, "cos of each leg's TG phase (FR, FL, RR, RL)", "legs swapped"),
+    ("phase_sin", 4, "sin of each leg's TG phase", "legs swapped"),
+    ("base_height", 1, "base height [m]", "kept"),
+    ("rpy", 3, "roll, pitch, yaw - yaw at episode start [rad]", "roll, yaw negated"),
+    ("base_angvel", 3, "base angular velocity, trunk frame [rad/s]", "x and z negated"),
+    ("joint_pos", 12, "joint positions - nominal pose [rad]", "legs swapped, ab/ad negated"),
+    ("joint_vel", 12, "joint velocities [rad/s]", "legs swapped, ab/ad negated"),
+    ("prev_action", 14, "previous action", "as the action"),
+)
+#: Optional channels appended after OBS_LAYOUT (``env.observation``): name -> (meaning, mirror rule).
+EXTRA_CHANNELS = {
+    "speed_error_ema": ("moving averages of the measured v_c - v_x (v_c: the target_speed channel), one per time constant [m/s]", "kept"),
+}
+ACTION_LAYOUT = (
+    ("residual", 12, "joint residuals, canonical joint order, x residual_scale [rad]", "legs swapped, ab/ad negated"),
+    ("tg_amplitude", 1, "TG amplitude action: A_h' = a0 + a1 abs(a)", "kept"),
+    ("tg_period", 1, "TG period action: T' = t0 + t1 abs(a)", "kept"),
+)
+OBS_DIM = sum(row[1] for row in OBS_LAYOUT)
+ACTION_DIM = sum(row[1] for row in ACTION_LAYOUT)
+#: The sensor values a control step reads: name -> size (docs/deploy.md: units and frames).
+SENSORS = {"base_linvel": 3, "base_height": 1, "rpy": 3, "base_angvel": 3, "joint_pos": 12, "joint_vel": 12}
+
+
+def layout_slices(layout) -> dict[str, slice]:
+    out, i = {}, 0
+    for name, n, *_ in layout:
+        out[name] = slice(i, i + n)
+        i += n
+    return out
+
+
+def obs_layout(speed_error_ema=()) -> tuple:
+    """The layout of an observation: OBS_LAYOUT plus the speed-error channels, one per time
+    constant in ``speed_error_ema`` (s)."""
+    extra = ()
+    if speed_error_ema:
+        what, mirror = EXTRA_CHANNELS["speed_error_ema"]
+        extra += (("speed_error_ema", len(speed_error_ema), what, mirror),)
+    return OBS_LAYOUT + extra
+
+
+def obs_dim(speed_error_ema=()) -> int:
+    return sum(row[1] for row in obs_layout(speed_error_ema))
+
+
+#: Slices of the action vector by name (``a[:, ACTION["tg_amplitude"]]``).
+ACTION = layout_slices(ACTION_LAYOUT)

@@ -1,0 +1,210 @@
+"""The robot-side controller of a hopftrack export: the controller core for one robot and the
+ONNX actor; NumPy and ONNX Runtime, nothing else.
+
+``hopftrack export --policy P --out DIR`` copies this package (``hopftrack.control``, the same
+files hopftrack itself runs, so every equation stays written once) into ``DIR/hopftrack_runtime/``
+(installable: ``pip install DIR``). Use it from the robot's computer:
+
+    import sys; sys.path.insert(0, "DIR")
+    from hopftrack_runtime import Controller
+
+    ctl = Controller("DIR")                  # reads DIR/controller.json and DIR/actor.onnx
+    ctl.reset(sensors)                       # standing, right before the first step
+    while running:                           # every 10 ms (controller.json: control.dt)
+        q_target = ctl.step(sensors, 0.6)    # (12,) joint position targets [rad] for the servos
+
+``sensors`` is a mapping with the trunk and joint state at the time of the step
+(:data:`SENSORS`; docs/deploy.md gives the units and frames). Targets go to position servos with
+the ``robot.kp`` / ``robot.kd`` of the export. A step is :meth:`ControllerCore.observe`, the ONNX
+actor, :meth:`ControllerCore.act`: what ``hopftrack.env.LocomotionEnv`` runs in simulation.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+
+import numpy as np
+
+from .core import ControllerCore, ControlParams
+from .layout import SENSORS
+
+FORMAT = "hopftrack-controller-v2"
+SPEC_FILE = "controller.json"
+
+
+class ControllerError(ValueError):
+    """An export folder or a sensor value the controller cannot use (the message is one line)."""
+
+
+def load_spec(folder: str) -> dict:
+    """``controller.json`` of an export folder, checked for its format; ControllerError otherwise."""
+    path = os.path.join(folder, SPEC_FILE)
+    if not os.path.isfile(path):
+        raise ControllerError(f"{folder!r} has no {SPEC_FILE}; it is not a hopftrack export "
+                              f"(write one with `hopftrack export --out`)")
+    try:
+        with open(path, encoding="utf-8") as f:
+            spec = json.load(f)
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        msg = getattr(exc, "msg", None) or getattr(exc, "strerror", None) or type(exc).__name__
+        raise ControllerError(f"{path!r} is unreadable or not valid JSON ({msg}); export the policy again") from None
+    if not isinstance(spec, dict) or spec.get("format") != FORMAT:
+        got = spec.get("format") if isinstance(spec, dict) else type(spec).__name__
+        raise ControllerError(f"{path!r}: format {got!r}, expected {FORMAT!r}; export the policy again")
+    return spec
+
+
+class Controller:
+    """One robot: the controller core (N = 1) and the ONNX actor."""
+
+    def __init__(self, folder: str, threads: int = 1, providers=None):
+        import onnxruntime as ort
+
+        self.folder = folder
+        self.spec = spec = load_spec(folder)
+        where = os.path.join(folder, SPEC_FILE)
+        try:
+            self.params = ControlParams.from_dict(spec["control"])
+            self.fall = {k: float(v) for k, v in spec["safety"]["fall"].items()}
+            onnx = spec["onnx"]
+            self.obs_dim, self.action_dim = int(spec["observation"]["size"]), int(spec["action"]["size"])
+            model = os.path.join(folder, onnx["file"])
+            self._input, self._output = onnx["input"], onnx["output"]
+        except (KeyError, TypeError, ValueError) as exc:
+            raise ControllerError(f"{where!r} is incomplete or malformed "
+                                  f"({type(exc).__name__}: {exc}); export the policy again") from None
+        self.core = ControllerCore(self.params, 1)
+        self.dt = self.params.dt
+        self.speed_range = self.params.speed_range
+        if self.core.obs_dim != self.obs_dim or len(self.params.robot.nominal) != 12:
+            raise ControllerError(f"{where!r}: layout sizes do not add up; export the policy again")
+        if not os.path.isfile(model):
+            raise ControllerError(f"{folder!r} has no {onnx['file']}; export the policy again")
+        opts = ort.SessionOptions()
+        opts.intra_op_num_threads = threads
+        opts.inter_op_num_threads = 1
+        opts.execution_mode = ort.ExecutionMode.ORT_SEQUENTIAL
+        try:
+            self.session = ort.InferenceSession(model, sess_options=opts,
+                                                providers=providers or ["CPUExecutionProvider"])
+        except Exception as exc:  # ONNX Runtime raises its own exception types
+            line = (str(exc).strip().splitlines() or [type(exc).__name__])[0][:160]
+            raise ControllerError(f"{model!r} is not a loadable ONNX model ({line}); export the policy again") from None
+        self._x32 = np.zeros((1, self.obs_dim), dtype=np.float32)
+        self._y32 = np.zeros((1, self.action_dim), dtype=np.float32)
+        self._binding = self._bind()
+        self.reset()
+
+    # ---------------------------------------------------------------------------- state
+    def reset(self, sensors=None) -> None:
+        """Back to the start of an episode: TG on its limit cycle at the gait's phase offsets,
+        previous action 0, TG parameters of the zero action; the yaw of ``sensors`` (if given)
+        becomes the heading reference (observation ``rpy[2]`` is yaw minus it)."""
+        yaw = 0.0 if sensors is None else float(self._sensor(sensors, "rpy")[0, 2])
+        self.core.reset(np.array([0]), yaw)
+        self.steps = 0
+
+    @property
+    def x(self) -> np.ndarray:
+        """(4,) the oscillators' x (legs FR, FL, RR, RL)."""
+        return self.core.tg.x[0]
+
+    @property
+    def z(self) -> np.ndarray:
+        return self.core.tg.z[0]
+
+    @property
+    def amplitude(self) -> float:
+        return float(self.core.amplitude[0])
+
+    @property
+    def period(self) -> float:
+        return float(self.core.period[0])
+
+    def reference_speed(self) -> float:
+        """v_ref (m/s) of the TG parameters in use (those of the last action)."""
+        return float(self.core.reference_speed()[0])
+
+    # ---------------------------------------------------------------------------- one step
+    @staticmethod
+    def _sensor(sensors, name: str) -> np.ndarray:
+        n = SENSORS[name]
+        try:
+            v = sensors[name]
+        except (KeyError, TypeError):
+            raise ControllerError(f"sensor {name!r} is missing; a step needs {', '.join(SENSORS)}") from None
+        try:
+            a = np.asarray(v, dtype=np.float64)
+        except (TypeError, ValueError):
+            raise ControllerError(f"sensor {name!r}: {n} numbers expected, got {v!r:.80}") from None
+        if a.size != n:
+            raise ControllerError(f"sensor {name!r} has {a.size} values, expected {n}")
+        return a.reshape(1, n)
+
+    def observation(self, sensors, target_speed: float) -> np.ndarray:
+        """The actor's input (obs_dim,) float64, assembled in the order of the export's layout."""
+        arrays = {name: self._sensor(sensors, name) for name in SENSORS}
+        obs = self.core.observe(arrays, np.array([float(target_speed)]), np.array([self.steps == 0]))[1][0]
+        if not np.isfinite(obs).all():
+            raise ControllerError("a sensor value is NaN or infinite")
+        return obs
+
+    def _bind(self):
+        """ONNX Runtime's I/O binding of two fixed buffers (a few us less per call than ``run``),
+        kept only if it gives ``run``'s answer on a test input."""
+        b = None
+        try:
+            b = self.session.io_binding()
+            b.bind_cpu_input(self._input, self._x32)
+            b.bind_output(self._output, "cpu", 0, np.float32, list(self._y32.shape), self._y32.ctypes.data)
+            self._x32[0] = np.linspace(-1.0, 1.0, self.obs_dim)
+            self.session.run_with_iobinding(b)
+            ok = np.array_equal(self._y32, self.session.run([self._output], {self._input: self._x32})[0])
+        except Exception:  # an ONNX Runtime without it: plain run()
+            ok = False
+        self._x32[:] = 0.0
+        return b if ok else None
+
+    def policy(self, obs: np.ndarray) -> np.ndarray:
+        """The raw actions (action_dim,) float64 of the ONNX actor for one observation."""
+        self._x32[0] = obs
+        if self._binding is not None:
+            self.session.run_with_iobinding(self._binding)
+            return self._y32[0].astype(np.float64)
+        return self.session.run([self._output], {self._input: self._x32})[0][0].astype(np.float64)
+
+    def apply(self, action: np.ndarray) -> np.ndarray:
+        """Action -> joint targets (12,): the core's act stage."""
+        q = self.core.act(np.asarray(action, dtype=np.float64).reshape(1, -1))[0]
+        self.steps += 1
+        return q
+
+    def step(self, sensors, target_speed: float) -> np.ndarray:
+        """One control step: sensors now + target speed (m/s, clipped to the supported range)
+        -> the 12 joint position targets (rad) to hold until the next step."""
+        v = float(target_speed)
+        if not math.isfinite(v):
+            raise ControllerError(f"target speed {target_speed!r} is not a finite number")
+        v = min(max(v, self.speed_range[0]), self.speed_range[1])
+        return self.apply(self.policy(self.observation(sensors, v)))
+
+    # ---------------------------------------------------------------------------- safety
+    def fallen(self, sensors) -> str | None:
+        """Why the robot counts as fallen (the training env's thresholds), or None."""
+        h = float(self._sensor(sensors, "base_height")[0, 0])
+        roll, pitch = (float(v) for v in self._sensor(sensors, "rpy")[0, :2])
+        if not (math.isfinite(h) and math.isfinite(roll) and math.isfinite(pitch)):
+            return "a trunk sensor value is NaN or infinite"
+        if h < self.fall["min_height"]:
+            return f"trunk height {h:.3f} m < {self.fall['min_height']:g} m"
+        if abs(roll) > self.fall["max_roll"]:
+            return f"|roll| {abs(roll):.3f} rad > {self.fall['max_roll']:g} rad"
+        if abs(pitch) > self.fall["max_pitch"]:
+            return f"|pitch| {abs(pitch):.3f} rad > {self.fall['max_pitch']:g} rad"
+        return None
+
+    def stand_targets(self) -> np.ndarray:
+        """The nominal pose (12,): the position targets to send to stop (stand)."""
+        return np.array(self.params.robot.nominal)

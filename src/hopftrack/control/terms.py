@@ -1,0 +1,347 @@
+"""The controller's terms: the outer loops and features with memory around the policy, as a
+registry (like the reward registry): ``TERMS`` name -> term class. A controller runs the terms
+its ``ControlParams.terms`` names, each with its parameters; a term that is not named is not
+there (no 0-means-off numbers inside the core).
+
+A term may keep per-robot state (``state``: name -> shape after the robot axis) and act at
+two points of a control step (:class:`hopftrack.control.core.ControllerCore`):
+
+* ``write(core, obs)``: its observation channels, from its state;
+* ``observe(core, measured, target, fresh, outputs)``: after the observation is assembled (and,
+  in simulation, the sensor noise added): ``measured`` is what the actor sees; a term reads
+  its inputs from it and may write observation channels into every array of ``outputs``;
+* ``amplitude(core, amplitude)`` and ``offsets(core, offsets)``: while the action becomes joint
+  targets, on the TG's A_h' before the TG step and on its joint offsets after it.
+
+Each equation is a pure function below (array form: shapes (N, ...)), with the equation in its
+docstring. Part of the controller core (``hopftrack.control``: NumPy only).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import ClassVar
+
+import numpy as np
+
+# ------------------------------------------------------------------------------------ equations
+def ema_step(ema, value, dt: float, taus):
+    """Exponential moving averages of ``value`` with time constants ``taus`` (s):
+    ``ema <- ema + (dt / tau) (value - ema)``; ``ema`` (..., len(taus)), ``value`` (...,)."""
+    rate = dt / np.asarray(taus, dtype=np.float64)
+    return ema + rate * (np.asarray(value, dtype=np.float64)[..., None] - ema)
+
+
+def lateral_foot_placement(v_lateral, gain: float, deadband: float = 0.0):
+    """Hip ab/ad offset (rad, the same on every leg) that steps the feet out under a sideways
+    motion, Raibert-style: ``delta_abad = gain * v_y``, ``v_y`` the measured lateral trunk speed
+    (m/s, trunk frame, +y = left; a positive ab/ad angle moves every foot to +y).
+
+    Capture point: a body moving sideways at ``v_y`` over a stance of height ``h`` stops over
+    feet placed ``v_y sqrt(h / g)`` out; on a leg of length ``h`` that is an ab/ad angle of
+    ``v_y / sqrt(g h)``, so ``gain = 1 / sqrt(g h)`` (0.58 rad per m/s at the Go1's 0.29 m).
+    With a ``deadband`` (m/s) the speed is soft-thresholded first,
+    ``sign(v_y) max(|v_y| - deadband, 0)``: the trot's own sway and the sensor noise leave the
+    feet alone, a push does not. Mirror-equivariant: mirroring negates both ``v_y`` and the
+    ab/ad angles."""
+    v = np.asarray(v_lateral, dtype=np.float64)
+    if deadband > 0.0:
+        v = np.sign(v) * np.maximum(np.abs(v) - deadband, 0.0)
+    return gain * v
+
+
+def foot_placement_offsets(abad, z, legs: str, held):
+    """The ab/ad offset of each leg (..., 4) from :func:`lateral_foot_placement`'s ``abad``
+    (..., 1) and the TG states ``z`` (..., 4) after this step (z > 0: stance): ``all`` every
+    leg; ``swing`` only the legs in swing; ``swing_hold`` the swing legs live and the stance legs
+    the value of their last swing step (``held``, (..., 4), what this returns second: the
+    held values to keep). Returns (offsets, held)."""
+    if legs == "all":
+        return np.broadcast_to(abad, np.shape(z)), held
+    in_stance = np.asarray(z) > 0.0
+    if legs == "swing":
+        return np.where(in_stance, 0.0, abad), held
+    held = np.where(in_stance, held, abad)
+    return held, held
+
+
+def speed_integral_step(correction, target, measured, previous_target, dt: float, gain: float, limit: float,
+                        band: float):
+    """One step of the integral speed correction (an outer loop around the policy, as a cruise
+    control around an engine): the policy is commanded ``v_c = max(v_T + u, 0)``
+    (:func:`commanded_speed`) instead of ``v_T``, with
+
+        ``u <- clip(u + gain dt (v_T - v_x), -limit, limit)``  while ``|v_T - v_x| <= band``,
+
+    ``v_x`` the measured forward speed (m/s). Outside the band (a start, a push, the transient
+    after a new command) ``u`` is held (conditional integration: no wind-up). A new command
+    (``|v_T - previous_target| > band``, ``previous_target`` the v_T of the last step) starts
+    from ``u = 0``: the correction belongs to the speed it was found at. A stand command
+    (``v_T = 0``) keeps ``u = 0``: the robot is commanded to stand as it is. It removes a
+    policy's steady speed bias (a policy that runs 3 % slow is commanded 3 % more) and leaves
+    its in-stride speed swing alone. ``gain`` 1/s, ``limit`` and ``band`` m/s."""
+    target = np.asarray(target, dtype=np.float64)
+    u = np.where(np.abs(target - previous_target) > band, 0.0, correction)
+    err = target - np.asarray(measured, dtype=np.float64)
+    u = np.where(np.abs(err) <= band, np.clip(u + gain * dt * err, -limit, limit), u)
+    return np.where(target > 0.0, u, 0.0)
+
+
+def commanded_speed(target, correction):
+    """The speed the policy is commanded: ``v_c = max(v_T + u, 0)`` (``u``: :func:`speed_integral_step`)."""
+    return np.maximum(np.asarray(target, dtype=np.float64) + correction, 0.0)
+
+
+def amplitude_rate_limit(amplitude, previous, rate: float, dt: float):
+    """The TG amplitude with a bounded rate: ``A_t = clip(A_policy, A_{t-1} - r dt, A_{t-1} + r dt)``
+    (``r`` rad/s; ``A_{t-1}`` the amplitude the TG ran with in the last control step, the zero
+    action's at a reset). The stride then grows from a stand over ``A / r`` seconds instead of
+    at once: with the oscillators reset to the ends of their swing, a step in ``A`` would move
+    every thigh target by ``A`` in one control step."""
+    return np.clip(amplitude, previous - rate * dt, previous + rate * dt)
+
+
+def heading_turn_offsets(yaw_error, gain: float, front, stance, limit: float = 0.15):
+    """Hip ab/ad offset of each leg (..., 4) that turns the robot back to its heading by where the
+    swing feet land (a slow-walking complement to :func:`heading_stride_scale`):
+
+        ``delta_front = -clip(g e, -l, l)``, ``delta_rear = +clip(g e, -l, l)``  on the legs in swing,
+
+    0 on the legs in stance (``stance``: the TG's z > 0 after this step), ``e`` the measured yaw
+    minus the episode's initial yaw (rad, + = turned left), ``g`` the gain (rad of ab/ad per rad),
+    ``front`` (4,) marks the front legs. A positive ab/ad angle moves a foot to +y (left), so a
+    robot turned left puts its front feet down to its right and its rear feet to its left; as
+    the trunk moves over them it turns right. The turn comes from each step's placement, not
+    from the stride's length, so it keeps its authority when the TG's amplitude is near 0 (slow
+    walking), where the differential stride has almost none. Mirror-equivariant: mirroring
+    negates ``e`` and the ab/ad angles and keeps front and rear."""
+    d = np.clip(gain * np.asarray(yaw_error, dtype=np.float64), -limit, limit)[..., None]
+    side = np.where(np.asarray(front, bool), -1.0, 1.0)
+    return np.where(np.asarray(stance) > 0.0, 0.0, d * side)
+
+
+def heading_stride_scale(yaw_error, speed, time_constant: float, track_width: float, left,
+                         speed_floor: float = 0.1, max_change: float = 0.5):
+    """Per-leg factor (..., 4) on the TG's thigh swing that steers the robot back to its heading
+    by differential stride length (as a tracked vehicle steers): the legs of one side stride
+    longer, those of the other shorter,
+
+        ``s_left = 1 + k e``, ``s_right = 1 - k e``,  ``k = W / (2 tau max(|v|, speed_floor))``,
+
+    ``e`` the measured yaw minus the episode's initial yaw (rad, + = turned left), ``v`` the
+    target speed (m/s), ``W`` the track width (m), ``tau`` (s) the time constant. A side that
+    strides ``1 +- k e`` times as far moves at ``v (1 +- k e)``, so the yaw rate is
+    ``(v_right - v_left) / W = -2 k v e / W = -e / tau``: the heading error decays with time
+    constant ``tau`` at every speed. Clipped to ``1 +- max_change``. ``left`` (4,) marks the
+    left legs. Mirror-equivariant: mirroring negates ``e`` and swaps the sides."""
+    k = track_width / (2.0 * time_constant * np.maximum(np.abs(np.asarray(speed, dtype=np.float64)), speed_floor))
+    ke = np.clip(k * np.asarray(yaw_error, dtype=np.float64), -max_change, max_change)
+    side = np.where(np.asarray(left, bool), 1.0, -1.0)
+    return 1.0 + np.asarray(ke)[..., None] * side
+
+
+# ------------------------------------------------------------------------------------ terms
+class Term:
+    """A term of the controller: its parameters (the dataclass ``Params``), its per-robot state
+    and its hooks. Subclasses register with :func:`register`."""
+
+    name: ClassVar[str]
+    Params: ClassVar[type]
+    #: per-robot state arrays: name -> shape after the robot axis (terms may share a name when
+    #: they store the same measurement)
+    state: ClassVar[dict[str, tuple[int, ...]]] = {}
+
+    def __init__(self, params):
+        self.p = params
+
+    def channels(self) -> tuple:
+        """Observation channels this term adds: (name, size, meaning, mirror rule) rows."""
+        return ()
+
+    def reset(self, core, envs: np.ndarray) -> None:
+        for name in self.state:
+            core.state[name][envs] = 0.0
+
+    def write(self, core, obs: np.ndarray) -> None:
+        """Writes this term's observation channels, as its state holds them, into ``obs``."""
+
+    def observe(self, core, measured: np.ndarray, target: np.ndarray, fresh: np.ndarray, outputs) -> None:
+        """Measures from the actor's observation ``measured``; may rewrite channels in ``outputs``."""
+
+    def amplitude(self, core, amplitude: np.ndarray) -> np.ndarray:
+        return amplitude
+
+    def offsets(self, core, offsets: np.ndarray) -> None:
+        pass
+
+
+#: The registry, in the order the terms run (the speed correction before the averages that
+#: read the command it makes; the heading stride scale before the ab/ad offsets).
+TERMS: dict[str, type[Term]] = {}
+
+
+def register(cls: type[Term]) -> type[Term]:
+    TERMS[cls.name] = cls
+    return cls
+
+
+@register
+class SpeedIntegral(Term):
+    """The integral speed correction of the command (:func:`speed_integral_step`)."""
+
+    @dataclasses.dataclass(frozen=True)
+    class Params:
+        gain: float
+        """1/s"""
+        limit: float = 0.3
+        """largest |u| (m/s)"""
+        band: float = 0.25
+        """|v_T - v_x| (m/s) within which u integrates"""
+
+    name = "speed_integral"
+    state = {"speed_correction": (), "speed_correction_target": ()}
+
+    def command(self, core, target):
+        return commanded_speed(target, core.state["speed_correction"])
+
+    def observe(self, core, measured, target, fresh, outputs):
+        s, p = core.state, self.p
+        moving = ~fresh
+        u = speed_integral_step(s["speed_correction"], target, measured[:, core.slices["base_linvel"].start],
+                                s["speed_correction_target"], core.dt, p.gain, p.limit, p.band)
+        s["speed_correction"][moving] = u[moving]  # an episode's first measurement starts from u = 0
+        s["speed_correction_target"][:] = target
+        core.command = self.command(core, target)
+        for o in outputs:
+            o[:, core.slices["target_speed"].start] = core.command
+
+
+@register
+class SpeedErrorEma(Term):
+    """Observation channels: moving averages of the measured speed error ``v_c - v_x``
+    (:func:`ema_step`), one per time constant, moved from every measurement after the first."""
+
+    @dataclasses.dataclass(frozen=True)
+    class Params:
+        taus: tuple[float, ...]
+        """time constants (s)"""
+
+    name = "speed_error_ema"
+
+    def __init__(self, params):
+        super().__init__(type(params)(tuple(float(t) for t in params.taus)))
+        self.state = {"speed_error_ema": (len(self.p.taus),)}
+
+    def channels(self):
+        from .layout import obs_layout
+
+        return obs_layout(self.p.taus)[-1:]
+
+    def write(self, core, obs):
+        obs[:, core.slices["speed_error_ema"]] = core.state["speed_error_ema"]
+
+    def observe(self, core, measured, target, fresh, outputs):
+        ema = core.state["speed_error_ema"]
+        err = core.command - measured[:, core.slices["base_linvel"].start]
+        moving = ~fresh
+        ema[moving] = ema_step(ema[moving], err[moving], core.dt, self.p.taus)
+        for o in outputs:
+            o[:, core.slices["speed_error_ema"]] = ema
+
+
+@register
+class AmplitudeRate(Term):
+    """The rate limit of the TG amplitude (:func:`amplitude_rate_limit`)."""
+
+    @dataclasses.dataclass(frozen=True)
+    class Params:
+        rate: float
+        """rad/s"""
+
+    name = "amplitude_rate"
+
+    def amplitude(self, core, amplitude):
+        return amplitude_rate_limit(amplitude, core.tg.amplitude, self.p.rate, core.dt)
+
+
+class _Heading(Term):
+    """Shared by the heading terms: the measured yaw - yaw0 of the actor's observation."""
+
+    def observe(self, core, measured, target, fresh, outputs):
+        core.state["measured_yaw_error"][:] = measured[:, core.slices["rpy"].start + 2]
+
+
+@register
+class HeadingStride(_Heading):
+    """The heading correction by differential stride (:func:`heading_stride_scale`), from the
+    measured yaw error and the v_T of the last observation."""
+
+    @dataclasses.dataclass(frozen=True)
+    class Params:
+        tau: float
+        """time constant (s)"""
+
+    name = "heading_stride"
+    state = {"measured_yaw_error": (), "heading_speed": ()}
+
+    def observe(self, core, measured, target, fresh, outputs):
+        super().observe(core, measured, target, fresh, outputs)
+        core.state["heading_speed"][:] = target
+
+    def offsets(self, core, offsets):
+        r = core.robot
+        offsets[:, r.thigh] *= heading_stride_scale(core.state["measured_yaw_error"], core.state["heading_speed"],
+                                                    self.p.tau, r.track_width, r.left)
+
+
+@register
+class HeadingTurn(_Heading):
+    """The heading turn by the swing feet's ab/ad (:func:`heading_turn_offsets`)."""
+
+    @dataclasses.dataclass(frozen=True)
+    class Params:
+        gain: float
+        """rad of ab/ad per rad of yaw error"""
+        limit: float = 0.15
+        """largest |offset| (rad)"""
+
+    name = "heading_turn"
+    state = {"measured_yaw_error": ()}
+
+    def offsets(self, core, offsets):
+        r = core.robot
+        offsets[:, r.abad] += heading_turn_offsets(core.state["measured_yaw_error"], self.p.gain, r.front,
+                                                   core.tg.z, self.p.limit)
+
+
+@register
+class FootPlacement(Term):
+    """The capture-point foot placement (:func:`lateral_foot_placement`,
+    :func:`foot_placement_offsets`) from the measured lateral speed, averaged over ``tau``."""
+
+    @dataclasses.dataclass(frozen=True)
+    class Params:
+        gain: float
+        """rad of ab/ad per m/s"""
+        tau: float = 0.0
+        """time constant (s) of the moving average of v_y (0: the last measurement)"""
+        deadband: float = 0.0
+        """m/s"""
+        legs: str = "all"
+        """all, swing or swing_hold"""
+
+    name = "foot_placement"
+    state = {"measured_lateral_speed": (), "foot_placement_held": (4,)}
+
+    def observe(self, core, measured, target, fresh, outputs):
+        v_y = measured[:, core.slices["base_linvel"].start + 1]
+        v = core.state["measured_lateral_speed"]
+        if self.p.tau > 0.0:  # a moving average, restarted at an episode's first measurement
+            v_y = np.where(fresh, v_y, ema_step(v[:, None], v_y, core.dt, (self.p.tau,))[:, 0])
+        v[:] = v_y
+
+    def offsets(self, core, offsets):
+        p, held = self.p, core.state["foot_placement_held"]
+        abad = lateral_foot_placement(core.state["measured_lateral_speed"], p.gain, p.deadband)[:, None]
+        abad, held[:] = foot_placement_offsets(abad, core.tg.z, p.legs, held)
+        offsets[:, core.robot.abad] += abad
