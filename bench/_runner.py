@@ -32,13 +32,28 @@ import json
 import os
 import sys
 
-from hopftrack.errors import UsageError, exit_code_of
+from pydantic import ValidationError
+
+from hopftrack.config import format_error
+from hopftrack.errors import UsageError
 from hopftrack.files import atomic_write_json, atomic_write_text, writable_file
 
 BENCH_DIR = os.path.dirname(os.path.abspath(__file__))
 ROOT = os.path.dirname(BENCH_DIR)
 RESULTS = os.path.join(BENCH_DIR, "results", "results.jsonl")
 DOCS_DATA = os.path.join(ROOT, "docs", "data")
+
+
+def exit_code_of(main, prog: str, argv=None) -> int:
+    """Runs ``main(argv)``: bad input (a UsageError, or a config value pydantic refuses) is one
+    line on stderr and exit code 2, as in the ``hopftrack`` CLI."""
+    try:
+        return main(argv)
+    except UsageError as exc:
+        sys.stderr.write(f"{prog}: error: {exc}\n")
+    except ValidationError as exc:
+        sys.stderr.write(f"{prog}: error: {format_error(exc)}\n")
+    return 2
 
 
 class Bench:

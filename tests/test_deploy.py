@@ -259,7 +259,7 @@ def test_runtime_checks_its_inputs_and_safety(export_dir):
 
 
 def test_eval_on_the_export_gives_the_pytorch_numbers(tiny_policy, export_dir, tmp_path, cli):
-    from hopftrack.deploy.policy import ExportedPolicy
+    from hopftrack.learn.policy import ExportedPolicy
     from hopftrack.learn.policy import load_policy
 
     res = {}

@@ -33,7 +33,7 @@ def test_off_by_default_and_then_bit_identical_to_no_randomization():
 def test_dynamics_are_drawn_per_env_and_per_episode():
     env = env_with(friction=[0.4, 1.2], payload=[0.0, 3.0], kp_scale=[0.8, 1.2], kd_scale=[0.5, 0.6],
                    motor_strength=[0.9, 1.1], com_offset=0.02)
-    rz, models = env.randomizer, env.physics._models
+    rz, models = env.randomizer, env.physics.models
     assert len({id(m) for m in models}) == 4  # one model per env
     m0 = env.robot.model
     for i, m in enumerate(models):

@@ -1,4 +1,5 @@
-"""``python -m hopftrack.docs [--check]``: writes the generated tables into docs/env.md.
+"""``python -m hopftrack.docs [--check]``: writes the generated tables into docs/env.md and
+docs/deploy.md.
 
 Each table sits between ``<!-- generated:NAME -->`` and ``<!-- /generated:NAME -->``; its only
 source is the code (``hopftrack.env.tables``). ``--check`` changes nothing and exits 1 when a
@@ -11,16 +12,17 @@ import os
 import re
 import sys
 
-DOC = os.path.join(os.path.dirname(__file__), "..", "..", "docs", "env.md")
+DOCS = os.path.join(os.path.dirname(__file__), "..", "..", "docs")
 
 
-def generated() -> dict[str, str]:
+def generated() -> dict[str, dict[str, str]]:
+    """doc file -> {table name -> table}."""
     from hopftrack.env.observation import ACTION_LAYOUT, OBS_LAYOUT
     from hopftrack.env.rewards import reward_table
-    from hopftrack.env.tables import config_table, layout_table, optional_channels_table, terms_table
+    from hopftrack.env.tables import config_table, layout_table, optional_channels_table, sensors_table, terms_table
     from hopftrack.learn.config import PPOConfig, PolicyNetConfig, RunnerConfig
 
-    return {
+    env = {
         "observation": layout_table(OBS_LAYOUT, "obs") + optional_channels_table(),
         "action": layout_table(ACTION_LAYOUT, "action"),
         "reward": reward_table(),
@@ -29,13 +31,14 @@ def generated() -> dict[str, str]:
         "train-config": config_table(PPOConfig, "ppo.") + "\n" + config_table(PolicyNetConfig, "policy.")
         + "\n" + config_table(RunnerConfig, "runner."),
     }
+    return {"env.md": env, "deploy.md": {"sensors": sensors_table(), "controller-terms": env["controller-terms"]}}
 
 
-def render(text: str) -> str:
-    for name, table in generated().items():
+def render(doc: str, text: str, tables: dict[str, str]) -> str:
+    for name, table in tables.items():
         pattern = re.compile(rf"(<!-- generated:{name} -->\n).*?(<!-- /generated:{name} -->)", re.S)
         if not pattern.search(text):
-            raise SystemExit(f"docs/env.md lacks the markers of the generated table {name!r}")
+            raise SystemExit(f"docs/{doc} lacks the markers of the generated table {name!r}")
         text = pattern.sub(lambda m: m.group(1) + table + m.group(2), text)
     return text
 
@@ -44,17 +47,22 @@ def main(argv=None) -> int:
     from hopftrack.files import atomic_write_text
 
     argv = sys.argv[1:] if argv is None else argv
-    with open(DOC) as f:
-        old = f.read()
-    new = render(old)
-    if "--check" in argv:
-        if new != old:
-            print("docs/env.md is out of date: run `python -m hopftrack.docs`", file=sys.stderr)
-            return 1
-        return 0
-    if new != old:
-        atomic_write_text(DOC, new)
-        print("updated docs/env.md")
+    stale = []
+    for doc, tables in generated().items():
+        path = os.path.join(DOCS, doc)
+        with open(path) as f:
+            old = f.read()
+        new = render(doc, old, tables)
+        if new == old:
+            continue
+        if "--check" in argv:
+            stale.append(doc)
+        else:
+            atomic_write_text(path, new)
+            print(f"updated docs/{doc}")
+    if stale:
+        print(f"{', '.join('docs/' + d for d in stale)} out of date: run `python -m hopftrack.docs`", file=sys.stderr)
+        return 1
     return 0
 
 

@@ -32,6 +32,16 @@ OBS_DIM = sum(row[1] for row in OBS_LAYOUT)
 ACTION_DIM = sum(row[1] for row in ACTION_LAYOUT)
 #: The sensor values a control step reads: name -> size (docs/deploy.md: units and frames).
 SENSORS = {"base_linvel": 3, "base_height": 1, "rpy": 3, "base_angvel": 3, "joint_pos": 12, "joint_vel": 12}
+#: The sensors' units and meanings (docs/deploy.md's table is generated from these): name -> (unit, frame and meaning).
+SENSOR_DOC = {
+    "base_linvel": ("m/s", "trunk linear velocity (vx forward, vy left, vz up) in the trunk frame"),
+    "base_height": ("m", "height of the trunk origin above the ground"),
+    "rpy": ("rad", "trunk roll, pitch, yaw: ZYX Euler angles of the trunk in the world frame "
+                   "(R = Rz(yaw) Ry(pitch) Rx(roll)); yaw absolute (the controller subtracts the yaw at reset())"),
+    "base_angvel": ("rad/s", "trunk angular velocity in the trunk frame (gyroscope)"),
+    "joint_pos": ("rad", "joint angles, control.robot.joint_order (nominal pose = control.robot.nominal)"),
+    "joint_vel": ("rad/s", "joint velocities, control.robot.joint_order"),
+}
 
 
 def layout_slices(layout) -> dict[str, slice]:

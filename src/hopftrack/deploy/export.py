@@ -32,6 +32,7 @@ import numpy as np
 
 from hopftrack.errors import UsageError
 from hopftrack.files import move_folder_into_place
+from hopftrack.version import __version__
 
 RUNTIME_PACKAGE = "hopftrack_runtime"
 ACTOR_FILE = "actor.onnx"
@@ -55,18 +56,6 @@ dependencies = ["numpy", "onnxruntime"]
 packages = ["hopftrack_runtime"]
 """
 
-#: The sensors the runtime reads (sizes: ``hopftrack.control.SENSORS``): name -> (unit, frame and meaning).
-SENSOR_DOC = {
-    "base_linvel": ("m/s", "trunk linear velocity (vx forward, vy left, vz up) in the trunk frame"),
-    "base_height": ("m", "height of the trunk origin above the ground"),
-    "rpy": ("rad", "trunk roll, pitch, yaw: ZYX Euler angles of the trunk in the world frame "
-                   "(R = Rz(yaw) Ry(pitch) Rx(roll)); yaw absolute (the controller subtracts the yaw at reset())"),
-    "base_angvel": ("rad/s", "trunk angular velocity in the trunk frame (gyroscope)"),
-    "joint_pos": ("rad", "joint angles, control.robot.joint_order (nominal pose = control.robot.nominal)"),
-    "joint_vel": ("rad/s", "joint velocities, control.robot.joint_order"),
-}
-
-
 def runtime_sources() -> dict[str, str]:
     """File name in ``hopftrack_runtime/`` -> the source file of ``hopftrack.control`` it is a copy
     of: every module of the package."""
@@ -86,8 +75,8 @@ def _layout(layout) -> list[dict]:
 
 def controller_spec(policy, robot=None) -> dict:
     """controller.json (without ``verification``) for a policy and the robot of its env."""
-    import hopftrack
     from hopftrack.control import ACTION_DIM, ACTION_LAYOUT, SENSORS
+    from hopftrack.control.layout import SENSOR_DOC
     from hopftrack.control.runtime import FORMAT
     from hopftrack.env.control import control_params
     from hopftrack.env.locomotion import robot_for
@@ -99,7 +88,7 @@ def controller_spec(policy, robot=None) -> dict:
     obs_dim = sum(row[1] for row in params.obs_layout)
     return {
         "format": FORMAT,
-        "hopftrack_version": hopftrack.__version__,
+        "hopftrack_version": __version__,
         "source": os.path.basename(os.path.normpath(policy.source)),
         "method": policy.config.method,
         "control": params.to_dict(),
@@ -150,14 +139,12 @@ def add_metadata(path: str, spec: dict) -> None:
 
 def write_runtime(folder: str) -> str:
     """Copies the controller package into ``folder/hopftrack_runtime`` (and its pyproject.toml)."""
-    import hopftrack
-
     pkg = os.path.join(folder, RUNTIME_PACKAGE)
     os.makedirs(pkg)
     for name, src in runtime_sources().items():
         shutil.copyfile(src, os.path.join(pkg, name))
     with open(os.path.join(folder, "pyproject.toml"), "w", encoding="utf-8") as f:
-        f.write(_PYPROJECT.format(version=hopftrack.__version__))
+        f.write(_PYPROJECT.format(version=__version__))
     return pkg
 
 

@@ -37,7 +37,7 @@ class BatchedPhysics:
         self._out_state = np.zeros((num_envs, self.substeps, self.nstate))
         self._out_sensor = np.zeros((num_envs, self.substeps, m.nsensordata))
         self._control = np.zeros((num_envs, self.substeps, m.nu))
-        self._models = [m] * num_envs
+        self.models = [m] * num_envs  # one MjModel per env (the randomisation gives each its own copy)
         pool_threads = self.nthread if num_envs > 1 and self.nthread > 1 else 0
         self._pool = rollout.Rollout(nthread=pool_threads)
         self._datas = [mujoco.MjData(m) for _ in range(max(1, pool_threads))]
@@ -79,7 +79,7 @@ class BatchedPhysics:
         last substep."""
         self._control[:, :, self.robot.actuator] = joint_targets[:, None, :]
         self._pool.rollout(
-            self._models, self._datas, self.state, self._control,
+            self.models, self._datas, self.state, self._control,
             nstep=self.substeps, state=self._out_state, sensordata=self._out_sensor,
             skip_checks=True,
         )

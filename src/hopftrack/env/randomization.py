@@ -105,8 +105,8 @@ class Randomizer:
         self.trunk = robot.trunk_body
         self.act = robot.actuator
         if cfg.dynamics:  # one model per env; mujoco.rollout steps each data with its own
-            physics._models = [copy.copy(m) for _ in range(n)]
-            for mi in physics._models:
+            physics.models = [copy.copy(m) for _ in range(n)]
+            for mi in physics.models:
                 mi.geom_priority[self.floor] = int(m.geom_priority.max()) + 1
         self.nominal = {"friction": float(m.geom_friction[self.floor, 0]), "mass": float(m.body_mass[self.trunk]),
                         "ipos": m.body_ipos[self.trunk].copy(), "kp": robot.kp, "kd": robot.kd,
@@ -146,7 +146,7 @@ class Randomizer:
             return
         nom = self.nominal
         for i in envs:
-            m = self.physics._models[i]
+            m = self.physics.models[i]
             m.geom_friction[self.floor, 0] = self.p["friction"][i]
             m.body_mass[self.trunk] = nom["mass"] + self.p["payload"][i]
             m.body_ipos[self.trunk, :2] = nom["ipos"][:2] + self.p["com"][i]

@@ -54,6 +54,16 @@ def terms_table() -> str:
     return "\n".join(rows) + "\n"
 
 
+def sensors_table() -> str:
+    """The exported controller's inputs: ``hopftrack.control.SENSORS`` with the units and frames
+    of ``hopftrack.control.layout.SENSOR_DOC``."""
+    from hopftrack.control.layout import SENSOR_DOC, SENSORS
+
+    rows = ["| key | size | unit | meaning, frame |", "|---|---|---|---|"]
+    rows += [f"| `{k}` | {n} | {SENSOR_DOC[k][0]} | {_md(SENSOR_DOC[k][1])} |" for k, n in SENSORS.items()]
+    return "\n".join(rows) + "\n"
+
+
 def config_table(cls=None, prefix: str = "") -> str:
     """Every leaf field of a config section: path, type, default, help."""
     from hopftrack.config import default_of, leaf_fields, type_name

@@ -1,16 +1,24 @@
-"""A trained actor, loaded for inference from a policy folder or a training checkpoint, with the
+"""A trained actor, loaded for inference from a policy folder, a training checkpoint or an export
+folder (``hopftrack export --out``: its ``actor.onnx`` run with ONNX Runtime), with the
 environment it was trained in (the policy's config carries the whole tree)."""
 
 from __future__ import annotations
 
+import json
 import os
+import shutil
+import tempfile
 
 import numpy as np
 import torch
 
+from hopftrack.control.runtime import ControllerError, load_spec
+from hopftrack.env.locomotion import make_env
+from hopftrack.env.observation import ACTION_DIM, obs_dim
 from hopftrack.errors import UsageError
+from hopftrack.files import check_out_dir, move_folder_into_place
 from hopftrack.learn.checkpoint import load_checkpoint, load_policy_files
-from hopftrack.learn.config import TrainConfig, from_saved
+from hopftrack.learn.config import TrainConfig, changed_fields, from_saved
 from hopftrack.learn.network import build_actor, observation_td
 
 POLICIES_DIR = os.path.join(os.path.dirname(os.path.dirname(__file__)), "policies")
@@ -34,8 +42,6 @@ class Policy:
         return self.config.env.replace(**changes)
 
     def make_env(self, seed: int = 0, **changes):
-        from hopftrack.env.locomotion import make_env
-
         return make_env(self.env_config(**changes), seed=seed)
 
 
@@ -56,14 +62,11 @@ def _resolve(path: str) -> str:
 def load_policy(path: str | None = None) -> Policy:
     """``path``: a policy folder (policy.safetensors + config.json), a run folder (its
     ``policy/``), a ``checkpoint.pt``, or an export folder (``hopftrack export --out``: run with
-    ONNX Runtime, ``hopftrack.deploy.policy``). None: the shipped default policy."""
-    from hopftrack.env.observation import ACTION_DIM, obs_dim
+    ONNX Runtime, :class:`ExportedPolicy`). None: the shipped default policy."""
 
     path = _resolve(DEFAULT_POLICY if path is None else path)
     if os.path.isdir(path) and any(os.path.exists(os.path.join(path, f))
                                    for f in ("controller.json", "actor.onnx", "hopftrack_runtime")):
-        from hopftrack.deploy.policy import load_exported
-
         return load_exported(path)
     if os.path.isfile(path) and path.lower().endswith(".onnx"):
         raise UsageError(f"{path!r} is a bare ONNX actor: it lacks the TG and observation settings a policy "
@@ -100,13 +103,6 @@ def configure_policy(source: str | None, out: str, changes: dict) -> dict:
     written whole or not at all. The new ``config.json`` records the source and the changes under
     ``configured`` (the tree itself says how the policy now runs, not how it was trained).
     Returns the changes {path: [old, new]}."""
-    import json
-    import shutil
-    import tempfile
-
-    from hopftrack.env.observation import obs_dim
-    from hopftrack.files import check_out_dir, move_folder_into_place
-
     if not changes:
         raise UsageError("no setting to change given; e.g. --env.command.speed_integral_gain 2")
     bad = [p for p in changes if not p.startswith("env.")]
@@ -123,7 +119,6 @@ def configure_policy(source: str | None, out: str, changes: dict) -> dict:
     new = policy.config.replace(**changes)
     if obs_dim(new.env.observation) != obs_dim(policy.config.env.observation):
         raise UsageError("the changes alter the observation layout the actor was trained on; retrain instead")
-    from hopftrack.learn.trainer import changed_fields
 
     diff = {p: [a, b] for p, a, b in changed_fields(policy.config, new)}
     with open(os.path.join(path, "config.json")) as f:
@@ -142,3 +137,53 @@ def configure_policy(source: str | None, out: str, changes: dict) -> dict:
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
     return diff
+
+
+class ExportedPolicy(Policy):
+    """``policy(obs (N, 58)) -> actions (N, 14)`` through ONNX Runtime; same interface as Policy
+    (``config``, ``source``, ``env_config``, ``make_env``), no torch module (``actor`` is None)."""
+
+    def __init__(self, session, config, source: str, spec: dict):
+        self.actor = None
+        self.session = session
+        self.config = config
+        self.source = source
+        self.spec = spec
+        self._input, self._output = spec["onnx"]["input"], spec["onnx"]["output"]
+
+    def __call__(self, obs: np.ndarray) -> np.ndarray:
+        x = np.asarray(obs, dtype=np.float32)
+        return self.session.run([self._output], {self._input: x.reshape(-1, x.shape[-1])})[0].astype(np.float64)
+
+
+def load_exported(folder: str) -> ExportedPolicy:
+    """The export folder as a policy, or one UsageError line saying what is wrong with it."""
+    try:
+        spec = load_spec(folder)
+    except ControllerError as exc:
+        raise UsageError(str(exc)) from None
+    where = os.path.join(folder, "controller.json")
+    try:
+        sizes = (spec["observation"]["size"], spec["action"]["size"])
+        onnx = spec["onnx"]
+        model = os.path.join(folder, onnx["file"])
+        tree = spec["config"]
+    except (KeyError, TypeError) as exc:
+        raise UsageError(f"{where!r} lacks {exc}; export the policy again") from None
+    cfg = from_saved(tree, where)
+    want = (obs_dim(cfg.env.observation), ACTION_DIM)
+    if sizes != want:
+        raise UsageError(f"{where!r}: observation/action sizes {sizes} do not match its config {want}")
+    if not os.path.isfile(model):
+        raise UsageError(f"export {folder!r} has no {onnx['file']}; export the policy again")
+    import onnxruntime as ort  # only for export folders
+
+    opts = ort.SessionOptions()
+    opts.intra_op_num_threads = 1  # small batches: one thread (see evaluate.demo.torch_threads)
+    opts.inter_op_num_threads = 1
+    try:
+        session = ort.InferenceSession(model, sess_options=opts, providers=["CPUExecutionProvider"])
+    except Exception as exc:  # ONNX Runtime's own exception types
+        line = (str(exc).strip().splitlines() or [type(exc).__name__])[0][:160]
+        raise UsageError(f"{model!r} is not a loadable ONNX model ({line}); export the policy again") from None
+    return ExportedPolicy(session, cfg, folder, spec)

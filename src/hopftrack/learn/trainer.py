@@ -24,7 +24,7 @@ from hopftrack.files import atomic_write_text, writable_dir
 from hopftrack.learn.checkpoint import (
     load_run_checkpoint, policy_metadata, previous_generation, save_checkpoint, save_policy,
 )
-from hopftrack.learn.config import TrainConfig, from_saved
+from hopftrack.learn.config import TrainConfig, changed_fields, from_saved
 from hopftrack.learn.network import OBS_GROUPS, actor_spec, mlp_spec
 from hopftrack.learn.ppo import PMTGPPO
 from hopftrack.learn.vecenv import RslRlVecEnv, mirror_augmentation
@@ -115,18 +115,6 @@ class EpisodeStats:
 
 #: Fields a resumed run may change (everything else is the run's own and kept).
 RESUMABLE = ("steps", "runner.", "env.physics.nthread")
-
-
-def changed_fields(old: TrainConfig, new: TrainConfig) -> list[tuple[str, object, object]]:
-    """(path, old value, new value) of every leaf that differs."""
-    from hopftrack.config import leaf_fields
-
-    def get(cfg, path):
-        for k in path.split("."):
-            cfg = getattr(cfg, k)
-        return cfg
-
-    return [(p, get(old, p), get(new, p)) for p, _ in leaf_fields(TrainConfig) if get(old, p) != get(new, p)]
 
 
 def torch_threads_for(cfg: TrainConfig) -> tuple[int, int]:
