@@ -135,8 +135,8 @@ def train_config(args):
     from hopftrack.config import deep_merge, load_config_text
     from hopftrack.env.rewards import PAPER_REWARD
     from hopftrack.learn.checkpoint import load_run_checkpoint
-    from hopftrack.learn.config import TrainConfig, from_saved
-    from hopftrack.learn.trainer import CHECKPOINT, changed_fields
+    from hopftrack.learn.config import TrainConfig, changed_fields, from_saved
+    from hopftrack.learn.trainer import CHECKPOINT
 
     extra = load_config_text(args.config)
     if args.paper_reward:

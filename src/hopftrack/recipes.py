@@ -289,8 +289,8 @@ def step_state(step: Step, out: str, cfg) -> tuple[str, str]:
     short of its iterations: it resumes) or ``done``. A step folder run with other settings than
     the recipe's (beyond threads and logging) is a UsageError: nothing is overwritten."""
     from hopftrack.learn.checkpoint import load_run_checkpoint, previous_generation
-    from hopftrack.learn.config import from_saved
-    from hopftrack.learn.trainer import CHECKPOINT, changed_fields
+    from hopftrack.learn.config import changed_fields, from_saved
+    from hopftrack.learn.trainer import CHECKPOINT
 
     d = step_dir(out, step)
     if step.kind == "configure":
