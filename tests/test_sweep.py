@@ -18,7 +18,8 @@ TINY_SWEEP = ["--trials", "3", "--seeds", "2", "--steps", "256", "--env.num_envs
 
 
 def test_sweep_on_local_ray_writes_results_and_a_rerun_resumes(cli, tmp_path):
-    from hopftrack.experiments.sweep import base_point, plan_space, run_seed, trial_config
+    from hopftrack.experiments.sweep import run_seed
+    from hopftrack.experiments.sweep_space import base_point, plan_space, trial_config
     from hopftrack.learn.config import TrainConfig
 
     out = tmp_path / "sweep"
@@ -101,7 +102,7 @@ def test_sweep_bad_input_is_one_line_exit_2_nothing_created(args, cli, tmp_path)
 
 
 def test_plan_space_fixes_flagged_params_and_keeps_steps_exact():
-    from hopftrack.experiments.sweep import ROLLOUTS, SPACE, plan_space, space_table, trial_config
+    from hopftrack.experiments.sweep_space import ROLLOUTS, SPACE, plan_space, space_table, trial_config
     from hopftrack.learn.config import TrainConfig
 
     base = TrainConfig.build({})
@@ -125,11 +126,11 @@ def test_plan_space_fixes_flagged_params_and_keeps_steps_exact():
     assert cfg.env.tg.box.period_range == pytest.approx((0.2, base.env.tg.box.period_range[1]))
     with pytest.raises(UsageError, match="fixed"):
         plan_space(base, ["env.reward"], ["env.reward.c_gain"], [])
-    from hopftrack.experiments import sweep
+    from hopftrack.experiments import sweep_space
 
-    assert space_table() in sweep.__doc__, "the module's table: paste space_table()"
+    assert space_table() in sweep_space.__doc__, "the module's table: paste space_table()"
     doc = os.path.join(os.path.dirname(__file__), "..", "docs", "sweep.md")
-    assert space_table() in open(doc).read(), "docs/sweep.md: paste hopftrack.experiments.sweep.space_table()"
+    assert space_table() in open(doc).read(), "docs/sweep.md: paste hopftrack.experiments.sweep_space.space_table()"
 
 
 # ----------------------------------------------------------------------------- learning-rate bounds
