@@ -11,6 +11,7 @@ from hopftrack.experiments.ablation import collect, plan, run_ablation
 from hopftrack.experiments.report import write_report
 
 
+@pytest.mark.slow
 def test_two_trials_on_local_ray_then_rerun_skips_them(tmp_path):
     base = tiny_config(**{"runner.eval_every": 1, "runner.eval_seconds": 0.2})
     out = str(tmp_path / "abl")

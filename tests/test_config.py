@@ -232,7 +232,7 @@ def test_dotted_flags_and_config_file_set_fields(cli, tmp_path, monkeypatch):
     seen = {}
 
     class FakeTrainer:  # stop before training: we only check the tree the CLI builds
-        def __init__(self, cfg, out, resume=False):
+        def __init__(self, cfg, out, resume=False, evaluate=None):
             seen["cfg"] = cfg
             raise cli_mod.UsageError("stop")
 
@@ -493,6 +493,7 @@ def _weights(folder):
     return load_file(os.path.join(folder, "policy.safetensors"))
 
 
+@pytest.mark.slow
 def test_recipe_runs_its_steps_resumes_a_killed_one_and_skips_finished_ones(tmp_path, monkeypatch):
     """A tiny recipe (train, fine-tune from it, configure) run whole, and run again after a kill
     in its second step: the killed step resumes from its checkpoint, the finished one is skipped,

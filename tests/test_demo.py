@@ -19,6 +19,7 @@ def _one_line_error(r):
     return lines[0]
 
 
+@pytest.mark.slow
 def test_demo_runs_and_writes_plots_and_eval(tiny_policy, tmp_path, cli):
     out = tmp_path / "demo"
     r = cli("demo", "--policy", tiny_policy, "--out", str(out), "--profile", "0.2,0.6",
@@ -60,6 +61,7 @@ def _gl_available() -> bool:
     return any(_probe(b) for b in ((want,) if want else BACKENDS))
 
 
+@pytest.mark.slow
 def test_video_has_the_expected_frames(tiny_policy, tmp_path, cli):
     if not _gl_available():
         pytest.skip("no offscreen OpenGL backend (EGL or OSMesa) can create a MuJoCo renderer here")
@@ -87,6 +89,7 @@ def test_frame_steps():
     assert len(ks) == 30 and ks[0] == 2 and ks[-1] == 99 and ks == sorted(ks)
 
 
+@pytest.mark.slow
 def test_onnx_matches_pytorch(tiny_policy, tmp_path, cli):
     from hopftrack.evaluate.onnx_export import export_onnx, record_observations, torch_actions, verify
     from hopftrack.learn.policy import load_policy

@@ -99,6 +99,7 @@ def test_export_folder_holds_the_contract(tiny_policy, export_dir):
         assert filecmp.cmp(os.path.join(export_dir, "hopftrack_runtime", name), src, shallow=False), name
 
 
+@pytest.mark.slow
 def test_runtime_in_the_loop_reproduces_the_pytorch_policy(tiny_policy, export_dir):
     """10 s at 0.6 m/s: the PyTorch policy through LocomotionEnv's step stages, and the same physics
     driven by the exported runtime fed only sensor values; same tracking error, same targets."""
@@ -258,6 +259,7 @@ def test_runtime_checks_its_inputs_and_safety(export_dir):
     np.testing.assert_array_equal(ctl.stand_targets(), ctl.params.robot.nominal)
 
 
+@pytest.mark.slow
 def test_eval_on_the_export_gives_the_pytorch_numbers(tiny_policy, export_dir, tmp_path, cli):
     from hopftrack.learn.policy import ExportedPolicy
     from hopftrack.learn.policy import load_policy
@@ -277,6 +279,7 @@ def test_eval_on_the_export_gives_the_pytorch_numbers(tiny_policy, export_dir, t
     assert exported.env_config(num_envs=3).num_envs == 3
 
 
+@pytest.mark.slow
 def test_demo_runs_the_export(export_dir, tmp_path, cli):
     r = cli("demo", "--policy", export_dir, "--out", tmp_path / "demo", "--profile", "0.4,0.8",
             "--seconds-per-step", "0.5", "--eval-seconds", "0.2")
@@ -418,6 +421,7 @@ def test_runtime_speed_integral_correction_is_the_env_s(tiny_policy, export_dir,
     env.close()
 
 
+@pytest.mark.slow
 def test_export_of_a_policy_with_every_outer_loop_passes_its_replay_check(tiny_policy, tmp_path, cli):
     """The export's own check (the runtime fed the env's sensors, step by step) follows the env's
     step stages, the memory features included: a policy with the foot placement, the heading

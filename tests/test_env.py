@@ -233,6 +233,7 @@ def test_mirror_of_simulated_state_gives_mirror_of_observation_and_trajectory(ro
 
 
 # ------------------------------------------------------------------------------- gymnasium
+@pytest.mark.slow
 def test_check_env_passes():
     from gymnasium.utils.env_checker import check_env
 
@@ -678,6 +679,7 @@ def test_heading_turn_offsets_by_hand_and_under_the_mirror(robot):
         np.testing.assert_array_equal(heading_turn_offsets(float(e[k]), 0.7, FRONT_LEGS, zz[k]), d[k])
 
 
+@pytest.mark.slow
 def test_heading_turn_restores_the_heading_where_the_stride_is_too_short_to_steer(robot):
     """env.action.heading_turn_gain: the TG alone in slow walking (A_h' ~ 0.01 rad) is turned
     0.1 rad by a yaw-rate kick; the stride-length correction (tau 0.1 s) cannot bring it back
@@ -721,6 +723,7 @@ def test_heading_turn_restores_the_heading_where_the_stride_is_too_short_to_stee
     ref.close()
 
 
+@pytest.mark.slow
 def test_heading_correction_holds_the_heading_against_a_turning_disturbance(robot):
     """env.action.heading_correction_tau: the TG alone with a residual that turns the robot
     (one front ab/ad pushed) drifts off its heading; with the correction (tau 0.1 s) the mean

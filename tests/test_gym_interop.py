@@ -65,6 +65,7 @@ def test_spec_max_episode_steps_is_the_env_episode_length():
     env.close()
 
 
+@pytest.mark.slow
 def test_time_limit_wrapper_truncates_on_the_same_step_as_the_env():
     wrapped = gymnasium.make(ENV_ID)
     bare = gymnasium.make(ENV_ID, max_episode_steps=-1)  # gymnasium's way to leave TimeLimit out
@@ -100,6 +101,7 @@ def test_make_vec_keeps_the_episode_length():
 
 
 # ------------------------------------------------------------------------------- rendering
+@pytest.mark.slow
 def test_check_env_passes_with_rgb_array(no_display):
     from gymnasium.utils.env_checker import check_env
 
@@ -115,6 +117,7 @@ def test_check_env_passes_with_rgb_array(no_display):
     env.close()
 
 
+@pytest.mark.slow
 def test_rgb_array_frames_show_the_state():
     env = gymnasium.make(ENV_ID, render_mode="rgb_array", **SMALL)
     env.reset(seed=0, options={"target_speed": 0.8})
@@ -136,6 +139,7 @@ def test_rgb_array_frames_show_the_state():
     default.close()
 
 
+@pytest.mark.slow
 def test_render_at_episode_end_shows_the_state_the_episode_ended_in():
     short = Go1SpeedEnv(render_mode="rgb_array", episode_length=20, **SMALL)
     long = Go1SpeedEnv(render_mode="rgb_array", episode_length=100, **SMALL)
@@ -153,6 +157,7 @@ def test_render_at_episode_end_shows_the_state_the_episode_ended_in():
     long.close()
 
 
+@pytest.mark.slow
 def test_vector_env_renders_one_frame_per_env():
     vec = gymnasium.make_vec(ENV_ID, num_envs=2, nthread=1, render_mode="rgb_array", **SMALL)
     assert vec.metadata["render_modes"] == ["rgb_array"] and vec.render_mode == "rgb_array"
@@ -188,6 +193,7 @@ def test_human_mode_without_a_display_is_one_line(no_display, monkeypatch):
     assert "\n" not in str(exc.value)
 
 
+@pytest.mark.slow
 def test_record_video_writes_an_mp4(tmp_path):
     import imageio.v2 as imageio
 
@@ -214,6 +220,7 @@ def test_record_video_writes_an_mp4(tmp_path):
     assert np.abs(frames[-1].astype(int) - frames[0]).mean() > 1.0
 
 
+@pytest.mark.slow
 def test_sb3_make_vec_env_and_ppo(no_display):
     import torch
     from stable_baselines3 import PPO

@@ -254,6 +254,7 @@ def test_paper_symmetry_compute_loss_slices_and_gradients(robot):
     assert not off.compute_loss(actor, batch, b).requires_grad
 
 
+@pytest.mark.slow
 def test_periodic_evaluation_is_the_protocol_and_leaves_training_untouched(tmp_path):
     """runner.eval_every: the last point equals the protocol run on the saved policy, and a run
     with the evaluations trains exactly the weights of a run without them."""
@@ -267,13 +268,15 @@ def test_periodic_evaluation_is_the_protocol_and_leaves_training_untouched(tmp_p
     from hopftrack.learn.trainer import Trainer
 
     def train(cfg, out):
-        t = Trainer(cfg, str(out), quiet=True)
+        t = Trainer(cfg, str(out), quiet=True, evaluate=evaluate)
         try:
             t.train()
         finally:
             t.close()
         return t
 
+    with pytest.raises(UsageError, match="eval_every needs the evaluation protocol"):
+        Trainer(tiny_config(**{"runner.eval_every": 1}), str(tmp_path / "none"), quiet=True)
     plain = train(tiny_config(), tmp_path / "plain")
     cfg = tiny_config(**{"runner.eval_every": 1, "runner.eval_speeds": [0.3, 0.9], "runner.eval_seconds": 0.5})
     evald = train(cfg, tmp_path / "eval")
@@ -334,6 +337,7 @@ def test_configure_writes_the_same_weights_with_changed_env_settings(tiny_policy
     assert sorted(os.listdir(tmp_path)) == ["configured"]  # no temporary folder left behind
 
 
+@pytest.mark.slow
 def test_range_suite_reports_the_maxima_with_and_without_the_start(tiny_policy):
     """`eval --suite range`: every row carries the maxima over the whole run and after the start,
     the latter never larger; the table shows both, and a step response for each ordered pair."""

@@ -64,6 +64,7 @@ def test_display_problem_opens_the_display(monkeypatch):
     assert display_problem() == f"no display: cannot open X display '{display}' (no server answers)"
 
 
+@pytest.mark.slow
 @pytest.mark.skipif(not sys.platform.startswith("linux"), reason="the display is probed on Linux only")
 def test_play_with_a_dead_display_is_one_line_exit_2():
     display = _free_x_display()

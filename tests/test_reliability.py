@@ -286,6 +286,7 @@ def stub_work(monkeypatch):
     monkeypatch.setattr("hopftrack.evaluate.onnx_export.export_onnx", stop)
 
 
+@pytest.mark.slow
 @settings(max_examples=250, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(args=argv())
 def test_fuzz_the_command_line(args, cli, tmp_path, monkeypatch, stub_work):

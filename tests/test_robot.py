@@ -83,6 +83,7 @@ def test_robot_stands_five_seconds_on_its_nominal_pose(robot):
     ph.close()
 
 
+@pytest.mark.slow
 def test_tg_alone_walks_forward_ten_seconds_without_falling(robot):
     res = run_tg_alone(EnvConfig(), 0.22, 0.35, seconds=10.0, robot=robot)
     assert not res["fell"][0]

@@ -17,6 +17,7 @@ TINY_SWEEP = ["--trials", "3", "--seeds", "2", "--steps", "256", "--env.num_envs
               "--params", "ppo.desired_kl,ppo.num_mini_batches,env.reward.c_gain,policy.init_std"]
 
 
+@pytest.mark.slow
 def test_sweep_on_local_ray_writes_results_and_a_rerun_resumes(cli, tmp_path):
     from hopftrack.experiments.sweep import run_seed
     from hopftrack.experiments.sweep_space import base_point, plan_space, trial_config
@@ -72,6 +73,7 @@ def test_sweep_on_local_ray_writes_results_and_a_rerun_resumes(cli, tmp_path):
     assert other.returncode == 2 and "other settings" in other.stderr and len(other.stderr.strip().splitlines()) == 1
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("args", [
     ("--trials", "0"),
     ("--seeds", "0"),
@@ -145,6 +147,7 @@ def _train(tmp, name, **kw):
     return t, torch.cat([p.detach().flatten() for p in t.alg.actor.parameters()])
 
 
+@pytest.mark.slow
 def test_lr_bounds_our_rule_equals_rsl_rls_and_the_bounds_hold(tmp_path, monkeypatch):
     from hopftrack.learn import ppo
 

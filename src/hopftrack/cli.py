@@ -151,6 +151,7 @@ def train_config(args):
 
 
 def cmd_train(args) -> int:
+    from hopftrack.evaluate.protocol import evaluate
     from hopftrack.files import check_out_dir
     from hopftrack.learn.trainer import Trainer
 
@@ -162,7 +163,7 @@ def cmd_train(args) -> int:
         args.out = f"runs/{probe.method}-{probe.seed}"
     check_out_dir(args.out)
     cfg, changes = train_config(args)
-    trainer = Trainer(cfg, args.out, resume=args.resume)
+    trainer = Trainer(cfg, args.out, resume=args.resume, evaluate=evaluate)
     if changes:
         print("resume: changed " + ", ".join(f"{p} {a!r} -> {b!r}" for p, a, b in changes), file=sys.stderr)
     for note in trainer.notes:

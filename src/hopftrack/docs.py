@@ -12,16 +12,17 @@ import os
 import re
 import sys
 
+from hopftrack.env.observation import ACTION_LAYOUT, OBS_LAYOUT
+from hopftrack.env.rewards import reward_table
+from hopftrack.env.tables import config_table, layout_table, optional_channels_table, sensors_table, terms_table
+from hopftrack.files import atomic_write_text
+from hopftrack.learn.config import PolicyNetConfig, PPOConfig, RunnerConfig
+
 DOCS = os.path.join(os.path.dirname(__file__), "..", "..", "docs")
 
 
 def generated() -> dict[str, dict[str, str]]:
     """doc file -> {table name -> table}."""
-    from hopftrack.env.observation import ACTION_LAYOUT, OBS_LAYOUT
-    from hopftrack.env.rewards import reward_table
-    from hopftrack.env.tables import config_table, layout_table, optional_channels_table, sensors_table, terms_table
-    from hopftrack.learn.config import PPOConfig, PolicyNetConfig, RunnerConfig
-
     env = {
         "observation": layout_table(OBS_LAYOUT, "obs") + optional_channels_table(),
         "action": layout_table(ACTION_LAYOUT, "action"),
@@ -44,8 +45,6 @@ def render(doc: str, text: str, tables: dict[str, str]) -> str:
 
 
 def main(argv=None) -> int:
-    from hopftrack.files import atomic_write_text
-
     argv = sys.argv[1:] if argv is None else argv
     stale = []
     for doc, tables in generated().items():

@@ -22,8 +22,14 @@ import sys
 from dataclasses import dataclass, field
 from typing import Any, Callable
 
-from hopftrack.config import ConfigError
+from hopftrack.config import ConfigError, load_config_text, presets
 from hopftrack.errors import UsageError
+from hopftrack.evaluate.protocol import evaluate
+from hopftrack.files import atomic_write_json, check_out_dir, move_folder_into_place, writable_dir
+from hopftrack.learn.checkpoint import load_run_checkpoint, previous_generation
+from hopftrack.learn.config import METHODS, TrainConfig, changed_fields, from_saved
+from hopftrack.learn.policy import configure_policy, load_policy
+from hopftrack.learn.trainer import CHECKPOINT, Trainer
 
 RECIPES_FILE = os.path.join(os.path.dirname(__file__), "recipes.json")
 FINAL = "policy"  # DIR/policy: the recipe's final policy
@@ -64,9 +70,6 @@ def _bad(where: str, what: str) -> ConfigError:
 
 
 def _parse_step(recipe: str, i: int, raw: Any, earlier: dict[str, Step]) -> Step:
-    from hopftrack.config import presets
-    from hopftrack.learn.config import METHODS
-
     where = f"{recipe} step {i + 1}"
     if not isinstance(raw, dict):
         raise _bad(where, "must be a JSON object")
@@ -202,9 +205,6 @@ def train_config(step: Step, out: str, threads: int | None = None):
     """The TrainConfig of a train step run into ``out``: the preset, then method, seed, steps, the
     overrides and ``init_from`` = the named step's folder (``threads``: runner.torch_threads and
     env.physics.nthread, which change only the speed)."""
-    from hopftrack.config import load_config_text
-    from hopftrack.learn.config import TrainConfig
-
     flags = {"method": step.method, "seed": step.seed, "steps": step.steps, **step.overrides}
     if step.init_from is not None:
         flags["init_from"] = os.path.join(out, step.init_from[1])
@@ -288,15 +288,10 @@ def step_state(step: Step, out: str, cfg) -> tuple[str, str]:
     """(state, detail) of a step in ``out``: ``todo``, ``partial`` (a train step's checkpoint
     short of its iterations: it resumes) or ``done``. A step folder run with other settings than
     the recipe's (beyond threads and logging) is a UsageError: nothing is overwritten."""
-    from hopftrack.learn.checkpoint import load_run_checkpoint, previous_generation
-    from hopftrack.learn.config import changed_fields, from_saved
-    from hopftrack.learn.trainer import CHECKPOINT
-
     d = step_dir(out, step)
     if step.kind == "configure":
         if not os.path.isfile(os.path.join(d, "policy.safetensors")):
             return "todo", ""
-        from hopftrack.learn.policy import load_policy
 
         held = load_policy(d).config
     else:
@@ -369,9 +364,7 @@ def markdown_table(recipes: dict[str, Recipe]) -> str:
 
 def default_train(cfg, out: str, resume: bool) -> dict:
     """One train step: ``hopftrack train``'s Trainer, its notes on stderr and its progress bar."""
-    from hopftrack.learn.trainer import Trainer
-
-    trainer = Trainer(cfg, out, resume=resume)
+    trainer = Trainer(cfg, out, resume=resume, evaluate=evaluate)
     for note in trainer.notes:
         print(note, file=sys.stderr)
     try:
@@ -386,8 +379,6 @@ def run_recipe(recipes: dict[str, Recipe], name: str, out: str, threads: int | N
     import shutil
     import tempfile
 
-    from hopftrack.files import atomic_write_json, check_out_dir, move_folder_into_place, writable_dir
-    from hopftrack.learn.policy import configure_policy
 
     train = train or default_train
     log = log or (lambda msg: print(msg, file=sys.stderr, flush=True))

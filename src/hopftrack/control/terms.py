@@ -24,6 +24,8 @@ from typing import ClassVar
 
 import numpy as np
 
+from .layout import obs_layout
+
 # ------------------------------------------------------------------------------------ equations
 def ema_step(ema, value, dt: float, taus):
     """Exponential moving averages of ``value`` with time constants ``taus`` (s):
@@ -233,8 +235,6 @@ class SpeedErrorEma(Term):
         self.state = {"speed_error_ema": (len(self.p.taus),)}
 
     def channels(self):
-        from .layout import obs_layout
-
         return obs_layout(self.p.taus)[-1:]
 
     def write(self, core, obs):

@@ -30,8 +30,18 @@ import shutil
 
 import numpy as np
 
+import hopftrack.control
+from hopftrack.control import ACTION_DIM, ACTION_LAYOUT, SENSORS
+from hopftrack.control.layout import SENSOR_DOC
+from hopftrack.control.runtime import FORMAT, Controller
+from hopftrack.env.config import CONTROL_HZ
+from hopftrack.env.control import control_params
+from hopftrack.env.locomotion import make_env, robot_for
 from hopftrack.errors import UsageError
-from hopftrack.files import move_folder_into_place
+from hopftrack.evaluate.demo import torch_threads
+from hopftrack.evaluate.onnx_export import OPSET, TOLERANCE, export_onnx, verify
+from hopftrack.evaluate.protocol import evaluation_env
+from hopftrack.files import check_out_dir, move_folder_into_place
 from hopftrack.version import __version__
 
 RUNTIME_PACKAGE = "hopftrack_runtime"
@@ -59,8 +69,6 @@ packages = ["hopftrack_runtime"]
 def runtime_sources() -> dict[str, str]:
     """File name in ``hopftrack_runtime/`` -> the source file of ``hopftrack.control`` it is a copy
     of: every module of the package."""
-    import hopftrack.control
-
     folder = os.path.dirname(hopftrack.control.__file__)
     return {name: os.path.join(folder, name) for name in sorted(os.listdir(folder)) if name.endswith(".py")}
 
@@ -75,13 +83,6 @@ def _layout(layout) -> list[dict]:
 
 def controller_spec(policy, robot=None) -> dict:
     """controller.json (without ``verification``) for a policy and the robot of its env."""
-    from hopftrack.control import ACTION_DIM, ACTION_LAYOUT, SENSORS
-    from hopftrack.control.layout import SENSOR_DOC
-    from hopftrack.control.runtime import FORMAT
-    from hopftrack.env.control import control_params
-    from hopftrack.env.locomotion import robot_for
-    from hopftrack.evaluate.onnx_export import OPSET
-
     env = policy.config.env
     robot = robot or robot_for(env)
     params = control_params(env, robot)
@@ -115,8 +116,6 @@ def is_export(folder: str) -> bool:
 
 def check_export_dir(out: str) -> str:
     """Refuses (creating nothing) an --out that is a file or a non-empty folder that is not an export."""
-    from hopftrack.files import check_out_dir
-
     if not isinstance(out, str) or not out.strip():
         raise UsageError("--out: give a folder name")
     check_out_dir(out)
@@ -156,11 +155,6 @@ def sensors(env, i: int = 0) -> dict:
 def replay_difference(policy, controller, seconds: float = REPLAY_SECONDS, target: float = REPLAY_TARGET) -> float:
     """Max |runtime - env| joint target (rad) while the PyTorch policy runs in LocomotionEnv
     (one env, standing start) and the runtime is fed that run's sensors step by step."""
-    from hopftrack.env.config import CONTROL_HZ
-
-    from hopftrack.env.locomotion import make_env
-    from hopftrack.evaluate.protocol import evaluation_env
-
     # the nominal env (no training randomisation: the runtime is fed the true sensor values)
     env = make_env(evaluation_env(policy, **{"num_envs": 1, "episode.length": 10 ** 6,
                                              "episode.init_joint_noise": 0.0, "physics.nthread": 1}))
@@ -182,10 +176,6 @@ def replay_difference(policy, controller, seconds: float = REPLAY_SECONDS, targe
 
 def export_controller(policy, out: str) -> dict:
     """Writes the export folder ``out`` (see the module docstring); returns controller.json."""
-    from hopftrack.control.runtime import Controller
-    from hopftrack.evaluate.demo import torch_threads
-    from hopftrack.evaluate.onnx_export import TOLERANCE, export_onnx, verify
-
     if getattr(policy, "actor", None) is None:
         raise UsageError(f"policy {policy.source!r} is already an export; export needs a policy folder, "
                          "a run folder or a checkpoint.pt")

@@ -31,17 +31,23 @@ import numpy as np
 from gymnasium import spaces
 from gymnasium.vector.utils import batch_space
 
-
 from hopftrack.env.config import EnvConfig
 from hopftrack.env.locomotion import LocomotionEnv
 from hopftrack.env.tables import env_tables
 
 __doc__ = __doc__ + "\n" + env_tables()  # generated from the layouts and the reward registry
+from hopftrack.config import leaf_fields
 from hopftrack.env import EPISODE_STEPS
 from hopftrack.env.observation import ACTION_DIM, OBS_DIM
 from hopftrack.errors import UsageError
-from hopftrack.render import DEFAULT_CAMERA, FrameRenderer, Viewer, available_render_modes, check_frame_size, \
-    display_problem
+from hopftrack.render import (
+    DEFAULT_CAMERA,
+    FrameRenderer,
+    Viewer,
+    available_render_modes,
+    check_frame_size,
+    display_problem,
+)
 from hopftrack.robot import CONTROL_DT
 
 try:  # gymnasium >= 1.1
@@ -116,8 +122,6 @@ def _make_config(config: EnvConfig | None, num_envs: int, overrides: dict) -> En
     Keys are dotted paths of the tree (``**{"tg.beta": 0.6}``), a leaf name that is unique in the
     tree (``nthread``, ``c_gain``, ``beta``), ``max_episode_steps`` (``episode.length``) or
     ``reward_mode`` (``"shaping"`` / ``"original"``, i.e. ``reward.shaping``)."""
-    from hopftrack.config import leaf_fields
-
     cfg = config if config is not None else EnvConfig()
     leaves = [p for p, _ in leaf_fields(EnvConfig)]
     by_name: dict[str, list[str]] = {}

@@ -10,14 +10,12 @@ from __future__ import annotations
 
 import numpy as np
 
-from hopftrack.env.observation import action_mirror_map, observation_mirror_map
+from hopftrack.env.observation import OBS_LAYOUT, action_mirror_map, observation_mirror_map
 from hopftrack.robot import Robot
 
 
 class MirrorMaps:
     def __init__(self, robot: Robot, layout=None):
-        from hopftrack.env.observation import OBS_LAYOUT
-
         self.robot = robot
         self.obs_perm, self.obs_sign = observation_mirror_map(robot, layout or OBS_LAYOUT)
         self.act_perm, self.act_sign = action_mirror_map(robot)

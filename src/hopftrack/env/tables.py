@@ -9,6 +9,11 @@ from __future__ import annotations
 import json
 import re
 
+from hopftrack.config import default_of, leaf_fields, type_name
+from hopftrack.control.layout import SENSOR_DOC, SENSORS
+from hopftrack.control.terms import TERMS
+from hopftrack.env.config import EnvConfig
+from hopftrack.env.control import TERM_CONFIG
 from hopftrack.env.observation import ACTION_LAYOUT, EXTRA_CHANNELS, OBS_LAYOUT
 from hopftrack.env.rewards import reward_table
 
@@ -41,8 +46,6 @@ def terms_table() -> str:
     each does, its parameters and the config field that switches it on."""
     import dataclasses
 
-    from hopftrack.control.terms import TERMS
-    from hopftrack.env.control import TERM_CONFIG
 
     rows = ["| term | what it does | parameters (default) | present when |", "|---|---|---|---|"]
     for name, cls in TERMS.items():
@@ -57,8 +60,6 @@ def terms_table() -> str:
 def sensors_table() -> str:
     """The exported controller's inputs: ``hopftrack.control.SENSORS`` with the units and frames
     of ``hopftrack.control.layout.SENSOR_DOC``."""
-    from hopftrack.control.layout import SENSOR_DOC, SENSORS
-
     rows = ["| key | size | unit | meaning, frame |", "|---|---|---|---|"]
     rows += [f"| `{k}` | {n} | {SENSOR_DOC[k][0]} | {_md(SENSOR_DOC[k][1])} |" for k, n in SENSORS.items()]
     return "\n".join(rows) + "\n"
@@ -66,9 +67,6 @@ def sensors_table() -> str:
 
 def config_table(cls=None, prefix: str = "") -> str:
     """Every leaf field of a config section: path, type, default, help."""
-    from hopftrack.config import default_of, leaf_fields, type_name
-    from hopftrack.env.config import EnvConfig
-
     cls = cls or EnvConfig
     rows = ["| field | type | default | meaning |", "|---|---|---|---|"]
     for path, f in leaf_fields(cls):

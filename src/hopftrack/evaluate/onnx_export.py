@@ -20,7 +20,9 @@ import warnings
 
 import numpy as np
 
-from hopftrack.files import writable_file
+from hopftrack.evaluate.demo import torch_threads
+from hopftrack.evaluate.protocol import run_policy
+from hopftrack.files import WriteError, writable_file
 
 TOLERANCE = 1e-5
 OPSET = 18
@@ -57,7 +59,6 @@ def export_onnx(policy, path: str) -> str:
         onnx.checker.check_model(onnx.load(tmp))
         os.replace(tmp, path)
     except OSError as exc:  # no space left, ...: one line (exit 2), the temporary file removed below
-        from hopftrack.files import WriteError
 
         raise WriteError(f"cannot write {path!r}: {exc.strerror or exc}") from None
     finally:
@@ -68,10 +69,6 @@ def export_onnx(policy, path: str) -> str:
 
 def record_observations(policy, targets=(0.2, 0.6, 1.0, 1.2), seconds: float = 0.5) -> np.ndarray:
     """Observations the policy sees while it runs in LocomotionEnv (len(targets) envs, 100 Hz)."""
-    from hopftrack.evaluate.protocol import run_policy
-
-    from hopftrack.evaluate.demo import torch_threads
-
     obs = []
     with torch_threads(1):
         run_policy(policy, np.asarray(targets, dtype=float), seconds,

@@ -16,6 +16,7 @@ import numpy as np
 from hopftrack.env.config import CONTROL_HZ
 from hopftrack.env.metrics import recovery_time, run_metrics
 from hopftrack.evaluate.protocol import PAPER_SPEEDS, check_seconds, evaluation_env, run_policy
+from hopftrack.files import atomic_savefig
 
 
 def fixed_condition(name, value):
@@ -118,7 +119,6 @@ def plot_suite(results: dict[str, dict], path: str) -> str:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from hopftrack.files import atomic_savefig
 
     names = [c["condition"] for c in next(iter(results.values()))["conditions"]]
     fig, ax = plt.subplots(figsize=(11, 4.2))

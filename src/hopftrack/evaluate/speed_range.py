@@ -19,6 +19,7 @@ import numpy as np
 from hopftrack.env.config import CONTROL_HZ
 from hopftrack.env.metrics import recovery_time
 from hopftrack.evaluate.protocol import START_SECONDS, check_seconds, evaluate, run_policy
+from hopftrack.files import atomic_savefig
 
 RANGE_SPEEDS = tuple(round(0.1 * k, 1) for k in range(16))
 STEP_SPEEDS = (0.0, 0.3, 0.6, 1.0, 1.5)
@@ -112,7 +113,6 @@ def plot_range(result: dict, path: str) -> str:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from hopftrack.files import atomic_savefig
 
     rows = result["protocol"]["speeds"]
     v = np.array([r["target"] for r in rows])

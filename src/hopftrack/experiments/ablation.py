@@ -25,8 +25,11 @@ import time
 import numpy as np
 
 from hopftrack.errors import UsageError
+from hopftrack.evaluate.protocol import evaluate
 from hopftrack.files import atomic_write_json, writable_dir
-from hopftrack.learn.config import METHODS, TrainConfig
+from hopftrack.learn.config import METHODS, TrainConfig, from_saved
+from hopftrack.learn.policy import load_policy
+from hopftrack.learn.trainer import CHECKPOINT, Trainer
 
 #: The paper's table (RaiSim, its robot): method -> (tracking error m/s, yaw deviation rad).
 PAPER = {
@@ -83,7 +86,6 @@ def stored_hash(out: str, t: Trial) -> str | None:
                     data = json.load(f)
                 if key:
                     return data.get(key, "unknown")
-                from hopftrack.learn.config import from_saved
 
                 return config_hash(from_saved(data, path))
             except (OSError, ValueError, UsageError):
@@ -101,12 +103,8 @@ def train_and_evaluate(cfg: TrainConfig, run_dir: str, eval_seconds: float,
     """Trains ``cfg`` into ``run_dir`` (or resumes it) and runs the paper's protocol on the
     result: (protocol result, training wall time in s, the training history). The unit of work
     of ablations and sweeps."""
-    from hopftrack.evaluate.protocol import evaluate
-    from hopftrack.learn.policy import load_policy
-    from hopftrack.learn.trainer import Trainer
-
     t0 = time.time()
-    trainer = Trainer(cfg, run_dir, resume=resume, quiet=True)
+    trainer = Trainer(cfg, run_dir, resume=resume, quiet=True, evaluate=evaluate)
     try:
         trainer.train()
     finally:
@@ -117,8 +115,6 @@ def train_and_evaluate(cfg: TrainConfig, run_dir: str, eval_seconds: float,
 
 def run_trial(out: str, trial: Trial, cfg: TrainConfig, eval_seconds: float) -> dict:
     """Trains (or resumes) one trial and evaluates it; returns its eval result."""
-    from hopftrack.learn.trainer import CHECKPOINT
-
     d = trial_dir(out, trial)
     result, train_s, _ = train_and_evaluate(cfg, d, eval_seconds, resume=os.path.isfile(os.path.join(d, CHECKPOINT)))
     result |= {"trial": trial.name, "train_wall_s": train_s, "env_steps": cfg.iterations * cfg.samples_per_iteration,
@@ -249,8 +245,6 @@ def collect(out: str, methods, seeds: int) -> dict:
 
 def _run_config(run_dir: str) -> TrainConfig | None:
     """The configuration a trial folder was trained with (None: missing or unreadable)."""
-    from hopftrack.learn.config import from_saved
-
     try:
         with open(os.path.join(run_dir, "config.json")) as f:
             return from_saved(json.load(f), run_dir)

@@ -13,8 +13,10 @@ from __future__ import annotations
 
 import json
 import os
+
 import torch
 
+from hopftrack.env.observation import ACTION_DIM, obs_dim
 from hopftrack.errors import UsageError
 from hopftrack.files import atomic_write_text, atomic_writer
 
@@ -101,8 +103,6 @@ def load_run_checkpoint(path: str) -> tuple[dict, str | None]:
 
 def policy_metadata(cfg, iteration: int) -> dict:
     """The ``config.json`` of a policy folder: the whole config tree and what the weights fit."""
-    from hopftrack.env.observation import ACTION_DIM, obs_dim
-
     return {"format": POLICY_FORMAT, "config": cfg.to_dict(), "obs_dim": obs_dim(cfg.env.observation),
             "action_dim": ACTION_DIM,
             "iteration": iteration, "env_steps": iteration * cfg.samples_per_iteration}

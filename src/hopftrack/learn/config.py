@@ -14,7 +14,7 @@ from typing import Any, Literal
 
 from pydantic import Field, field_validator, model_validator
 
-from hopftrack.config import ConfigError, Section, deep_merge, leaf_fields
+from hopftrack.config import ConfigError, Section, deep_merge, leaf_fields, set_path
 from hopftrack.env.config import SPEED_RANGE, EnvConfig
 
 #: method -> (shaping reward, mirror-symmetry loss)
@@ -203,10 +203,10 @@ V1_PATHS = {
     "nthread": "env.physics.nthread", "save_every": "runner.save_every",
     "snapshot_every": "runner.snapshot_every", "log_every": "runner.log_every",
 }
+
+
 def from_v1(flat: dict) -> dict:
     """A flat v1 TrainConfig dict -> a tree dict (unknown v1 keys are refused by validation)."""
-    from hopftrack.config import set_path
-
     tree: dict = {}
     for k, v in flat.items():
         set_path(tree, V1_PATHS.get(k, k), v)
@@ -228,8 +228,6 @@ LEGACY_VALUES = {
 
 
 def _with_legacy_values(tree: dict) -> dict:
-    from hopftrack.config import set_path
-
     tree = deep_merge({}, tree)
     for path, value in LEGACY_VALUES.items():
         node = tree

@@ -18,14 +18,18 @@ import time
 import numpy as np
 import torch
 
+from hopftrack.config import leaf_fields
 from hopftrack.env.locomotion import make_env
+from hopftrack.env.observation import ACTION_DIM, obs_dim
+from hopftrack.env.physics import default_threads
 from hopftrack.errors import UsageError
 from hopftrack.files import atomic_write_text, writable_dir
 from hopftrack.learn.checkpoint import (
     load_run_checkpoint, policy_metadata, previous_generation, save_checkpoint, save_policy,
 )
 from hopftrack.learn.config import TrainConfig, changed_fields, from_saved
-from hopftrack.learn.network import OBS_GROUPS, actor_spec, mlp_spec
+from hopftrack.learn.network import OBS_GROUPS, actor_spec, build_actor, mlp_spec
+from hopftrack.learn.policy import Policy, load_policy
 from hopftrack.learn.ppo import PMTGPPO
 from hopftrack.learn.vecenv import RslRlVecEnv, mirror_augmentation
 
@@ -125,8 +129,6 @@ def torch_threads_for(cfg: TrainConfig) -> tuple[int, int]:
     docs/training.md): while another process holds a core, 2 torch threads in either phase made
     training 12-30x slower (each of the update's thousands of parallel regions waits for a time
     slice) and 1 / 1 did not care, so on 2 cores auto is 1 and 1."""
-    from hopftrack.env.physics import default_threads
-
     n = cfg.runner.torch_threads
     if n is not None:
         return n, n
@@ -142,9 +144,15 @@ def fast_optimizer(optimizer: torch.optim.Optimizer) -> None:
 
 
 class Trainer:
-    def __init__(self, cfg: TrainConfig, out_dir: str, resume: bool = False, quiet: bool = False):
+    def __init__(self, cfg: TrainConfig, out_dir: str, resume: bool = False, quiet: bool = False, evaluate=None):
         """A new run of ``cfg`` in ``out_dir``, or (``resume``) the run there continued: its own
-        settings are kept, and ``cfg`` may differ from them only in ``steps`` and ``runner.*``."""
+        settings are kept, and ``cfg`` may differ from them only in ``steps`` and ``runner.*``.
+        ``evaluate(policy, speeds=..., seconds=...) -> result`` runs the periodic evaluation
+        (``runner.eval_every``): the evaluation protocol (``hopftrack.evaluate.protocol.evaluate``),
+        handed in by the caller since evaluation sits downstream of learning."""
+        if cfg.runner.eval_every and evaluate is None:
+            raise UsageError("runner.eval_every needs the evaluation protocol: Trainer(..., evaluate=protocol.evaluate)")
+        self.evaluate = evaluate
         self.cfg = cfg
         self.out_dir = out_dir
         self.quiet = quiet
@@ -229,8 +237,6 @@ class Trainer:
     def _init_weights(self, source: str) -> None:
         """Fine-tuning: the actor (and, from a run folder, the critic) of ``source`` start this run;
         its optimizer, schedule and env start fresh. The networks must have the same shapes."""
-        from hopftrack.learn.policy import Policy, load_policy
-
         ckpt_file = os.path.join(source, CHECKPOINT)
         if os.path.isdir(source) and os.path.exists(ckpt_file):
             ck, _ = load_run_checkpoint(ckpt_file)
@@ -259,11 +265,6 @@ class Trainer:
         """The protocol on the current actor (``runner.eval_speeds`` x ``runner.eval_seconds``,
         deterministic, in the env the policy is evaluated in): the points of a learning curve.
         A copy of the actor runs, so training's modules, RNG and env are untouched."""
-        from hopftrack.env.observation import ACTION_DIM, obs_dim
-        from hopftrack.evaluate.protocol import evaluate  # downstream of learn/: imported when asked
-        from hopftrack.learn.network import build_actor
-        from hopftrack.learn.policy import Policy
-
         t0 = time.perf_counter()
         r = self.cfg.runner
         with torch.random.fork_rng(devices=[]):  # the copy's weight init must not draw from training's RNG
@@ -272,7 +273,7 @@ class Trainer:
         threads = torch.get_num_threads()
         torch.set_num_threads(1)
         try:
-            res = evaluate(Policy(actor, self.cfg, self.out_dir), speeds=r.eval_speeds, seconds=r.eval_seconds)
+            res = self.evaluate(Policy(actor, self.cfg, self.out_dir), speeds=r.eval_speeds, seconds=r.eval_seconds)
         finally:
             torch.set_num_threads(threads)
         return {"eval_tracking_error": res["tracking_error"], "eval_yaw_deviation": res["yaw_deviation"],
@@ -293,8 +294,6 @@ class Trainer:
 
     def _log_hparams(self, writer) -> None:
         """TensorBoard's HPARAMS tab: every leaf of the tree beside the run's final numbers."""
-        from hopftrack.config import leaf_fields
-
         if not self.history:
             return
         hp = {}
