@@ -105,6 +105,13 @@ REVIEWED = [
     ("env.reward.weights.yaw", float("inf")), ("env.command.speed_integral_gain", float("inf")),
     ("env.command.speed_integral_gain", "x"), ("env.command.speed_integral_limit", float("nan")),
     ("env.command.speed_integral_limit", -0.1), ("env.command.speed_integral_band", float("inf")),
+    # controller terms by name
+    ("env.control.terms", {"nope": {}}), ("env.control.terms", {"speed_integral": {}}),
+    ("env.control.terms", {"speed_integral": {"gain": -1.0}}), ("env.control.terms", {"speed_integral": {"gain": "x"}}),
+    ("env.control.terms", {"speed_integral": {"gain": float("nan")}}), ("env.control.terms", {"speed_integral": 2}),
+    ("env.control.terms", {"heading_turn": {"gain": 0.5, "bogus": 1}}), ("env.control.terms", "x"),
+    ("env.control.terms", {"foot_placement": {"gain": 0.5, "legs": "front"}}),
+    ("env.control.terms", {"speed_error_ema": {"taus": [0.2, float("inf")]}}),
 ]
 
 

@@ -810,3 +810,23 @@ def test_target_draws_stand_and_slow_shares(robot):
     want = rng.uniform(lo, hi, size=2)
     want = np.where(rng.uniform(size=2) < 0.1, 0.0, want)
     np.testing.assert_array_equal(got, want)
+
+
+def test_a_term_named_in_env_control_terms_is_the_term_its_field_switches_on(robot):
+    """``env.control.terms`` names a controller term with its parameters: the same controller,
+    bit for bit, as the field that switches the term on; naming a term its field also switches
+    on is refused in one line."""
+    from hopftrack.config import ConfigError
+
+    by_field = make_env(robot, **{"command.speed_integral_gain": 2.0, "action.heading_turn_gain": 0.5})
+    by_name = make_env(robot, **{"control.terms": {"speed_integral": {"gain": 2.0}, "heading_turn": {"gain": 0.5}}})
+    assert [t.name for t in by_name.control.terms] == ["speed_integral", "heading_turn"]
+    obs_a, obs_b = by_field.reset_all(), by_name.reset_all()
+    for k in range(60):
+        np.testing.assert_array_equal(obs_a, obs_b)
+        a = smooth_action(k, 2)
+        obs_a, obs_b = by_field.step(a)[0], by_name.step(a)[0]
+    with pytest.raises(ConfigError, match="already switches on"):
+        env_config(**{"command.speed_integral_gain": 2.0, "control.terms": {"speed_integral": {"gain": 1.0}}})
+    by_field.close(), by_name.close()
+

@@ -28,7 +28,7 @@ import numpy as np
 from .layout import ACTION, ACTION_DIM, OBS_LAYOUT, layout_slices
 from .oscillator import Oscillators
 from .params import TGParams, reference_speed
-from .terms import TERMS
+from .terms import TERMS, make_params
 
 
 def wrap_angle(a):
@@ -88,16 +88,13 @@ class ControlParams:
     @classmethod
     def from_dict(cls, d: dict) -> "ControlParams":
         """The inverse of :meth:`to_dict`; KeyError / TypeError / ValueError on a malformed dict."""
-        unknown = [name for name in d["terms"] if name not in TERMS]
-        if unknown:
-            raise ValueError(f"unknown controller terms {unknown}; known: {', '.join(TERMS)}")
         robot = dict(d["robot"])
         for k in ("joint_order", "nominal", "lower", "upper"):
             robot[k] = tuple(robot[k])
         return cls(dt=float(d["dt"]), tg=TGParams.from_dict(d["tg"]), robot=RobotParams(**robot),
                    residual_scale=tuple(float(v) for v in d["residual_scale"]),
                    speed_range=tuple(float(v) for v in d["speed_range"]),
-                   terms={name: TERMS[name].Params(**p) for name, p in d["terms"].items()})
+                   terms={name: make_params(name, p) for name, p in d["terms"].items()})
 
     @property
     def obs_layout(self) -> tuple:
@@ -195,7 +192,7 @@ class ControllerCore:
         :data:`hopftrack.control.layout.SENSORS`) and the target speeds ``target`` (N,) (m/s),
         with the terms' channels as their state holds them; changes nothing."""
         s = self.slices
-        target = np.asarray(target, dtype=np.float64)
+        target = self.shaped_target(target)
         self.command = target if self._command_term is None else self._command_term.command(self, target)
         obs = np.empty((self.n, self.obs_dim))
         obs[:, s["base_linvel"]] = sensors["base_linvel"]
@@ -215,17 +212,28 @@ class ControllerCore:
         return obs
 
     def observe(self, sensors: dict, target, fresh, noise=None) -> tuple[np.ndarray, np.ndarray]:
-        """The observation stage of a control step: :meth:`observation`, then the terms' ``observe``
-        hooks (their measurements, the commanded speed, the channels with memory); ``fresh`` (N,)
+        """The observation stage of a control step: the terms' ``prepare`` hooks (the state of those
+        that shape the target), :meth:`observation`, then the terms' ``observe`` hooks (their measurements, the commanded speed, the channels with memory); ``fresh`` (N,)
         marks the robots whose episode starts with this measurement. ``noise`` (simulation only):
         obs -> the actor's noisy copy, which the terms measure from. Returns (clean, actor's)."""
         target = np.asarray(target, dtype=np.float64)
+        fresh = np.asarray(fresh, bool)
+        for term in self.terms:
+            term.prepare(self, target, fresh)
         obs = self.observation(sensors, target)
         actor = obs if noise is None else noise(obs)
-        fresh = np.asarray(fresh, bool)
+        target = self.shaped_target(target)
         for term in self.terms:
             term.observe(self, actor, target, fresh, (obs, actor))
         return obs, actor
+
+    def shaped_target(self, target) -> np.ndarray:
+        """The target speeds (N,) as the terms that shape the command hand them on (``Term.shape``);
+        the other terms and the observation work with these."""
+        target = np.asarray(target, dtype=np.float64)
+        for term in self.terms:
+            target = term.shape(self, target)
+        return target
 
     def act(self, action: np.ndarray) -> np.ndarray:
         """Action (N, 14) -> joint position targets (N, 12): clip (NaN -> 0), TG parameters, one

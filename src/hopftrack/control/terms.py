@@ -6,6 +6,9 @@ there (no 0-means-off numbers inside the core).
 A term may keep per-robot state (``state``: name -> shape after the robot axis) and act at
 two points of a control step (:class:`hopftrack.control.core.ControllerCore`):
 
+* ``prepare(core, target, fresh)`` and ``shape(core, target)``: first, a term that shapes the
+  target speed moves its state and hands the shaped target on (to the observation and the
+  other terms);
 * ``write(core, obs)``: its observation channels, from its state;
 * ``observe(core, measured, target, fresh, outputs)``: after the observation is assembled (and,
   in simulation, the sensor noise added): ``measured`` is what the actor sees; a term reads
@@ -164,6 +167,13 @@ class Term:
         for name in self.state:
             core.state[name][envs] = 0.0
 
+    def prepare(self, core, target: np.ndarray, fresh: np.ndarray) -> None:
+        """First in the observation stage: moves the state of a term that shapes the target."""
+
+    def shape(self, core, target: np.ndarray) -> np.ndarray:
+        """The target speeds as this term hands them on (from its state; changes nothing)."""
+        return target
+
     def write(self, core, obs: np.ndarray) -> None:
         """Writes this term's observation channels, as its state holds them, into ``obs``."""
 
@@ -187,6 +197,41 @@ def register(cls: type[Term]) -> type[Term]:
     return cls
 
 
+def _check_value(where: str, value, kind):
+    """``value`` as the field type ``kind`` (float, int, str or a tuple of floats), or ValueError."""
+    kind = str(kind)
+    if "tuple" in kind:
+        if not isinstance(value, (list, tuple)):
+            raise ValueError(f"{where}: a list of numbers expected, got {value!r:.60}")
+        return tuple(_check_value(where, v, "float") for v in value)
+    if "str" in kind:
+        if not isinstance(value, str):
+            raise ValueError(f"{where}: a string expected, got {value!r:.60}")
+        return value
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not np.isfinite(value):
+        raise ValueError(f"{where}: a finite number expected, got {value!r:.60}")
+    return float(value)
+
+
+def make_params(name: str, values: dict):
+    """The parameters of term ``name`` from plain values (a config's or controller.json's): the
+    term must be registered, every key a field of its ``Params``, every value of the field's
+    type and finite, and the ``Params``' own range checks pass; else ValueError (one line)."""
+    if name not in TERMS:
+        raise ValueError(f"unknown controller term {name!r}; known: {', '.join(TERMS)}")
+    if not isinstance(values, dict):
+        raise ValueError(f"term {name}: its parameters must be an object, got {values!r:.60}")
+    cls = TERMS[name].Params
+    fields = {f.name: f for f in dataclasses.fields(cls)}
+    unknown = sorted(set(values) - set(fields))
+    if unknown:
+        raise ValueError(f"term {name}: unknown parameter(s) {', '.join(unknown)}; its parameters: {', '.join(fields)}")
+    missing = [k for k, f in fields.items() if k not in values and f.default is dataclasses.MISSING]
+    if missing:
+        raise ValueError(f"term {name}: parameter(s) {', '.join(missing)} needed")
+    return cls(**{k: _check_value(f"term {name}.{k}", v, fields[k].type) for k, v in values.items()})
+
+
 @register
 class SpeedIntegral(Term):
     """The integral speed correction of the command (:func:`speed_integral_step`)."""
@@ -199,6 +244,10 @@ class SpeedIntegral(Term):
         """largest |u| (m/s)"""
         band: float = 0.25
         """|v_T - v_x| (m/s) within which u integrates"""
+
+        def __post_init__(self):
+            if not (self.gain > 0 and self.limit >= 0 and self.band > 0):
+                raise ValueError("term speed_integral: need gain > 0, limit >= 0, band > 0")
 
     name = "speed_integral"
     state = {"speed_correction": (), "speed_correction_target": ()}
@@ -227,6 +276,10 @@ class SpeedErrorEma(Term):
     class Params:
         taus: tuple[float, ...]
         """time constants (s)"""
+
+        def __post_init__(self):
+            if not (1 <= len(self.taus) <= 4 and all(0.01 <= t <= 100.0 for t in self.taus)):
+                raise ValueError("term speed_error_ema: need 1-4 time constants in 0.01..100 s")
 
     name = "speed_error_ema"
 
@@ -258,6 +311,10 @@ class AmplitudeRate(Term):
         rate: float
         """rad/s"""
 
+        def __post_init__(self):
+            if not self.rate > 0:
+                raise ValueError("term amplitude_rate: need rate > 0")
+
     name = "amplitude_rate"
 
     def amplitude(self, core, amplitude):
@@ -280,6 +337,10 @@ class HeadingStride(_Heading):
     class Params:
         tau: float
         """time constant (s)"""
+
+        def __post_init__(self):
+            if not self.tau > 0:
+                raise ValueError("term heading_stride: need tau > 0")
 
     name = "heading_stride"
     state = {"measured_yaw_error": (), "heading_speed": ()}
@@ -305,6 +366,10 @@ class HeadingTurn(_Heading):
         limit: float = 0.15
         """largest |offset| (rad)"""
 
+        def __post_init__(self):
+            if not (self.gain > 0 and self.limit >= 0):
+                raise ValueError("term heading_turn: need gain > 0, limit >= 0")
+
     name = "heading_turn"
     state = {"measured_yaw_error": ()}
 
@@ -329,6 +394,10 @@ class FootPlacement(Term):
         """m/s"""
         legs: str = "all"
         """all, swing or swing_hold"""
+
+        def __post_init__(self):
+            if not (self.gain > 0 and self.tau >= 0 and self.deadband >= 0 and self.legs in ("all", "swing", "swing_hold")):
+                raise ValueError("term foot_placement: need gain > 0, tau >= 0, deadband >= 0, legs all, swing or swing_hold")
 
     name = "foot_placement"
     state = {"measured_lateral_speed": (), "foot_placement_held": (4,)}

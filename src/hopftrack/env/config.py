@@ -2,7 +2,8 @@
 
 ``EnvConfig`` = ``physics`` (robot servos, timestep, threads) -> ``tg`` (the trajectory
 generator, ``hopftrack.tg``) -> ``action`` (residuals) -> ``command`` (target speeds) ->
-``reward`` (``hopftrack.env.rewards``) -> ``episode`` (length, resets, falls), and
+``reward`` (``hopftrack.env.rewards``) -> ``observation`` (optional channels) -> ``control`` (the
+controller's terms by name) -> ``episode`` (length, resets, falls), and
 ``randomization`` (``hopftrack.env.randomization``: dynamics, latency, noise, pushes; off by
 default). Every field's default, bounds and help are written once, here or in the section's
 own module; docs/env.md's table of them is generated (``python -m hopftrack.docs``).
@@ -10,12 +11,13 @@ own module; docs/env.md's table of them is generated (``python -m hopftrack.docs
 
 from __future__ import annotations
 
-from typing import Literal
+from typing import Any, Literal
 
 import numpy as np
-from pydantic import Field, field_validator
+from pydantic import Field, field_validator, model_validator
 
 from hopftrack.config import Section
+from hopftrack.control.terms import make_params
 from hopftrack.env.randomization import RandomizationConfig
 from hopftrack.env.rewards import RewardConfig
 from hopftrack.env.termination import FallCriteria
@@ -151,6 +153,22 @@ class ObservationConfig(Section):
         return v
 
 
+class ControlConfig(Section):
+    """The controller's terms given by name (``hopftrack.control.terms.TERMS``), besides those the
+    fields of ``action``, ``command``, ``observation`` and ``tg`` switch on."""
+
+    terms: dict[str, dict[str, Any]] = {}
+    """term name -> its parameters, e.g. {"command_rate": {"rate": 2.0}} (docs/env.md lists the
+    terms); a term named here must not also be switched on by its field"""
+
+    @field_validator("terms")
+    @classmethod
+    def _known_terms(cls, v):
+        for name, params in v.items():
+            make_params(name, params)  # ValueError: one line naming the term and what is wrong
+        return v
+
+
 class EpisodeConfig(Section):
     """Episodes: length, the reset pose, falls."""
 
@@ -159,6 +177,28 @@ class EpisodeConfig(Section):
     init_joint_noise: float = Field(0.02, ge=0.0, le=0.5)
     """rad, uniform, added to the nominal pose at reset"""
     fall: FallCriteria = FallCriteria()
+
+
+#: term -> (the config field that switches it on, env config -> the term's parameters)
+TERM_CONFIG = {
+    "speed_integral": ("command.speed_integral_gain", lambda c: {
+        "gain": c.command.speed_integral_gain, "limit": c.command.speed_integral_limit,
+        "band": c.command.speed_integral_band}),
+    "speed_error_ema": ("observation.speed_error_ema", lambda c: {"taus": tuple(c.observation.speed_error_ema)}),
+    "amplitude_rate": ("tg.amplitude_rate", lambda c: {"rate": c.tg.amplitude_rate}),
+    "heading_stride": ("action.heading_correction_tau", lambda c: {"tau": c.action.heading_correction_tau}),
+    "heading_turn": ("action.heading_turn_gain", lambda c: {"gain": c.action.heading_turn_gain}),
+    "foot_placement": ("action.foot_placement_gain", lambda c: {
+        "gain": c.action.foot_placement_gain, "tau": c.action.foot_placement_tau,
+        "deadband": c.action.foot_placement_deadband, "legs": c.action.foot_placement_legs}),
+}
+
+
+def _field(cfg, path: str):
+    """The value at a dotted path of a section."""
+    for part in path.split("."):
+        cfg = getattr(cfg, part)
+    return cfg
 
 
 class EnvConfig(Section):
@@ -172,5 +212,18 @@ class EnvConfig(Section):
     command: CommandConfig = CommandConfig()
     reward: RewardConfig = RewardConfig()
     observation: ObservationConfig = ObservationConfig()
+    control: ControlConfig = ControlConfig()
     episode: EpisodeConfig = EpisodeConfig()
     randomization: RandomizationConfig = RandomizationConfig()
+
+    @model_validator(mode="after")
+    def _each_term_once(self):
+        both = sorted(self.terms_by_field() & set(self.control.terms))
+        if both:
+            raise ValueError(f"control.terms names {both[0]}, which {TERM_CONFIG[both[0]][0]} already switches on; "
+                             "set one of the two")
+        return self
+
+    def terms_by_field(self) -> set[str]:
+        """The controller terms this config's fields switch on (``TERM_CONFIG``)."""
+        return {name for name, (path, _) in TERM_CONFIG.items() if _field(self, path)}

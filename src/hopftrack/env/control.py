@@ -1,43 +1,30 @@
 """The controller's parameters from the configuration tree: the one place where config fields
 become :class:`hopftrack.control.ControlParams` (the env runs the core with them, the export
 writes them into ``controller.json``). A term of the controller is present when the config
-field named in :data:`TERM_CONFIG` is set (non-zero, non-empty); docs/env.md's table of the
-controller terms is generated from it.
+field named in :data:`TERM_CONFIG` is set (non-zero, non-empty), or when ``env.control.terms``
+names it with its parameters (the way for a term with no field of its own); docs/env.md's
+table of the controller terms is generated from both.
 """
 
 from __future__ import annotations
 
 from hopftrack.control import ControlParams, RobotParams
-from hopftrack.control.terms import TERMS
-from hopftrack.env.config import CONTROL_HZ, EnvConfig
+from hopftrack.control.terms import TERMS, make_params
+from hopftrack.env.config import CONTROL_HZ, TERM_CONFIG, EnvConfig
 from hopftrack.robot import JOINT_NAMES, Robot
 
 
-#: term -> (the config field that switches it on, env config -> the term's parameters)
-TERM_CONFIG = {
-    "speed_integral": ("command.speed_integral_gain", lambda c: {
-        "gain": c.command.speed_integral_gain, "limit": c.command.speed_integral_limit,
-        "band": c.command.speed_integral_band}),
-    "speed_error_ema": ("observation.speed_error_ema", lambda c: {"taus": tuple(c.observation.speed_error_ema)}),
-    "amplitude_rate": ("tg.amplitude_rate", lambda c: {"rate": c.tg.amplitude_rate}),
-    "heading_stride": ("action.heading_correction_tau", lambda c: {"tau": c.action.heading_correction_tau}),
-    "heading_turn": ("action.heading_turn_gain", lambda c: {"gain": c.action.heading_turn_gain}),
-    "foot_placement": ("action.foot_placement_gain", lambda c: {
-        "gain": c.action.foot_placement_gain, "tau": c.action.foot_placement_tau,
-        "deadband": c.action.foot_placement_deadband, "legs": c.action.foot_placement_legs}),
-}
-
-
-def _field(cfg, path: str):
-    for part in path.split("."):
-        cfg = getattr(cfg, part)
-    return cfg
-
-
 def term_params(cfg: EnvConfig) -> dict:
-    """Name -> parameters of the terms the config switches on (registry order)."""
-    return {name: TERMS[name].Params(**TERM_CONFIG[name][1](cfg)) for name in TERMS
-            if name in TERM_CONFIG and _field(cfg, TERM_CONFIG[name][0])}
+    """Name -> parameters of the terms the config switches on, by their fields (TERM_CONFIG) or
+    by name (``env.control.terms``), in the registry's order."""
+    by_field = cfg.terms_by_field()
+    out = {}
+    for name in TERMS:
+        if name in by_field:
+            out[name] = TERMS[name].Params(**TERM_CONFIG[name][1](cfg))
+        elif name in cfg.control.terms:
+            out[name] = make_params(name, cfg.control.terms[name])
+    return out
 
 
 def robot_params(robot: Robot) -> RobotParams:

@@ -12,8 +12,7 @@ import re
 from hopftrack.config import default_of, leaf_fields, type_name
 from hopftrack.control.layout import SENSOR_DOC, SENSORS
 from hopftrack.control.terms import TERMS
-from hopftrack.env.config import EnvConfig
-from hopftrack.env.control import TERM_CONFIG
+from hopftrack.env.config import TERM_CONFIG, EnvConfig
 from hopftrack.env.observation import ACTION_LAYOUT, EXTRA_CHANNELS, OBS_LAYOUT
 from hopftrack.env.rewards import reward_table
 
@@ -52,7 +51,8 @@ def terms_table() -> str:
         what = re.sub(r":\w+:`([^`]+)`", r"`\1`", " ".join((cls.__doc__ or "").split())).replace("``", "`")
         params = ", ".join(f"`{f.name}`" + ("" if f.default is dataclasses.MISSING else f" ({f.default})")
                            for f in dataclasses.fields(cls.Params))
-        switch = f"`env.{TERM_CONFIG[name][0]}` is set" if name in TERM_CONFIG else "(not configurable)"
+        switch = (f"`env.{TERM_CONFIG[name][0]}` is set, or" if name in TERM_CONFIG else "") \
+            + " `env.control.terms` names it"
         rows.append(f"| `{name}` | {_md(what)} | {params} | {switch} |")
     return "\n".join(rows) + "\n"
 
