@@ -149,14 +149,15 @@ def _tg_variants():
            {"action.heading_correction_tau": 0.1, "action.foot_placement_gain": 0.58},
            {"action.heading_turn_gain": 0.5, "action.heading_correction_tau": 0.1, "action.foot_placement_gain": 0.58,
             "action.foot_placement_legs": "swing"},
-           {"tg.amplitude_rate": 1.5, "tg.start_phase": 0.25}]
+           {"tg.amplitude_rate": 1.5, "tg.start_phase": 0.25},
+           {"control.terms": {"command_rate": {"rate": 2.0}}, "command.speed_integral_gain": 2.0}]
     if "oscillator" in TGConfig.model_fields:  # both limit-cycle forms of HopfTG
         out += [{"tg.oscillator": "amplitude", "tg.scaling": "go1"},
                 {"tg.oscillator": "unit", "tg.knee_lift_ramp": 0.3}]
     return out
 
 
-@pytest.mark.parametrize("tg", _tg_variants(), ids=lambda d: ",".join(f"{k}={v}" for k, v in d.items()) or "policy")
+@pytest.mark.parametrize("tg", _tg_variants(), ids=lambda d: ",".join(f"{k}={v}" for k, v in d.items()).replace(" ", "") or "policy")
 def test_runtime_observation_and_targets_are_the_env_s_bit_for_bit(tiny_policy, export_dir, tmp_path, tg):
     """Same actions (random, some outside [-1, 1], a NaN) -> the same joint targets, TG state and
     observations (built from the sensor values alone), exactly; for the policy's TG settings and

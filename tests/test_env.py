@@ -830,3 +830,31 @@ def test_a_term_named_in_env_control_terms_is_the_term_its_field_switches_on(rob
         env_config(**{"command.speed_integral_gain": 2.0, "control.terms": {"speed_integral": {"gain": 1.0}}})
     by_field.close(), by_name.close()
 
+
+def test_command_rate_ramps_the_commanded_speed_from_the_stand(robot):
+    """The command_rate term: the commanded speed (observation channel target_speed) starts from 0
+    at the episode's start and moves toward v_T by at most rate x dt per step, up and down; the
+    env's target and its rewards stay v_T's."""
+    from hopftrack.control.terms import command_ramp_step
+
+    np.testing.assert_allclose(command_ramp_step(np.array([0.0, 1.0, 0.5]), [1.2, 0.2, 0.51], 2.0, 0.01),
+                               [0.02, 0.98, 0.51])
+    env = make_env(robot, **{"control.terms": {"command_rate": {"rate": 2.0}}})
+    env.set_target_speed([1.2, 0.4])
+    obs = env.reset_all()
+    i = obs_slices(env.obs_layout)["target_speed"].start
+    seen = [obs[:, i]]
+    for k in range(150):
+        if k == 100:
+            env.set_target_speed([0.2, 0.4])
+        obs, _, term, _, info = env.step(smooth_action(k, 2))
+        assert not term.any()
+        seen.append(obs[:, i])
+    seen = np.array(seen)
+    np.testing.assert_allclose(seen[0], [0.02, 0.02])  # the first measurement: one step up from 0
+    assert np.all(np.abs(np.diff(seen, axis=0)) <= 2.0 * 0.01 + 1e-12)
+    assert seen[60, 0] == pytest.approx(1.2) and seen[25, 1] == pytest.approx(0.4)  # reached, then held
+    assert seen[-1, 0] == pytest.approx(1.2 - 0.02 * 50)  # ramping down toward 0.2
+    np.testing.assert_array_equal(info["v_target"], [0.2, 0.4])
+    env.close()
+

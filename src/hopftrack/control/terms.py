@@ -106,6 +106,13 @@ def amplitude_rate_limit(amplitude, previous, rate: float, dt: float):
     return np.clip(amplitude, previous - rate * dt, previous + rate * dt)
 
 
+def command_ramp_step(ramp, target, rate: float, dt: float):
+    """The target speed through a rate limit: ``v_r <- v_r + clip(v_T - v_r, -r dt, r dt)``
+    (``r`` m/s^2): a step of the command becomes a ramp of slope ``r``, as a joystick filter
+    does on a robot. ``v_r`` starts at 0 with the episode (the robot stands)."""
+    return ramp + np.clip(np.asarray(target, dtype=np.float64) - ramp, -rate * dt, rate * dt)
+
+
 def heading_turn_offsets(yaw_error, gain: float, front, stance, limit: float = 0.15):
     """Hip ab/ad offset of each leg (..., 4) that turns the robot back to its heading by where the
     swing feet land (a slow-walking complement to :func:`heading_stride_scale`):
@@ -187,8 +194,9 @@ class Term:
         pass
 
 
-#: The registry, in the order the terms run (the speed correction before the averages that
-#: read the command it makes; the heading stride scale before the ab/ad offsets).
+#: The registry, in the order the terms run (the command ramp first, the speed correction
+#: before the averages that read the command it makes; the heading stride scale before the
+#: ab/ad offsets).
 TERMS: dict[str, type[Term]] = {}
 
 
@@ -230,6 +238,32 @@ def make_params(name: str, values: dict):
     if missing:
         raise ValueError(f"term {name}: parameter(s) {', '.join(missing)} needed")
     return cls(**{k: _check_value(f"term {name}.{k}", v, fields[k].type) for k, v in values.items()})
+
+
+@register
+class CommandRate(Term):
+    """The target speed rate-limited (`command_ramp_step`): the observation and the other terms
+    see the ramp v_r instead of v_T; v_r starts from 0 at an episode's start."""
+
+    @dataclasses.dataclass(frozen=True)
+    class Params:
+        rate: float
+        """largest change of the commanded speed (m/s^2)"""
+
+        def __post_init__(self):
+            if not 0 < self.rate <= 100:
+                raise ValueError("term command_rate: need 0 < rate <= 100 m/s^2")
+
+    name = "command_rate"
+    state = {"command_ramp": ()}
+
+    def prepare(self, core, target, fresh):
+        ramp = core.state["command_ramp"]
+        ramp[fresh] = 0.0  # an episode's first measurement: one step up from the stand
+        ramp[:] = command_ramp_step(ramp, target, self.p.rate, core.dt)
+
+    def shape(self, core, target):
+        return core.state["command_ramp"].copy()
 
 
 @register
