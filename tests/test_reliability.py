@@ -223,13 +223,13 @@ def test_a_truncated_newest_checkpoint_falls_back_to_the_previous_generation(tmp
 
 
 def test_sigterm_in_the_ablation_driver_raises_so_ray_is_shut_down():
-    from hopftrack.experiments.ablation import _interrupts_raise
+    from hopftrack.experiments.ablation import interrupts_raise
 
     import time
 
     previous = signal.getsignal(signal.SIGTERM)
     with pytest.raises(KeyboardInterrupt):
-        with _interrupts_raise():
+        with interrupts_raise():
             os.kill(os.getpid(), signal.SIGTERM)
             time.sleep(5)
     assert signal.getsignal(signal.SIGTERM) is previous

@@ -142,7 +142,7 @@ def plan(methods, seeds: int) -> list[Trial]:
 
 
 @contextlib.contextmanager
-def _interrupts_raise():
+def interrupts_raise():
     """SIGTERM (and SIGINT) raise KeyboardInterrupt, so ``finally`` blocks shut Ray down."""
     def handler(signum, frame):
         raise KeyboardInterrupt
@@ -183,7 +183,7 @@ def run_ablation(out: str, trials: list[Trial], base: TrainConfig, eval_seconds:
         # a trial's CPU share: its physics threads; torch: 1, or the trainer's auto rule (1 thread
         # collecting, `cpus` in the update: bench/train_throughput.py)
         threads = {"env.physics.nthread": cpus, "runner.torch_threads": 1 if cpus == 1 else None}
-        with _interrupts_raise():
+        with interrupts_raise():
             ray.init(address=address, num_cpus=None if address else ncpu, include_dashboard=False,
                      log_to_driver=False, ignore_reinit_error=True,
                      runtime_env={"env_vars": {"PYTHONWARNINGS": "ignore"}})

@@ -34,7 +34,7 @@ import time
 from hopftrack.config import deep_merge, load_config_text
 from hopftrack.errors import UsageError
 from hopftrack.evaluate.protocol import check_seconds
-from hopftrack.experiments.ablation import _interrupts_raise, config_hash, lr_floor_fraction, train_and_evaluate
+from hopftrack.experiments.ablation import interrupts_raise, config_hash, lr_floor_fraction, train_and_evaluate
 from hopftrack.experiments.sweep_space import (
     OBJECTIVE,
     Param,
@@ -223,7 +223,7 @@ def run_sweep(base, out: str, *, trials: int = 8, seeds: int = 3, names: list[st
                        "TUNE_GLOBAL_CHECKPOINT_S": "2", "TUNE_DISABLE_SIGINT_HANDLER": "1"})
     t_start = time.time()
     interrupted: list[int] = []
-    with _interrupts_raise():
+    with interrupts_raise():
         try:
             ray.init(address=address, num_cpus=None if address else (os.cpu_count() or 1), include_dashboard=False,
                      log_to_driver=False, ignore_reinit_error=True, logging_level="ERROR",
