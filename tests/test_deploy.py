@@ -220,6 +220,29 @@ print(json.dumps({"q": q, "loaded": loaded}))
 """
 
 
+@pytest.mark.slow
+def test_export_folder_installs_as_a_package(export_dir, tmp_path):
+    """``pip install DIR`` works: the folder's pyproject.toml builds a wheel of hopftrack_runtime
+    holding every module of the controller package, depending on NumPy and ONNX Runtime only."""
+    import subprocess
+    import sys
+    import zipfile
+
+    from hopftrack.deploy.export import runtime_sources
+
+    folder = tmp_path / "export"
+    shutil.copytree(export_dir, folder)
+    r = subprocess.run([sys.executable, "-m", "pip", "wheel", "-q", "--no-deps", "--no-build-isolation", str(folder),
+                        "-w", str(tmp_path / "wheel")], capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    (wheel,) = (tmp_path / "wheel").iterdir()
+    z = zipfile.ZipFile(wheel)
+    assert {f"hopftrack_runtime/{name}" for name in runtime_sources()} <= set(z.namelist())
+    meta = z.read(next(n for n in z.namelist() if n.endswith("METADATA"))).decode()
+    assert sorted(line.split(":", 1)[1].strip() for line in meta.splitlines() if line.startswith("Requires-Dist")) \
+        == ["numpy", "onnxruntime"]
+
+
 def test_runtime_needs_only_numpy_and_onnxruntime(export_dir):
     standing = {"base_linvel": [0.01, 0, 0], "base_height": 0.29, "rpy": [0.0, 0.01, 0.3],
                 "base_angvel": [0, 0, 0], "joint_pos": [0.1, 0.9, -1.8, -0.1, 0.9, -1.8] * 2, "joint_vel": [0.0] * 12}
