@@ -9,5 +9,6 @@ from .runtime import FORMAT, Controller, ControllerError, load_spec
 from .params import TGParams, TGScaling, reference_speed
 from .terms import TERMS
 
-__all__ = ["ACTION", "ACTION_DIM", "ACTION_LAYOUT", "OBS_DIM", "OBS_LAYOUT", "SENSORS", "TERMS", "ControlParams",
-           "Controller", "ControllerCore", "ControllerError", "FORMAT", "RobotParams", "TGParams", "TGScaling", "joint_targets", "load_spec", "reference_speed", "wrap_angle"]
+__all__ = ["ACTION", "ACTION_DIM", "ACTION_LAYOUT", "FORMAT", "OBS_DIM", "OBS_LAYOUT", "SENSORS", "TERMS", "ControlParams",
+           "Controller", "ControllerCore", "ControllerError", "RobotParams", "TGParams", "TGScaling", "joint_targets",
+           "load_spec", "reference_speed", "wrap_angle"]

@@ -181,8 +181,14 @@ class LocomotionEnv:
         return out
 
     def set_state(self, s: dict) -> None:
-        """Restores :meth:`get_state`'s dict (arrays or tensors); the next step continues exactly."""
+        """Restores :meth:`get_state`'s dict (arrays or tensors); the next step continues exactly.
+        A dict that lacks a part of this env's state (an older hopftrack's, or another config's)
+        is a UsageError naming it."""
         a = lambda v: np.asarray(v.numpy() if hasattr(v, "numpy") else v)  # noqa: E731
+        missing = [k for k in self.get_state() if k not in s]
+        if missing:
+            raise UsageError(f"the saved env state lacks {', '.join(missing[:4])} (written by an older hopftrack or "
+                             "for another env); start a new run, or fine-tune from it with --init_from")
         self.physics.state[:] = a(s["physics_state"])
         self.physics.sensordata[:] = a(s["sensordata"])
         self.control.set_state({k: a(s[k]) for k in self.control.get_state()})

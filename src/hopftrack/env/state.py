@@ -23,10 +23,6 @@ def rotate_to_body(q: np.ndarray, v: np.ndarray) -> np.ndarray:
     return v - w * t + np.cross(u, t)
 
 
-def wrap_angle(a):
-    return (a + np.pi) % (2 * np.pi) - np.pi
-
-
 class RobotState:
     """Named views of the batched state the env, rewards and evaluation read."""
 

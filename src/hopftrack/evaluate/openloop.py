@@ -12,8 +12,8 @@ import numpy as np
 
 from hopftrack.env.config import EnvConfig
 from hopftrack.env.locomotion import make_env
+from hopftrack.control import wrap_angle
 from hopftrack.env.observation import ACTION, ACTION_DIM
-from hopftrack.env.state import wrap_angle
 from hopftrack.errors import UsageError
 from hopftrack.robot import Robot
 from hopftrack.tg import TGConfig, TGScaling
