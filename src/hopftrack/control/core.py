@@ -238,7 +238,8 @@ class ControllerCore:
     def act(self, action: np.ndarray) -> np.ndarray:
         """Action (N, 14) -> joint position targets (N, 12): clip (NaN -> 0), TG parameters, one
         TG step, the TG's offsets with the terms', :func:`joint_targets`."""
-        a = np.clip(np.nan_to_num(np.asarray(action, dtype=float).reshape(self.n, ACTION_DIM)), -1.0, 1.0)
+        a = np.asarray(action, dtype=float).reshape(self.n, ACTION_DIM)
+        a = np.clip(np.where(a == a, a, 0.0), -1.0, 1.0)  # NaN -> 0 (an infinity clips to +-1)
         self.state["actions"][:] = a
         amplitude = self.box.amplitude(a[:, ACTION["tg_amplitude"]][:, 0])
         for term in self.terms:

@@ -15,6 +15,23 @@ ALPHA = 100.0
 SHARPNESS = 200.0
 
 
+def _phase_velocities(period, beta):
+    """``(omega_st, omega_sw) = (pi / (beta T), pi / ((1 - beta) T))``: the stance and swing phase
+    velocities of :func:`hopf_omega`."""
+    return np.pi / (beta * period), np.pi / ((1.0 - beta) * period)
+
+
+def _omega(z, omega_st, omega_sw, half_a):
+    s = 0.5 * (1.0 + np.tanh(half_a * z))  # = 1 / (exp(-a z) + 1), overflow-free
+    return omega_st * s + omega_sw * (1.0 - s)
+
+
+def _derivative(x, z, mu, omega_st, omega_sw, alpha, half_a):
+    radial = alpha * (mu - (x * x + z * z))
+    omega = _omega(z, omega_st, omega_sw, half_a)
+    return radial * x - omega * z, radial * z + omega * x
+
+
 def hopf_omega(z, period, beta, a=SHARPNESS):
     """Phase velocity of the oscillator.
 
@@ -22,8 +39,7 @@ def hopf_omega(z, period, beta, a=SHARPNESS):
     ``omega_st = pi / (beta T)`` (stance, z > 0) and ``omega_sw = pi / ((1 - beta) T)`` (swing),
     so a stance lasts ``beta T`` and a swing ``(1 - beta) T``.
     """
-    s = 0.5 * (1.0 + np.tanh(0.5 * a * z))  # = 1 / (exp(-a z) + 1), overflow-free
-    return np.pi / (beta * period) * s + np.pi / ((1.0 - beta) * period) * (1.0 - s)
+    return _omega(z, *_phase_velocities(period, beta), 0.5 * a)
 
 
 def hopf_derivative(x, z, amplitude, period, beta, alpha=ALPHA, a=SHARPNESS):
@@ -32,23 +48,24 @@ def hopf_derivative(x, z, amplitude, period, beta, alpha=ALPHA, a=SHARPNESS):
     ``x' = alpha (mu - r^2) x - omega z``, ``z' = alpha (mu - r^2) z + omega x``,
     ``mu = A_h^2``, ``r^2 = x^2 + z^2``: a stable limit cycle of radius ``A_h``.
     """
-    radial = alpha * (amplitude * amplitude - (x * x + z * z))
-    omega = hopf_omega(z, period, beta, a)
-    return radial * x - omega * z, radial * z + omega * x
+    return _derivative(x, z, amplitude * amplitude, *_phase_velocities(period, beta), alpha, 0.5 * a)
 
 
 def hopf_step(x, z, amplitude, period, beta, dt, substeps=4, alpha=ALPHA, a=SHARPNESS):
-    """Advances the oscillator by ``dt`` with ``substeps`` classical Runge-Kutta (RK4) steps.
+    """Advances the oscillator by ``dt`` with ``substeps`` classical Runge-Kutta (RK4) steps of
+    :func:`hopf_derivative`.
 
     The parameters are held constant over ``dt`` (one control step), so they may change from
-    one call to the next without breaking the limit cycle. Returns the new ``(x, z)``.
+    one call to the next without breaking the limit cycle (and what depends on them alone is
+    computed once per call). Returns the new ``(x, z)``.
     """
     h = dt / substeps
+    c = (amplitude * amplitude, *_phase_velocities(period, beta), alpha, 0.5 * a)
     for _ in range(substeps):
-        k1x, k1z = hopf_derivative(x, z, amplitude, period, beta, alpha, a)
-        k2x, k2z = hopf_derivative(x + 0.5 * h * k1x, z + 0.5 * h * k1z, amplitude, period, beta, alpha, a)
-        k3x, k3z = hopf_derivative(x + 0.5 * h * k2x, z + 0.5 * h * k2z, amplitude, period, beta, alpha, a)
-        k4x, k4z = hopf_derivative(x + h * k3x, z + h * k3z, amplitude, period, beta, alpha, a)
+        k1x, k1z = _derivative(x, z, *c)
+        k2x, k2z = _derivative(x + 0.5 * h * k1x, z + 0.5 * h * k1z, *c)
+        k3x, k3z = _derivative(x + 0.5 * h * k2x, z + 0.5 * h * k2z, *c)
+        k4x, k4z = _derivative(x + h * k3x, z + h * k3z, *c)
         x = x + h / 6.0 * (k1x + 2 * k2x + 2 * k3x + k4x)
         z = z + h / 6.0 * (k1z + 2 * k2z + 2 * k3z + k4z)
     return x, z

@@ -24,13 +24,18 @@ class Oscillators:
         self.z = np.zeros((num_envs, 4))
         self.amplitude = np.zeros(num_envs)
 
+    def _per_robot(self, v) -> np.ndarray:
+        """``v`` as an (N,) float array (one value broadcast to every robot)."""
+        v = np.asarray(v, dtype=float)
+        return v if v.shape == (self.num_envs,) else np.broadcast_to(v, (self.num_envs,))
+
     def _radius(self, amplitude: np.ndarray) -> np.ndarray:
         return np.ones_like(amplitude) if self.unit else amplitude
 
     def reset(self, amplitude, mask=None) -> None:
         """Puts the oscillators of the masked robots on the limit cycle at the gait's offsets
         (FR at cycle fraction ``start_phase``)."""
-        amplitude = np.broadcast_to(np.asarray(amplitude, dtype=float), (self.num_envs,))
+        amplitude = self._per_robot(amplitude)
         mask = np.ones(self.num_envs, bool) if mask is None else np.asarray(mask, bool)
         p = self.params
         x, z = initial_state(p.phase_offsets, self._radius(amplitude)[mask], p.beta, p.start_phase)
@@ -39,8 +44,7 @@ class Oscillators:
 
     def step(self, amplitude, period, dt: float) -> None:
         """One control step with the TG parameters ``A_h'`` (rad) and ``T'`` (s) per robot."""
-        amplitude = np.broadcast_to(np.asarray(amplitude, dtype=float), (self.num_envs,))
-        period = np.broadcast_to(np.asarray(period, dtype=float), (self.num_envs,))
+        amplitude, period = self._per_robot(amplitude), self._per_robot(period)
         p = self.params
         self.x, self.z = hopf_step(self.x, self.z, self._radius(amplitude)[:, None], period[:, None], p.beta, dt,
                                    p.rk4_substeps, p.alpha, p.sharpness)
