@@ -416,7 +416,7 @@ def test_dry_run_commands_build_the_recipes_trees(name, cli, tmp_path):
     commands = [ln for ln in r.stdout.splitlines() if ln.startswith("hopftrack ")]
     assert len(commands) == len(steps)
     for step, line in zip(steps, commands):
-        args = cli_mod.build_parser().parse_args(cli_mod._normalise(shlex.split(line)[1:]))
+        args = cli_mod.build_parser().parse_args(cli_mod.normalise_flags(shlex.split(line)[1:]))
         if step.kind == "train":
             cfg, _ = cli_mod.train_config(args)
             assert cfg == cfgs[step.name] and args.out == f"{out}/{step.name}"

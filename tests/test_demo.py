@@ -104,8 +104,10 @@ def test_onnx_matches_pytorch(tiny_policy, tmp_path, cli):
     assert verify(policy, path, obs) <= 1e-5
     # the observation normaliser is part of the graph: a policy with other statistics differs
     norm = policy.actor.obs_normalizer
-    assert float(norm._std.sub(1).abs().max()) > 1e-3  # trained statistics, not the identity
-    norm._mean += 1.0
+    assert float(norm.std.sub(1).abs().max()) > 1e-3  # trained statistics, not the identity
+    stats = norm.state_dict()  # rsl_rl's normaliser statistics, through the public state-dict API
+    stats["_mean"] += 1.0
+    norm.load_state_dict(stats)
     assert np.abs(torch_actions(policy, obs) - policy(obs)).max() == 0
     assert verify(policy, path, obs) > 1e-3
     export_onnx(policy, path)

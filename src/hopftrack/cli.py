@@ -62,7 +62,7 @@ def config_overrides(args) -> dict:
     return out
 
 
-def _normalise(argv: list[str]) -> list[str]:
+def normalise_flags(argv: list[str]) -> list[str]:
     """``--env.tg.knee-amplitude`` -> ``--env.tg.knee_amplitude`` (dotted flags only)."""
     out = []
     for tok in argv:
@@ -548,7 +548,7 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv=None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     try:
-        args = build_parser().parse_args(_normalise(argv))
+        args = build_parser().parse_args(normalise_flags(argv))
     except SystemExit as exc:  # --help, --version (0) or a parse error (2, one line already)
         return exc.code if isinstance(exc.code, int) else 2
     from pydantic import ValidationError
