@@ -27,7 +27,7 @@ import numpy as np
 
 from .layout import ACTION, ACTION_DIM, OBS_LAYOUT, layout_slices
 from .oscillator import Oscillators
-from .params import TGParams, reference_speed
+from .params import TGParams, clip, reference_speed
 from .terms import TERMS, make_params
 
 
@@ -39,7 +39,7 @@ def wrap_angle(a):
 def joint_targets(nominal, tg_offsets, residual, residual_scale, lower, upper):
     """``q* = clip(q_nominal + TG offsets + residual_scale * residual, joint range)`` (N, 12);
     ``residual_scale`` is one number or one per joint (12,)."""
-    return np.clip(nominal + tg_offsets + residual_scale * residual, lower, upper)
+    return clip(nominal + tg_offsets + residual_scale * residual, lower, upper)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -239,7 +239,7 @@ class ControllerCore:
         """Action (N, 14) -> joint position targets (N, 12): clip (NaN -> 0), TG parameters, one
         TG step, the TG's offsets with the terms', :func:`joint_targets`."""
         a = np.asarray(action, dtype=float).reshape(self.n, ACTION_DIM)
-        a = np.clip(np.where(a == a, a, 0.0), -1.0, 1.0)  # NaN -> 0 (an infinity clips to +-1)
+        a = clip(np.where(a == a, a, 0.0), -1.0, 1.0)  # NaN -> 0 (an infinity clips to +-1)
         self.state["actions"][:] = a
         amplitude = self.box.amplitude(a[:, ACTION["tg_amplitude"]][:, 0])
         for term in self.terms:

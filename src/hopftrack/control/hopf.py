@@ -10,6 +10,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from .params import clip
+
 #: The paper's convergence rate and phase-transition sharpness (docs/tg.md).
 ALPHA = 100.0
 SHARPNESS = 200.0
@@ -77,7 +79,7 @@ def lift_scale(amplitude, lift_ramp):
     ``A_h = 0`` stands on four feet instead of stepping in place."""
     if lift_ramp <= 0:
         return 1.0
-    return np.clip(np.asarray(amplitude, dtype=np.float64) / lift_ramp, 0.0, 1.0)
+    return clip(np.asarray(amplitude, dtype=np.float64) / lift_ramp, 0.0, 1.0)
 
 
 def joint_signals(x, z, amplitude, knee_amplitude, unit: bool = False, lift_ramp: float = 0.0):

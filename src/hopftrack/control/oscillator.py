@@ -46,8 +46,18 @@ class Oscillators:
         """One control step with the TG parameters ``A_h'`` (rad) and ``T'`` (s) per robot."""
         amplitude, period = self._per_robot(amplitude), self._per_robot(period)
         p = self.params
-        self.x, self.z = hopf_step(self.x, self.z, self._radius(amplitude)[:, None], period[:, None], p.beta, dt,
-                                   p.rk4_substeps, p.alpha, p.sharpness)
+        if self.num_envs == 1:
+            # One robot (the exported runtime): the same hopf_step, one leg at a time on floats.
+            # On 4-element arrays NumPy's cost per call is several times the arithmetic; the values
+            # are bitwise those of the array form (tests/test_deploy.py).
+            r, T = float(self._radius(amplitude)[0]), float(period[0])
+            legs = [hopf_step(x, z, r, T, p.beta, dt, p.rk4_substeps, p.alpha, p.sharpness)
+                    for x, z in zip(self.x[0].tolist(), self.z[0].tolist())]
+            self.x = np.array([[float(leg[0]) for leg in legs]])
+            self.z = np.array([[float(leg[1]) for leg in legs]])
+        else:
+            self.x, self.z = hopf_step(self.x, self.z, self._radius(amplitude)[:, None], period[:, None], p.beta, dt,
+                                       p.rk4_substeps, p.alpha, p.sharpness)
         self.amplitude = amplitude.copy()
 
     def joint_offsets(self, thigh_sign: float, knee_sign: float) -> np.ndarray:

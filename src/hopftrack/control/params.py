@@ -10,6 +10,12 @@ import dataclasses
 import numpy as np
 
 
+def clip(x, lo, hi):
+    """``np.clip(x, lo, hi)``'s values (NaN stays NaN, a bound wins a tie) as two ufunc calls,
+    without ``np.clip``'s Python-side cost (several times the arithmetic on a robot's few values)."""
+    return np.minimum(hi, np.maximum(lo, x))
+
+
 @dataclasses.dataclass(frozen=True)
 class TGScaling:
     """Maps the policy's TG actions in [-1, 1] to physical parameters.
@@ -23,10 +29,10 @@ class TGScaling:
     t1: float
 
     def amplitude(self, action):
-        return self.a0 + self.a1 * np.abs(np.clip(action, -1.0, 1.0))
+        return self.a0 + self.a1 * np.abs(clip(action, -1.0, 1.0))
 
     def period(self, action):
-        return self.t0 + self.t1 * np.abs(np.clip(action, -1.0, 1.0))
+        return self.t0 + self.t1 * np.abs(clip(action, -1.0, 1.0))
 
     @property
     def amplitude_range(self) -> tuple[float, float]:

@@ -28,6 +28,7 @@ from typing import ClassVar
 import numpy as np
 
 from .layout import obs_layout
+from .params import clip
 
 # ------------------------------------------------------------------------------------ equations
 def ema_step(ema, value, dt: float, taus):
@@ -88,7 +89,7 @@ def speed_integral_step(correction, target, measured, previous_target, dt: float
     target = np.asarray(target, dtype=np.float64)
     u = np.where(np.abs(target - previous_target) > band, 0.0, correction)
     err = target - np.asarray(measured, dtype=np.float64)
-    u = np.where(np.abs(err) <= band, np.clip(u + gain * dt * err, -limit, limit), u)
+    u = np.where(np.abs(err) <= band, clip(u + gain * dt * err, -limit, limit), u)
     return np.where(target > 0.0, u, 0.0)
 
 
@@ -103,14 +104,14 @@ def amplitude_rate_limit(amplitude, previous, rate: float, dt: float):
     action's at a reset). The stride then grows from a stand over ``A / r`` seconds instead of
     at once: with the oscillators reset to the ends of their swing, a step in ``A`` would move
     every thigh target by ``A`` in one control step."""
-    return np.clip(amplitude, previous - rate * dt, previous + rate * dt)
+    return clip(amplitude, previous - rate * dt, previous + rate * dt)
 
 
 def command_ramp_step(ramp, target, rate: float, dt: float):
     """The target speed through a rate limit: ``v_r <- v_r + clip(v_T - v_r, -r dt, r dt)``
     (``r`` m/s^2): a step of the command becomes a ramp of slope ``r``, as a joystick filter
     does on a robot. ``v_r`` starts at 0 with the episode (the robot stands)."""
-    return ramp + np.clip(np.asarray(target, dtype=np.float64) - ramp, -rate * dt, rate * dt)
+    return ramp + clip(np.asarray(target, dtype=np.float64) - ramp, -rate * dt, rate * dt)
 
 
 def heading_turn_offsets(yaw_error, gain: float, front, stance, limit: float = 0.15):
@@ -127,7 +128,7 @@ def heading_turn_offsets(yaw_error, gain: float, front, stance, limit: float = 0
     from the stride's length, so it keeps its authority when the TG's amplitude is near 0 (slow
     walking), where the differential stride has almost none. Mirror-equivariant: mirroring
     negates ``e`` and the ab/ad angles and keeps front and rear."""
-    d = np.clip(gain * np.asarray(yaw_error, dtype=np.float64), -limit, limit)[..., None]
+    d = clip(gain * np.asarray(yaw_error, dtype=np.float64), -limit, limit)[..., None]
     side = np.where(np.asarray(front, bool), -1.0, 1.0)
     return np.where(np.asarray(stance) > 0.0, 0.0, d * side)
 
@@ -147,7 +148,7 @@ def heading_stride_scale(yaw_error, speed, time_constant: float, track_width: fl
     constant ``tau`` at every speed. Clipped to ``1 +- max_change``. ``left`` (4,) marks the
     left legs. Mirror-equivariant: mirroring negates ``e`` and swaps the sides."""
     k = track_width / (2.0 * time_constant * np.maximum(np.abs(np.asarray(speed, dtype=np.float64)), speed_floor))
-    ke = np.clip(k * np.asarray(yaw_error, dtype=np.float64), -max_change, max_change)
+    ke = clip(k * np.asarray(yaw_error, dtype=np.float64), -max_change, max_change)
     side = np.where(np.asarray(left, bool), 1.0, -1.0)
     return 1.0 + np.asarray(ke)[..., None] * side
 
