@@ -190,7 +190,8 @@ class ControllerCore:
     def observation(self, sensors: dict, target) -> np.ndarray:
         """The observation (N, obs_dim) of ``sensors`` (name -> (N, size) arrays, absolute yaw;
         :data:`hopftrack.control.layout.SENSORS`) and the target speeds ``target`` (N,) (m/s),
-        with the terms' channels as their state holds them; changes nothing."""
+        with the terms' channels as their state holds them; changes no state (``command``, the
+        v_c it observes, is kept for the terms of this step)."""
         s = self.slices
         target = self.shaped_target(target)
         self.command = target if self._command_term is None else self._command_term.command(self, target)
@@ -213,9 +214,10 @@ class ControllerCore:
 
     def observe(self, sensors: dict, target, fresh, noise=None) -> tuple[np.ndarray, np.ndarray]:
         """The observation stage of a control step: the terms' ``prepare`` hooks (the state of those
-        that shape the target), :meth:`observation`, then the terms' ``observe`` hooks (their measurements, the commanded speed, the channels with memory); ``fresh`` (N,)
-        marks the robots whose episode starts with this measurement. ``noise`` (simulation only):
-        obs -> the actor's noisy copy, which the terms measure from. Returns (clean, actor's)."""
+        that shape the target), :meth:`observation`, then the terms' ``observe`` hooks (their
+        measurements, the commanded speed, the channels with memory); ``fresh`` (N,) marks the
+        robots whose episode starts with this measurement. ``noise`` (simulation only): obs -> the
+        actor's noisy copy, which the terms measure from. Returns (clean, actor's)."""
         target = np.asarray(target, dtype=np.float64)
         fresh = np.asarray(fresh, bool)
         for term in self.terms:

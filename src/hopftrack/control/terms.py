@@ -3,8 +3,8 @@ registry (like the reward registry): ``TERMS`` name -> term class. A controller 
 its ``ControlParams.terms`` names, each with its parameters; a term that is not named is not
 there (no 0-means-off numbers inside the core).
 
-A term may keep per-robot state (``state``: name -> shape after the robot axis) and act at
-two points of a control step (:class:`hopftrack.control.core.ControllerCore`):
+A term may keep per-robot state (``state``: name -> shape after the robot axis) and act through
+these hooks of a control step (:class:`hopftrack.control.core.ControllerCore`), in this order:
 
 * ``prepare(core, target, fresh)`` and ``shape(core, target)``: first, a term that shapes the
   target speed moves its state and hands the shaped target on (to the observation and the
@@ -13,6 +13,8 @@ two points of a control step (:class:`hopftrack.control.core.ControllerCore`):
 * ``observe(core, measured, target, fresh, outputs)``: after the observation is assembled (and,
   in simulation, the sensor noise added): ``measured`` is what the actor sees; a term reads
   its inputs from it and may write observation channels into every array of ``outputs``;
+* ``command(core, target) -> v_c`` (one term at most, ``speed_integral``): the commanded speed
+  the observation's ``target_speed`` channel holds (without such a term, the target itself);
 * ``amplitude(core, amplitude)`` and ``offsets(core, offsets)``: while the action becomes joint
   targets, on the TG's A_h' before the TG step and on its joint offsets after it.
 
