@@ -55,10 +55,15 @@ def _umask() -> int:
     return old
 
 
-def test_interrupted_and_resumed_run_equals_uninterrupted(tmp_path):
-    _, full, lr_full = _train(tmp_path / "a", steps=4 * 16 * 8)
-    _train(tmp_path / "b", steps=2 * 16 * 8)  # "killed" after 2 iterations (checkpoint each)
-    t, resumed, lr_resumed = _train(tmp_path / "b", resume=True, steps=4 * 16 * 8)
+@pytest.mark.parametrize("kw", [{}, {"env.randomization.obs_noise": 1.0, "env.action.foot_placement_gain": 0.58,
+                                     "env.action.foot_placement_tau": 0.03, "env.observation.speed_error_ema": [0.2]}],
+                         ids=["plain", "noise-and-memory"])
+def test_interrupted_and_resumed_run_equals_uninterrupted(tmp_path, kw):
+    """Also with sensor noise and controller terms with memory: a resumed run's first
+    observation is the saved state's, not a new measurement."""
+    _, full, lr_full = _train(tmp_path / "a", steps=4 * 16 * 8, **kw)
+    _train(tmp_path / "b", steps=2 * 16 * 8, **kw)  # "killed" after 2 iterations (checkpoint each)
+    t, resumed, lr_resumed = _train(tmp_path / "b", resume=True, steps=4 * 16 * 8, **kw)
     assert t.iteration == 4
     assert lr_resumed == lr_full
     assert torch.equal(full, resumed)

@@ -100,6 +100,7 @@ class LocomotionEnv:
         if seed is not None:
             self.rng = np.random.default_rng(seed)
         self._reset(np.arange(self.num_envs))
+        self.unstepped = True  # every env at its episode's first measurement
         return self.observe(np.ones(self.num_envs, bool))[1]
 
     def set_target_speed(self, speed, envs=None) -> None:
@@ -195,6 +196,7 @@ class LocomotionEnv:
         for k in self.STATE_ARRAYS:
             getattr(self, k)[:] = a(s[k])
         self.rng.bit_generator.state = json.loads(s["rng"])
+        self.unstepped = False
         if self.randomizer is not None:
             self.randomizer.set_state(s, a)
             self._fresh[:] = a(s["fresh"])
@@ -283,6 +285,7 @@ class LocomotionEnv:
 
     def step(self, action: np.ndarray):
         """Advances every env one control step. Returns obs, reward, terminated, truncated, info."""
+        self.unstepped = False
         broken = self.simulate(self.apply_action(action))
         st = self.state
         v_r = st.base_linvel[:, 0]

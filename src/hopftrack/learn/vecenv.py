@@ -36,9 +36,17 @@ class RslRlVecEnv(VecEnv):
         return TensorDict({"policy": t, "critic": c}, batch_size=[self.num_envs])
 
     def get_observations(self) -> TensorDict:
-        """The observations of the env's last step or reset (the actor's and the clean one)."""
+        """The observations (the actor's and the clean one) of the env now. Before the first step
+        after a reset they are measured again (a new draw of the sensor noise, as rsl_rl's first
+        call and the trainer's each get: the random stream of every run started from scratch is
+        the one it always was); after ``set_state`` (a resumed run), the state's own, so that a
+        resumed run continues exactly."""
         env = self.env
-        return self._td(env.actor_obs, env.obs if env.randomizer is not None else None)
+        if env.unstepped:
+            obs, actor = env.observe(np.ones(env.num_envs, bool))
+        else:
+            obs, actor = env.obs, env.actor_obs
+        return self._td(actor, obs if env.randomizer is not None else None)
 
     def step(self, actions: torch.Tensor):
         obs, reward, terminated, truncated, info = self.env.step(actions.detach().cpu().numpy())
