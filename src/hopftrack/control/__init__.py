@@ -5,8 +5,8 @@ export, :mod:`.runtime`, adds ONNX Runtime). Every module imports only its sibli
 
 from .core import ControllerCore, ControlParams, RobotParams, joint_targets, wrap_angle
 from .layout import ACTION, ACTION_DIM, ACTION_LAYOUT, OBS_DIM, OBS_LAYOUT, SENSORS
-from .runtime import FORMAT, Controller, ControllerError, load_spec
 from .params import TGParams, TGScaling, reference_speed
+from .runtime import FORMAT, Controller, ControllerError, load_spec
 from .terms import TERMS
 
 __all__ = ["ACTION", "ACTION_DIM", "ACTION_LAYOUT", "FORMAT", "OBS_DIM", "OBS_LAYOUT", "SENSORS", "TERMS", "ControlParams",

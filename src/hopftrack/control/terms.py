@@ -32,6 +32,7 @@ import numpy as np
 from .layout import obs_layout
 from .params import clip
 
+
 # ------------------------------------------------------------------------------------ equations
 def ema_step(ema, value, dt: float, taus):
     """Exponential moving averages of ``value`` with time constants ``taus`` (s):

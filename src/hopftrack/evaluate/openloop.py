@@ -10,9 +10,9 @@ from __future__ import annotations
 
 import numpy as np
 
+from hopftrack.control import wrap_angle
 from hopftrack.env.config import EnvConfig
 from hopftrack.env.locomotion import make_env
-from hopftrack.control import wrap_angle
 from hopftrack.env.observation import ACTION, ACTION_DIM
 from hopftrack.errors import UsageError
 from hopftrack.robot import Robot
