@@ -130,6 +130,13 @@ def deep_merge(base: dict, extra: dict) -> dict:
     return out
 
 
+def get_path(section, path: str) -> Any:
+    """The value at dotted ``path`` of a section (``get_path(cfg, "env.tg.beta")``)."""
+    for k in path.split("."):
+        section = getattr(section, k)
+    return section
+
+
 def set_path(tree: dict, path: str, value: Any) -> None:
     """Sets ``tree["a"]["b"] = value`` for ``path = "a.b"``, creating dicts on the way."""
     keys = path.split(".")

@@ -16,7 +16,7 @@ from typing import Any, Literal
 import numpy as np
 from pydantic import Field, field_validator, model_validator
 
-from hopftrack.config import Section
+from hopftrack.config import Section, get_path
 from hopftrack.control.terms import make_params
 from hopftrack.env.randomization import RandomizationConfig
 from hopftrack.env.rewards import RewardConfig
@@ -194,13 +194,6 @@ TERM_CONFIG = {
 }
 
 
-def _field(cfg, path: str):
-    """The value at a dotted path of a section."""
-    for part in path.split("."):
-        cfg = getattr(cfg, part)
-    return cfg
-
-
 class EnvConfig(Section):
     """The locomotion environment (``hopftrack.env.make_env``)."""
 
@@ -226,4 +219,4 @@ class EnvConfig(Section):
 
     def terms_by_field(self) -> set[str]:
         """The controller terms this config's fields switch on (``TERM_CONFIG``)."""
-        return {name for name, (path, _) in TERM_CONFIG.items() if _field(self, path)}
+        return {name for name, (path, _) in TERM_CONFIG.items() if get_path(self, path)}

@@ -14,7 +14,7 @@ from typing import Any, Literal
 
 from pydantic import Field, field_validator, model_validator
 
-from hopftrack.config import ConfigError, Section, deep_merge, leaf_fields, set_path
+from hopftrack.config import ConfigError, Section, deep_merge, get_path, leaf_fields, set_path
 from hopftrack.env.config import SPEED_RANGE, EnvConfig
 
 #: method -> (shaping reward, mirror-symmetry loss)
@@ -252,9 +252,5 @@ def from_saved(data: Any, what: str) -> TrainConfig:
 
 def changed_fields(old: TrainConfig, new: TrainConfig) -> list[tuple[str, object, object]]:
     """(path, old value, new value) of every leaf that differs."""
-    def get(cfg, path):
-        for k in path.split("."):
-            cfg = getattr(cfg, k)
-        return cfg
-
-    return [(p, get(old, p), get(new, p)) for p, _ in leaf_fields(TrainConfig) if get(old, p) != get(new, p)]
+    return [(p, get_path(old, p), get_path(new, p)) for p, _ in leaf_fields(TrainConfig)
+            if get_path(old, p) != get_path(new, p)]

@@ -18,7 +18,7 @@ import time
 import numpy as np
 import torch
 
-from hopftrack.config import leaf_fields
+from hopftrack.config import get_path, leaf_fields
 from hopftrack.env.locomotion import make_env
 from hopftrack.env.observation import ACTION_DIM, obs_dim
 from hopftrack.env.physics import default_threads
@@ -298,9 +298,7 @@ class Trainer:
             return
         hp = {}
         for path, _ in leaf_fields(TrainConfig):
-            v = self.cfg
-            for k in path.split("."):
-                v = getattr(v, k)
+            v = get_path(self.cfg, path)
             hp[path] = v if isinstance(v, (int, float, str, bool)) else str(v)
         last = self.history[-1]
         writer.add_hparams(hp, {"hparam/tracking_error": last["tracking_error"], "hparam/reward": last["reward"]},
