@@ -32,7 +32,8 @@ def generated() -> dict[str, dict[str, str]]:
         "train-config": config_table(PPOConfig, "ppo.") + "\n" + config_table(PolicyNetConfig, "policy.")
         + "\n" + config_table(RunnerConfig, "runner."),
     }
-    return {"env.md": env, "deploy.md": {"sensors": sensors_table(), "controller-terms": env["controller-terms"]}}
+    return {"env.md": env, "deploy.md": {"sensors": sensors_table(), "robot-sensors": sensors_table(robot=True),
+                                 "controller-terms": env["controller-terms"]}}
 
 
 def render(doc: str, text: str, tables: dict[str, str]) -> str:

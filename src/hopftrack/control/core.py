@@ -25,7 +25,9 @@ import dataclasses
 
 import numpy as np
 
-from .layout import ACTION, ACTION_DIM, OBS_LAYOUT, layout_slices
+from .estimator import STATE as ESTIMATOR_STATE
+from .estimator import EstimatorParams, StateEstimator
+from .layout import ACTION, ACTION_DIM, OBS_LAYOUT, ROBOT_SENSORS, SENSORS, layout_slices
 from .oscillator import Oscillators
 from .params import TGParams, clip, reference_speed
 from .terms import TERMS, make_params
@@ -69,8 +71,10 @@ class RobotParams:
 @dataclasses.dataclass(frozen=True)
 class ControlParams:
     """The controller's parameters: control period ``dt`` (s), TG, robot, residual scale per joint
-    (rad per unit action), the supported target speeds (m/s) and the terms that are present,
-    name -> their parameters (:data:`hopftrack.control.terms.TERMS`)."""
+    (rad per unit action), the supported target speeds (m/s), the terms that are present,
+    name -> their parameters (:data:`hopftrack.control.terms.TERMS`), and the state estimator's
+    (None: the controller reads the trunk state, :data:`SENSORS`, instead of the robot's
+    sensors, :data:`ROBOT_SENSORS`)."""
 
     dt: float
     tg: TGParams
@@ -78,12 +82,20 @@ class ControlParams:
     residual_scale: tuple[float, ...]
     speed_range: tuple[float, float]
     terms: dict = dataclasses.field(default_factory=dict)
+    estimator: EstimatorParams | None = None
 
     def to_dict(self) -> dict:
         """Plain JSON values (controller.json's ``control``)."""
         d = dataclasses.asdict(self)
         d["terms"] = {name: dataclasses.asdict(p) for name, p in self.terms.items()}
+        if self.estimator is None:
+            del d["estimator"]  # as a controller without one always wrote it
         return d
+
+    @property
+    def sensors(self) -> dict[str, int]:
+        """What a control step reads: name -> size."""
+        return dict(ROBOT_SENSORS if self.estimator is not None else SENSORS)
 
     @classmethod
     def from_dict(cls, d: dict) -> "ControlParams":
@@ -94,7 +106,8 @@ class ControlParams:
         return cls(dt=float(d["dt"]), tg=TGParams.from_dict(d["tg"]), robot=RobotParams(**robot),
                    residual_scale=tuple(float(v) for v in d["residual_scale"]),
                    speed_range=tuple(float(v) for v in d["speed_range"]),
-                   terms={name: make_params(name, p) for name, p in d["terms"].items()})
+                   terms={name: make_params(name, p) for name, p in d["terms"].items()},
+                   estimator=EstimatorParams.from_dict(d["estimator"]) if d.get("estimator") is not None else None)
 
     @property
     def obs_layout(self) -> tuple:
@@ -134,6 +147,11 @@ class ControllerCore:
         for term in self.terms:
             for name, shape in term.state.items():
                 self.state.setdefault(name, np.zeros((num_envs, *shape)))
+        self.estimator = None if p.estimator is None else StateEstimator(p.estimator, p.dt)
+        if self.estimator is not None:
+            for name, shape in ESTIMATOR_STATE.items():
+                self.state[name] = np.zeros((num_envs, *shape))
+        self.trunk = None  # the trunk state of the last observation (the estimate, or the sensors')
         self.command = np.zeros(num_envs)  # v_c of the last observation
 
     # ---------------------------------------------------------------------------- state
@@ -212,18 +230,23 @@ class ControllerCore:
             term.write(self, obs)
         return obs
 
-    def observe(self, sensors: dict, target, fresh, noise=None) -> tuple[np.ndarray, np.ndarray]:
-        """The observation stage of a control step: the terms' ``prepare`` hooks (the state of those
-        that shape the target), :meth:`observation`, then the terms' ``observe`` hooks (their
-        measurements, the commanded speed, the channels with memory); ``fresh`` (N,) marks the
-        robots whose episode starts with this measurement. ``noise`` (simulation only): obs -> the
-        actor's noisy copy, which the terms measure from. Returns (clean, actor's)."""
+    def observe(self, sensors: dict, target, fresh, noise=None, truth=None) -> tuple[np.ndarray, np.ndarray]:
+        """The observation stage of a control step: the state estimator's step (if the controller
+        has one: ``sensors`` are then the robot's, :data:`ROBOT_SENSORS`), the terms' ``prepare``
+        hooks (the state of those that shape the target), :meth:`observation`, then the terms'
+        ``observe`` hooks (their measurements, the commanded speed, the channels with memory);
+        ``fresh`` (N,) marks the robots whose episode starts with this measurement. Simulation
+        only: ``noise``, obs -> the actor's noisy copy, which the terms measure from; ``truth``,
+        the true trunk state (:data:`SENSORS`) the clean observation (the critic's) is made of.
+        Returns (clean, actor's)."""
         target = np.asarray(target, dtype=np.float64)
         fresh = np.asarray(fresh, bool)
+        self.trunk = sensors if self.estimator is None else self.estimator.update(self.state, sensors, fresh)
         for term in self.terms:
             term.prepare(self, target, fresh)
-        obs = self.observation(sensors, target)
-        actor = obs if noise is None else noise(obs)
+        measured = self.observation(self.trunk, target)
+        actor = measured if noise is None else noise(measured)
+        obs = measured if truth is None else self.observation(truth, target)
         target = self.shaped_target(target)
         for term in self.terms:
             term.observe(self, actor, target, fresh, (obs, actor))

@@ -30,7 +30,9 @@ ACTION_LAYOUT = (
 )
 OBS_DIM = sum(row[1] for row in OBS_LAYOUT)
 ACTION_DIM = sum(row[1] for row in ACTION_LAYOUT)
-#: The sensor values a control step reads: name -> size (docs/deploy.md: units and frames).
+#: The trunk and joint state an observation is made of: name -> size (docs/deploy.md: units and
+#: frames). A controller without a state estimator reads these from the robot (the simulator's
+#: true values); one with the estimator computes them from :data:`ROBOT_SENSORS`.
 SENSORS = {"base_linvel": 3, "base_height": 1, "rpy": 3, "base_angvel": 3, "joint_pos": 12, "joint_vel": 12}
 #: The sensors' units and meanings (docs/deploy.md's table is generated from these): name -> (unit, frame and meaning).
 SENSOR_DOC = {
@@ -41,6 +43,20 @@ SENSOR_DOC = {
     "base_angvel": ("rad/s", "trunk angular velocity in the trunk frame (gyroscope)"),
     "joint_pos": ("rad", "joint angles, control.robot.joint_order (nominal pose = control.robot.nominal)"),
     "joint_vel": ("rad/s", "joint velocities, control.robot.joint_order"),
+}
+
+#: What a Go1 measures (unitree_legged_sdk 3.8 ``LowState``), the inputs of a controller with the
+#: state estimator: name -> size.
+ROBOT_SENSORS = {"imu_quaternion": 4, "imu_gyroscope": 3, "imu_accelerometer": 3, "joint_pos": 12, "joint_vel": 12,
+                 "foot_force": 4}
+ROBOT_SENSOR_DOC = {
+    "imu_quaternion": ("1", "trunk orientation (w, x, y, z), trunk -> world (LowState imu.quaternion); its yaw may "
+                            "drift (the controller holds the heading relative to the yaw at reset())"),
+    "imu_gyroscope": ("rad/s", "trunk angular velocity in the trunk frame (imu.gyroscope)"),
+    "imu_accelerometer": ("m/s^2", "specific force in the trunk frame, +9.81 on z at rest (imu.accelerometer)"),
+    "joint_pos": ("rad", "joint encoder angles, control.robot.joint_order = the SDK's motor order 0-11 (motorState[i].q)"),
+    "joint_vel": ("rad/s", "joint velocities, same order (motorState[i].dq)"),
+    "foot_force": ("N", "foot contact force per leg FR, FL, RR, RL (footForce, calibrated to newtons)"),
 }
 
 

@@ -13,8 +13,11 @@ files hopftrack itself runs, so every equation stays written once) into ``DIR/ho
     while running:                           # every 10 ms (controller.json: control.dt)
         q_target = ctl.step(sensors, 0.6)    # (12,) joint position targets [rad] for the servos
 
-``sensors`` is a mapping with the trunk and joint state at the time of the step
-(:data:`SENSORS`; docs/deploy.md gives the units and frames). Targets go to position servos with
+``sensors`` is a mapping with the robot's measurements at the time of the step:
+:attr:`Controller.sensor_sizes` names them. A controller with the state estimator (controller.json
+``control.estimator``) reads what a Go1 measures (:data:`ROBOT_SENSORS`: IMU, joint encoders,
+foot forces); one without it, the trunk state (:data:`SENSORS`: velocity, height, ...).
+docs/deploy.md gives the units and frames. Targets go to position servos with
 the ``robot.kp`` / ``robot.kd`` of the export. A step is :meth:`ControllerCore.observe`, the ONNX
 actor, :meth:`ControllerCore.act`: what ``hopftrack.env.LocomotionEnv`` runs in simulation.
 """
@@ -28,7 +31,8 @@ import os
 import numpy as np
 
 from .core import ControllerCore, ControlParams
-from .layout import SENSORS
+from .layout import ROBOT_SENSORS, SENSORS  # noqa: F401 (ROBOT_SENSORS: named in the docs)
+from .rotations import quat_to_rpy
 
 FORMAT = "hopftrack-controller-v2"
 SPEC_FILE = "controller.json"
@@ -76,6 +80,7 @@ class Controller:
             raise ControllerError(f"{where!r} is incomplete or malformed "
                                   f"({type(exc).__name__}: {exc}); export the policy again") from None
         self.core = ControllerCore(self.params, 1)
+        self.sensor_sizes = self.params.sensors
         self.dt = self.params.dt
         self.speed_range = self.params.speed_range
         if self.core.obs_dim != self.obs_dim or len(self.params.robot.nominal) != 12:
@@ -101,9 +106,11 @@ class Controller:
     def reset(self, sensors=None) -> None:
         """Back to the start of an episode: TG on its limit cycle at the gait's phase offsets,
         previous action 0, TG parameters of the zero action; the yaw of ``sensors`` (if given)
-        becomes the heading reference (observation ``rpy[2]`` is yaw minus it)."""
-        yaw = 0.0 if sensors is None else float(self._sensor(sensors, "rpy")[0, 2])
+        becomes the heading reference (observation ``rpy[2]`` is yaw minus it); the state
+        estimator starts again at the next step."""
+        yaw = 0.0 if sensors is None else float(self._rpy(sensors)[2])
         self.core.reset(np.array([0]), yaw)
+        self.core.trunk = None
         self.steps = 0
 
     @property
@@ -128,13 +135,12 @@ class Controller:
         return float(self.core.reference_speed()[0])
 
     # ---------------------------------------------------------------------------- one step
-    @staticmethod
-    def _sensor(sensors, name: str) -> np.ndarray:
-        n = SENSORS[name]
+    def _sensor(self, sensors, name: str) -> np.ndarray:
+        n = self.sensor_sizes[name]
         try:
             v = sensors[name]
         except (KeyError, TypeError):
-            raise ControllerError(f"sensor {name!r} is missing; a step needs {', '.join(SENSORS)}") from None
+            raise ControllerError(f"sensor {name!r} is missing; a step needs {', '.join(self.sensor_sizes)}") from None
         try:
             a = np.asarray(v, dtype=np.float64)
         except (TypeError, ValueError):
@@ -145,7 +151,7 @@ class Controller:
 
     def observation(self, sensors, target_speed: float) -> np.ndarray:
         """The actor's input (obs_dim,) float64, assembled in the order of the export's layout."""
-        arrays = {name: self._sensor(sensors, name) for name in SENSORS}
+        arrays = {name: self._sensor(sensors, name) for name in self.sensor_sizes}
         obs = self.core.observe(arrays, np.array([float(target_speed)]), np.array([self.steps == 0]))[1][0]
         if not np.isfinite(obs).all():
             raise ControllerError("a sensor value is NaN or infinite")
@@ -188,13 +194,27 @@ class Controller:
         if not math.isfinite(v):
             raise ControllerError(f"target speed {target_speed!r} is not a finite number")
         v = min(max(v, self.speed_range[0]), self.speed_range[1])
-        return self.apply(self.policy(self.observation(sensors, v)))
+        action = self.policy(self.observation(sensors, v))
+        if not np.isfinite(action).all():
+            raise ControllerError("the policy's action is NaN or infinite (a broken actor.onnx?); stop the robot")
+        return self.apply(action)
 
     # ---------------------------------------------------------------------------- safety
+    def _rpy(self, sensors) -> np.ndarray:
+        """(3,) roll, pitch, yaw of ``sensors`` (from the IMU's quaternion with the estimator)."""
+        if self.core.estimator is None:
+            return self._sensor(sensors, "rpy")[0]
+        q = self._sensor(sensors, "imu_quaternion")[0]
+        return quat_to_rpy(q / np.linalg.norm(q)) if np.linalg.norm(q) > 0 else np.full(3, np.nan)
+
     def fallen(self, sensors) -> str | None:
-        """Why the robot counts as fallen (the training env's thresholds), or None."""
-        h = float(self._sensor(sensors, "base_height")[0, 0])
-        roll, pitch = (float(v) for v in self._sensor(sensors, "rpy")[0, :2])
+        """Why the robot counts as fallen (the training env's thresholds), or None. With the
+        estimator the height is its estimate at the last step (none before the first)."""
+        if self.core.estimator is None:
+            h = float(self._sensor(sensors, "base_height")[0, 0])
+        else:
+            h = float(self.core.trunk["base_height"][0]) if self.core.trunk is not None else math.inf
+        roll, pitch = (float(v) for v in self._rpy(sensors)[:2])
         if not (math.isfinite(h) and math.isfinite(roll) and math.isfinite(pitch)):
             return "a trunk sensor value is NaN or infinite"
         if h < self.fall["min_height"]:

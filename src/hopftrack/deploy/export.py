@@ -31,8 +31,8 @@ import shutil
 import numpy as np
 
 import hopftrack.control
-from hopftrack.control import ACTION_DIM, ACTION_LAYOUT, SENSORS
-from hopftrack.control.layout import SENSOR_DOC
+from hopftrack.control import ACTION_DIM, ACTION_LAYOUT
+from hopftrack.control.layout import ROBOT_SENSOR_DOC, SENSOR_DOC
 from hopftrack.control.runtime import FORMAT, Controller
 from hopftrack.env.config import CONTROL_HZ
 from hopftrack.env.control import control_params
@@ -86,6 +86,7 @@ def controller_spec(policy, robot=None) -> dict:
     env = policy.config.env
     robot = robot or robot_for(env)
     params = control_params(env, robot)
+    doc = ROBOT_SENSOR_DOC if params.estimator is not None else SENSOR_DOC
     obs_dim = sum(row[1] for row in params.obs_layout)
     return {
         "format": FORMAT,
@@ -99,7 +100,7 @@ def controller_spec(policy, robot=None) -> dict:
         "observation": {"size": obs_dim, "layout": _layout(params.obs_layout)},
         "action": {"size": ACTION_DIM, "layout": _layout(ACTION_LAYOUT), "clip": [-1.0, 1.0],
                    "nan": "becomes 0 before clipping"},
-        "sensors": {k: {"size": n, "unit": SENSOR_DOC[k][0], "meaning": SENSOR_DOC[k][1]} for k, n in SENSORS.items()},
+        "sensors": {k: {"size": n, "unit": doc[k][0], "meaning": doc[k][1]} for k, n in params.sensors.items()},
         "servo": {"kp": robot.kp, "kd": robot.kd, "torque_limits": [float(v) for v in robot.torque_limit()],
                   "standing_height": robot.standing_height},
         "safety": {

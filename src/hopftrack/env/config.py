@@ -1,6 +1,7 @@
 """The environment's configuration: one section per stage of the data flow.
 
-``EnvConfig`` = ``physics`` (robot servos, timestep, threads) -> ``tg`` (the trajectory
+``EnvConfig`` = ``physics`` (robot servos, timestep, threads) -> ``sensors`` (what the robot
+measures, the state estimator: ``hopftrack.env.sensors``; off by default) -> ``tg`` (the trajectory
 generator, ``hopftrack.tg``) -> ``action`` (residuals) -> ``command`` (target speeds) ->
 ``reward`` (``hopftrack.env.rewards``) -> ``observation`` (optional channels) -> ``control`` (the
 controller's terms by name) -> ``episode`` (length, resets, falls), and
@@ -20,6 +21,7 @@ from hopftrack.config import Section, get_path
 from hopftrack.control.terms import make_params
 from hopftrack.env.randomization import RandomizationConfig
 from hopftrack.env.rewards import RewardConfig
+from hopftrack.env.sensors import SensorConfig
 from hopftrack.env.termination import FallCriteria
 from hopftrack.robot.model import ABAD_JOINTS, DEFAULT_KD, DEFAULT_KP, DEFAULT_TIMESTEP
 from hopftrack.tg import TGConfig
@@ -200,6 +202,7 @@ class EnvConfig(Section):
     num_envs: int = Field(64, ge=1, le=65536)
     """environments stepped together"""
     physics: PhysicsConfig = PhysicsConfig()
+    sensors: SensorConfig = SensorConfig()
     tg: TGConfig = TGConfig()
     action: ActionConfig = ActionConfig()
     command: CommandConfig = CommandConfig()

@@ -1,6 +1,7 @@
 """The controller's parameters from the configuration tree: the one place where config fields
 become :class:`hopftrack.control.ControlParams` (the env runs the core with them, the export
-writes them into ``controller.json``). A term of the controller is present when the config
+writes them into ``controller.json``), the state estimator's among them when
+``env.sensors.estimator`` is on. A term of the controller is present when the config
 field named in :data:`TERM_CONFIG` is set (non-zero, non-empty), or when ``env.control.terms``
 names it with its parameters (the way for a term with no field of its own); docs/env.md's
 table of the controller terms is generated from both.
@@ -8,7 +9,7 @@ table of the controller terms is generated from both.
 
 from __future__ import annotations
 
-from hopftrack.control import ControlParams, RobotParams
+from hopftrack.control import ControlParams, EstimatorParams, RobotParams
 from hopftrack.control.terms import TERMS, make_params
 from hopftrack.env.config import CONTROL_HZ, TERM_CONFIG, EnvConfig
 from hopftrack.robot import JOINT_NAMES, Robot
@@ -40,4 +41,13 @@ def control_params(cfg: EnvConfig, robot: Robot) -> ControlParams:
     """The controller of an env config on ``robot``."""
     return ControlParams(dt=1.0 / CONTROL_HZ, tg=cfg.tg.params, robot=robot_params(robot),
                          residual_scale=tuple(float(v) for v in cfg.action.joint_residual_scales()),
-                         speed_range=tuple(float(v) for v in cfg.command.speed_range), terms=term_params(cfg))
+                         speed_range=tuple(float(v) for v in cfg.command.speed_range), terms=term_params(cfg),
+                         estimator=estimator_params(robot) if cfg.sensors.estimator else None)
+
+
+def estimator_params(robot: Robot) -> EstimatorParams:
+    """The state estimator on ``robot``: its legs, and the contact force ramps at 0.5-0.8 (a
+    trotting foot) and 0.1-0.2 (every foot, standing) of its weight."""
+    weight = float(robot.model.body_subtreemass[robot.trunk_body]) * 9.81
+    return EstimatorParams(legs=robot.leg_chain(), contact_force=(0.5 * weight, 0.8 * weight),
+                           stand_force=(0.1 * weight, 0.2 * weight))

@@ -35,6 +35,7 @@ from hopftrack.env.mirror import MirrorMaps
 from hopftrack.env.physics import BatchedPhysics
 from hopftrack.env.randomization import Randomizer
 from hopftrack.env.rewards import RewardInputs, reward_terms, total_reward
+from hopftrack.env.sensors import SensorModel
 from hopftrack.env.state import RobotState
 from hopftrack.env.termination import fallen
 from hopftrack.errors import UsageError
@@ -44,7 +45,7 @@ from hopftrack.robot import Robot, load_robot
 def robot_for(cfg: EnvConfig) -> Robot:
     """Our Go1 with the config's servo gains, timestep and ground friction."""
     p = cfg.physics
-    robot = load_robot(kp=p.kp, kd=p.kd, timestep=p.timestep)
+    robot = load_robot(kp=p.kp, kd=p.kd, timestep=p.timestep, robot_sensors=cfg.sensors.estimator)
     if p.friction is not None:  # the floor's friction decides every floor contact (geom priority)
         m = robot.model
         floor = int(np.flatnonzero(m.geom_type == mujoco.mjtGeom.mjGEOM_PLANE)[0])
@@ -91,6 +92,8 @@ class LocomotionEnv:
         self._target_override: np.ndarray | None = None
         rc = config.randomization
         self.randomizer = Randomizer(rc, self.physics, self.robot, self.dt) if rc.active else None
+        self.sensor_model = SensorModel(config.sensors, self.physics, self.state, self.dt) if config.sensors.estimator else None
+        self._readings: dict | None = None  # the sensor model's last reading
         self._fresh = np.ones(n, bool)  # envs reset since their last step (latency buffer restarts)
         self.reset_all()
 
@@ -147,7 +150,9 @@ class LocomotionEnv:
         self.episode_length[envs] = 0
         self.prev_actions[envs] = 0.0
         self.prev_prev_actions[envs] = 0.0
-        self.control.reset(envs, self.state.rpy[envs, 2])
+        self.control.reset(envs, self.state.rpy[envs, 2])  # the IMU's yaw drift starts from 0 here too
+        if self.sensor_model is not None:
+            self.sensor_model.reset(envs, self.rng)
         if self.randomizer is not None:
             self.randomizer.resample(envs, self.rng, self.episode_length)
             self._fresh[envs] = True
@@ -179,6 +184,8 @@ class LocomotionEnv:
         out["rng"] = json.dumps(self.rng.bit_generator.state)
         if self.randomizer is not None:
             out |= self.randomizer.get_state() | {"fresh": self._fresh.copy()}
+        if self.sensor_model is not None:
+            out |= self.sensor_model.get_state()
         return out
 
     def set_state(self, s: dict) -> None:
@@ -200,28 +207,47 @@ class LocomotionEnv:
         if self.randomizer is not None:
             self.randomizer.set_state(s, a)
             self._fresh[:] = a(s["fresh"])
+        if self.sensor_model is not None:
+            self.sensor_model.set_state(s, a)
 
     # ---------------------------------------------------------------------------- observation
     def reference_speed(self) -> np.ndarray:
         return self.control.reference_speed()
 
-    def sensors(self) -> dict[str, np.ndarray]:
-        """What the robot's sensors give the controller, per env (:data:`hopftrack.control.SENSORS`)."""
+    def true_state(self) -> dict[str, np.ndarray]:
+        """The simulator's true trunk and joint state, per env (:data:`hopftrack.control.SENSORS`)."""
         st = self.state
         return {"base_linvel": st.base_linvel, "base_height": st.base_pos[:, 2], "rpy": st.rpy,
                 "base_angvel": st.base_angvel, "joint_pos": st.joint_pos, "joint_vel": st.joint_vel}
 
+    def sensors(self) -> dict[str, np.ndarray]:
+        """What the controller read at the last observation, per env: the sensor model's reading
+        (:data:`hopftrack.control.ROBOT_SENSORS`) with ``env.sensors.estimator`` on, else the true
+        state (:meth:`true_state`)."""
+        return self.true_state() if self.sensor_model is None else self._readings
+
+    @property
+    def asymmetric(self) -> bool:
+        """Whether the actor's observation differs from the clean one (the critic's)."""
+        return self.randomizer is not None or self.sensor_model is not None
+
     def observation(self) -> np.ndarray:
-        """The clean observation of the current state (changes nothing)."""
-        return self.control.observation(self.sensors(), self.target_speed)
+        """The clean observation of the current state, from the true state (changes nothing)."""
+        return self.control.observation(self.true_state(), self.target_speed)
 
     def observe(self, fresh: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """The observation stage of a step: the controller's observation of the sensors,
-        (clean, the actor's: with the randomisation's sensor noise if any); the controller's
-        terms measure from the actor's, their memory restarting in the ``fresh`` envs (just
-        reset). :meth:`step` and :meth:`reset_all` end with it."""
+        (clean: of the true state, the actor's: of the sensors through the estimator if any, with
+        the randomisation's observation noise if any); the controller's terms measure from the
+        actor's, their memory restarting in the ``fresh`` envs (just reset). :meth:`step` and
+        :meth:`reset_all` end with it."""
         noise = None if self.randomizer is None else (lambda o: self.randomizer.noisy(o, self.rng))
-        obs, actor = self.control.observe(self.sensors(), self.target_speed, fresh, noise)
+        truth = self.true_state()
+        if self.sensor_model is None:
+            obs, actor = self.control.observe(truth, self.target_speed, fresh, noise)
+        else:
+            self._readings = self.sensor_model.read(self.rng, advance=not self.unstepped)
+            obs, actor = self.control.observe(self._readings, self.target_speed, fresh, noise, truth=truth)
         self.obs[:], self.actor_obs[:] = obs, actor
         return obs, actor
 
@@ -316,8 +342,9 @@ class LocomotionEnv:
         self._update_commands(terminated | truncated)
         self._auto_reset(terminated | truncated, info)
         obs, noisy = self.observe(terminated | truncated)
-        if self.randomizer is not None:
+        if self.asymmetric:
             info["critic_obs"] = obs  # the clean observation, for an asymmetric critic
+        if self.randomizer is not None:
             info["pushes"] = self.randomizer.pushes.copy()
         return noisy, reward, terminated, truncated, info
 

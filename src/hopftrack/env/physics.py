@@ -55,6 +55,12 @@ class BatchedPhysics:
         return self.state[:, self._qvel]
 
     @property
+    def substep_sensordata(self) -> np.ndarray:
+        """(num_envs, substeps, nsensordata) the sensors after each physics step of the last
+        control step (after a reset: the reset state's, repeated)."""
+        return self._out_sensor
+
+    @property
     def time(self) -> np.ndarray:
         return self.state[:, 0]
 
@@ -72,6 +78,7 @@ class BatchedPhysics:
             mujoco.mj_forward(m, d)
             mujoco.mj_getState(m, d, self.state[i], _SPEC)
             self.sensordata[i] = d.sensordata
+            self._out_sensor[i] = d.sensordata
 
     def step(self, joint_targets: np.ndarray) -> None:
         """One control step: holds the position targets (num_envs, 12, canonical order) for

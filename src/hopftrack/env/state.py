@@ -4,16 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from hopftrack.control.rotations import quat_to_rpy
 from hopftrack.env.physics import BatchedPhysics
-
-
-def quat_to_rpy(q: np.ndarray) -> np.ndarray:
-    """(..., 4) unit quaternions (w, x, y, z) -> (..., 3) roll, pitch, yaw (ZYX Euler)."""
-    w, x, y, z = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
-    roll = np.arctan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))
-    pitch = np.arcsin(np.clip(2 * (w * y - z * x), -1.0, 1.0))
-    yaw = np.arctan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
-    return np.stack([roll, pitch, yaw], axis=-1)
 
 
 def rotate_to_body(q: np.ndarray, v: np.ndarray) -> np.ndarray:

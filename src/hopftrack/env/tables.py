@@ -10,7 +10,7 @@ import json
 import re
 
 from hopftrack.config import default_of, leaf_fields, type_name
-from hopftrack.control.layout import SENSOR_DOC, SENSORS
+from hopftrack.control.layout import ROBOT_SENSOR_DOC, ROBOT_SENSORS, SENSOR_DOC, SENSORS
 from hopftrack.control.terms import TERMS
 from hopftrack.env.config import TERM_CONFIG, EnvConfig
 from hopftrack.env.observation import ACTION_LAYOUT, EXTRA_CHANNELS, OBS_LAYOUT
@@ -57,11 +57,13 @@ def terms_table() -> str:
     return "\n".join(rows) + "\n"
 
 
-def sensors_table() -> str:
-    """The exported controller's inputs: ``hopftrack.control.SENSORS`` with the units and frames
-    of ``hopftrack.control.layout.SENSOR_DOC``."""
+def sensors_table(robot: bool = False) -> str:
+    """The exported controller's inputs: ``hopftrack.control.SENSORS`` (the trunk state: a
+    controller without the state estimator) or, with ``robot``, ``ROBOT_SENSORS`` (what a Go1
+    measures: a controller with it), with their units and frames."""
+    sizes, doc = (ROBOT_SENSORS, ROBOT_SENSOR_DOC) if robot else (SENSORS, SENSOR_DOC)
     rows = ["| key | size | unit | meaning, frame |", "|---|---|---|---|"]
-    rows += [f"| `{k}` | {n} | {SENSOR_DOC[k][0]} | {_md(SENSOR_DOC[k][1])} |" for k, n in SENSORS.items()]
+    rows += [f"| `{k}` | {n} | {doc[k][0]} | {_md(doc[k][1])} |" for k, n in sizes.items()]
     return "\n".join(rows) + "\n"
 
 

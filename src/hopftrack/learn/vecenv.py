@@ -46,7 +46,7 @@ class RslRlVecEnv(VecEnv):
             obs, actor = env.observe(np.ones(env.num_envs, bool))
         else:
             obs, actor = env.obs, env.actor_obs
-        return self._td(actor, obs if env.randomizer is not None else None)
+        return self._td(actor, obs if env.asymmetric else None)
 
     def step(self, actions: torch.Tensor):
         obs, reward, terminated, truncated, info = self.env.step(actions.detach().cpu().numpy())

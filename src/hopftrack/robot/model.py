@@ -21,7 +21,13 @@ base_linvel        3   trunk linear velocity in the trunk frame (velocimeter; th
 foot_contact       4   1 if the leg's calf body (foot) touches the floor
 body_contact       9   1 if trunk, a hip or a thigh body touches the floor
 torque            12   actuator force = joint torque (gear 1), canonical order
+accelerometer      3   specific force at the trunk origin, trunk frame (``robot_sensors=True`` only)
+foot_force        12   net contact force on each calf body (foot), world frame (``robot_sensors=True`` only)
 ================  ===  =======================================================
+
+The last two are what a Go1's IMU and foot sensors measure (the env's sensor model,
+``hopftrack.env.sensors``, adds their noise); they are added only when asked for, so that a
+model without them steps exactly as before.
 """
 
 from __future__ import annotations
@@ -123,6 +129,33 @@ class Robot:
             [np.flatnonzero(self.model.jnt_qposadr == a)[0] for a in self.qpos_adr]
         )
 
+    def leg_chain(self) -> dict:
+        """The legs as kinematic chains, for the controller's leg kinematics
+        (:mod:`hopftrack.control.kinematics`): per leg (FR, FL, RR, RL) and joint (ab/ad, thigh,
+        knee) the joint's body position in its parent's frame (m), that body's rotation (3 x 3),
+        the joint's anchor in the body (m) and its axis; the foot sphere's centre in the calf frame
+        and its radius (m). Plain lists (JSON). RobotError if a leg is not a chain of three bodies
+        hanging from the trunk, ending in a sphere foot."""
+        m = self.model
+        out = {"body_pos": [], "body_rot": [], "joint_pos": [], "axis": [], "foot_pos": [], "foot_radius": []}
+        for leg, joints in zip(LEGS, self._joint_ids.reshape(4, 3)):
+            hip, thigh, calf = m.jnt_bodyid[joints]
+            if [m.body_parentid[hip], m.body_parentid[thigh], m.body_parentid[calf]] != [self.trunk_body, hip, thigh]:
+                raise RobotError(f"the {leg} leg is not a chain trunk -> hip -> thigh -> calf body; "
+                                 "the state estimator needs one")
+            feet = [g for g in range(m.ngeom) if m.geom_bodyid[g] == calf and m.geom_type[g] == mujoco.mjtGeom.mjGEOM_SPHERE]
+            if not feet:
+                raise RobotError(f"the {leg} calf has no sphere foot; the state estimator needs one")
+            rot = np.zeros(9)
+            out["body_pos"].append([m.body_pos[b].tolist() for b in (hip, thigh, calf)])
+            out["body_rot"].append([(mujoco.mju_quat2Mat(rot, m.body_quat[b]), rot.reshape(3, 3).tolist())[1]
+                                    for b in (hip, thigh, calf)])
+            out["joint_pos"].append([m.jnt_pos[j].tolist() for j in joints])
+            out["axis"].append([m.jnt_axis[j].tolist() for j in joints])
+            out["foot_pos"].append(m.geom_pos[feet[0]].tolist())
+            out["foot_radius"].append(float(m.geom_size[feet[0], 0]))
+        return out
+
     def torque_limit(self) -> np.ndarray:
         return self.model.actuator_forcerange[self.actuator, 1].copy()
 
@@ -148,7 +181,7 @@ def default_xml() -> str:
     return str(resources.files("hopftrack.robot").joinpath("go1.xml"))
 
 
-def _add_sensors(spec: mujoco.MjSpec, trunk: str, bodies: dict, actuators: list[str]) -> None:
+def _add_sensors(spec: mujoco.MjSpec, trunk: str, bodies: dict, actuators: list[str], robot_sensors: bool) -> None:
     """Adds hopftrack's sensors (see the module docstring) to ``spec``."""
     trunk_body = spec.body(trunk)
     trunk_body.add_site(name="hopftrack_base", pos=[0, 0, 0])
@@ -191,6 +224,12 @@ def _add_sensors(spec: mujoco.MjSpec, trunk: str, bodies: dict, actuators: list[
             objtype=mujoco.mjtObj.mjOBJ_ACTUATOR,
             objname=act,
         )
+    if robot_sensors:
+        spec.add_sensor(name="accelerometer", type=mujoco.mjtSensor.mjSENS_ACCELEROMETER,
+                        objtype=mujoco.mjtObj.mjOBJ_SITE, objname="hopftrack_base")
+        for leg in LEGS:  # data: force; reduce: net force (world frame); one result
+            spec.add_sensor(name=f"{leg}_foot_force", type=mujoco.mjtSensor.mjSENS_CONTACT,
+                            objtype=mujoco.mjtObj.mjOBJ_BODY, objname=bodies[f"{leg}_calf"], intprm=[2, 3, 1])
 
 
 def load_robot(
@@ -203,6 +242,7 @@ def load_robot(
     kp: float = DEFAULT_KP,
     kd: float = DEFAULT_KD,
     timestep: float = DEFAULT_TIMESTEP,
+    robot_sensors: bool = False,
 ) -> Robot:
     """Loads a 12-joint quadruped MJCF and adds hopftrack's sensors.
 
@@ -211,7 +251,8 @@ def load_robot(
     defaults to ``<canonical>_joint`` (our file's and MuJoCo Menagerie's convention). Every joint
     must be driven by exactly one actuator; position actuators get the gains ``kp``/``kd``.
     The nominal pose defaults to ab/ad +-0.1 (right +, left -), thigh ``theta0``, knee
-    ``-2 theta0``: the foot then stands under the hip.
+    ``-2 theta0``: the foot then stands under the hip. ``robot_sensors`` adds the accelerometer
+    and the foot force sensors.
 
     Steps: :func:`_check_arguments`, :func:`_parse`, :func:`_find_parts` (trunk, leg bodies,
     actuators), :func:`_add_sensors`, compile, :func:`_set_servo_gains`, :func:`_sensor_slices`,
@@ -222,7 +263,7 @@ def load_robot(
     _check_arguments(path, joint_map, kp, kd, timestep)
     spec = _parse(path)
     trunk, bodies, act_names = _find_parts(spec, path, joint_map)
-    _add_sensors(spec, trunk, bodies, act_names)
+    _add_sensors(spec, trunk, bodies, act_names, robot_sensors)
     changes = _apply_physics(spec, joint_map, timestep)
     model = spec.compile()
     jid = [model.joint(joint_map[n]).id for n in JOINT_NAMES]
@@ -326,14 +367,22 @@ def _set_servo_gains(model: mujoco.MjModel, aid: np.ndarray, kp: float, kd: floa
 
 
 def _sensor_slices(model: mujoco.MjModel) -> dict[str, slice]:
-    adr = int(model.sensor("base_linvel").adr[0])
-    return {
-        "base_linvel": slice(adr, adr + 3),
+    def block(first: str, size: int) -> slice:
+        adr = int(model.sensor(first).adr[0])
+        return slice(adr, adr + size)
+
+    out = {
+        "base_linvel": block("base_linvel", 3),
         "foot_contact": _consecutive(model, [f"{leg}_foot_contact" for leg in LEGS]),
         "body_contact": _consecutive(model, ["trunk_body_contact"]
                                      + [f"{leg}_{p}_body_contact" for leg in LEGS for p in ("hip", "thigh")]),
         "torque": _consecutive(model, [f"{n}_torque" for n in JOINT_NAMES]),
     }
+    names = {model.sensor(i).name for i in range(model.nsensor)}
+    if "accelerometer" in names:
+        out["accelerometer"] = block("accelerometer", 3)
+        out["foot_force"] = block("FR_foot_force", 12)  # added in leg order, 3 each
+    return out
 
 
 def _standing_pose(model: mujoco.MjModel, qpos_adr: np.ndarray, nominal: np.ndarray, trunk_id: int,
