@@ -2,7 +2,8 @@
 
 A recipe is an ordered list of steps, each ``train`` (a preset, method, seed, steps, dotted-path
 overrides and an optional ``init_from`` naming an earlier step of the same recipe or
-``RECIPE:STEP`` of another) or ``configure`` (env overrides applied to the previous step's policy,
+``RECIPE:STEP`` of another, or ``init_from_policy`` naming a shipped policy, whose actor starts
+the run) or ``configure`` (env overrides applied to the previous step's policy,
 no training). ``hopftrack recipe NAME --out DIR`` runs the plan, the steps another recipe's step
 needs first, each into ``DIR/<step>``, through the same code as ``hopftrack train`` (the
 :class:`~hopftrack.learn.trainer.Trainer`, its ``--resume``) and ``hopftrack configure``
@@ -34,7 +35,7 @@ from hopftrack.learn.trainer import CHECKPOINT, Trainer
 RECIPES_FILE = os.path.join(os.path.dirname(__file__), "recipes.json")
 FINAL = "policy"  # DIR/policy: the recipe's final policy
 STEP_NAME = re.compile(r"^[a-z0-9][a-z0-9_]*$")
-TRAIN_KEYS = {"preset", "method", "seed", "steps", "overrides", "init_from"}
+TRAIN_KEYS = {"preset", "method", "seed", "steps", "overrides", "init_from", "init_from_policy"}
 #: fields a step may have run with other values than the recipe's: speed only (threads, logging)
 BOOKKEEPING = ("runner.", "env.physics.nthread")
 
@@ -50,6 +51,7 @@ class Step:
     steps: int = 0
     overrides: dict[str, Any] = field(default_factory=dict)  # train: dotted paths; configure: env.* paths
     init_from: tuple[str, str] | None = None  # (recipe, step) whose run starts this one
+    init_from_policy: str | None = None  # or a shipped policy (its actor)
     was: str | None = None  # the run folder this step stands for in the shipped config.json
     note: str | None = None
 
@@ -125,8 +127,15 @@ def _parse_step(recipe: str, i: int, raw: Any, earlier: dict[str, Step]) -> Step
         if not other and earlier[step].kind != "train":
             raise _bad(where, f"init_from {ref!r} is a configure step; name a train step")
         init = (other or recipe, step)
+    policy = body.get("init_from_policy")
+    if policy is not None:
+        from hopftrack.learn.policy import shipped_policies
+
+        if ref is not None or policy not in shipped_policies():
+            raise _bad(where, f"init_from_policy {policy!r}: name one shipped policy ({', '.join(shipped_policies())}), "
+                              "without init_from")
     return Step(kind="train", preset=preset, method=method, seed=seed, steps=steps, overrides=dict(overrides),
-                init_from=init, **common)
+                init_from=init, init_from_policy=policy, **common)
 
 
 def parse_recipes(data: Any) -> dict[str, Recipe]:
@@ -208,6 +217,8 @@ def train_config(step: Step, out: str, threads: int | None = None):
     flags = {"method": step.method, "seed": step.seed, "steps": step.steps, **step.overrides}
     if step.init_from is not None:
         flags["init_from"] = os.path.join(out, step.init_from[1])
+    if step.init_from_policy is not None:
+        flags["init_from"] = step.init_from_policy
     if threads is not None:
         flags |= {"runner.torch_threads": threads, "env.physics.nthread": threads}
     try:
@@ -262,6 +273,8 @@ def command(recipes: dict[str, Recipe], step: Step, out: str, resume: bool = Fal
              *(f"--{k} {_flag_value(v)}" for k, v in overrides.items())]
     if step.init_from is not None:
         parts.append(f"--init_from {shlex.quote(os.path.join(out, step.init_from[1]))}")
+    if step.init_from_policy is not None:
+        parts.append(f"--init_from {step.init_from_policy}")
     parts.append(f"--out {d}")
     if resume:
         parts.append("--resume")
@@ -356,6 +369,8 @@ def markdown_table(recipes: dict[str, Recipe]) -> str:
                 what = f"`train --config {s.preset} --seed {s.seed}" + (f" {flags}" if flags else "") + "`"
                 if s.init_from is not None:
                     what += f" from `{s.init_from[1]}`"
+                if s.init_from_policy is not None:
+                    what += f" from the shipped `{s.init_from_policy}`"
             if s.recipe != name:
                 what += f", {s.recipe}'s step"
             rows.append(f"| {name} | `{s.name}` | {what} | {f'{s.steps / 1e6:g} M' if s.kind == 'train' else '-'} |")

@@ -36,7 +36,7 @@ above; scale them all with ``env.sensors.scale``.
 from __future__ import annotations
 
 import numpy as np
-from pydantic import Field
+from pydantic import Field, field_validator
 
 from hopftrack.config import Section
 from hopftrack.control.rotations import quat_to_rpy
@@ -77,6 +77,14 @@ class SensorConfig(Section):
     """offset of each foot's force sensor per episode, uniform in +-this (N)"""
     foot_force_noise: float = Field(5.0, ge=0.0, le=100.0)
     """foot force white noise (N)"""
+
+    @field_validator("foot_force_scale")
+    @classmethod
+    def _gain_range(cls, v):
+        lo, hi = v
+        if not 0.1 <= lo <= hi <= 10.0:
+            raise ValueError("need 0.1 <= low <= high <= 10")
+        return v
 
 
 def rpy_to_quat(rpy: np.ndarray) -> np.ndarray:
