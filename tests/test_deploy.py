@@ -61,7 +61,8 @@ def test_export_folder_holds_the_contract(tiny_policy, export_dir):
     from hopftrack.robot import JOINT_NAMES
     from hopftrack.tg import gait_offsets
 
-    assert sorted(os.listdir(export_dir)) == ["actor.onnx", "controller.json", "hopftrack_runtime", "pyproject.toml"]
+    assert sorted(os.listdir(export_dir)) == [".hopftrack", "actor.onnx", "controller.json", "hopftrack_runtime",
+                                              "pyproject.toml"]
     assert not [p for p in os.listdir(os.path.dirname(export_dir)) if ".tmp-" in p or ".old-" in p]
     spec = json.load(open(os.path.join(export_dir, "controller.json")))
     policy = load_policy(tiny_policy)
@@ -329,9 +330,13 @@ def _broken(export_dir, tmp_path, how):
         json.dump(data, open(spec, "w"))
     elif how == "no-actor":
         os.remove(os.path.join(d, "actor.onnx"))
-    elif how == "garbage-actor":
+    elif how in ("garbage-actor", "swapped-actor"):
         with open(os.path.join(d, "actor.onnx"), "wb") as f:
             f.write(b"not an onnx model")
+        if how == "garbage-actor":  # an export without the digest (older): the model itself is checked
+            data = json.load(open(spec))
+            del data["verification"]["actor_sha256"]
+            json.dump(data, open(spec, "w"))
     return d
 
 
@@ -342,6 +347,7 @@ def _broken(export_dir, tmp_path, how):
     ("no-config", "lacks 'config'"),
     ("no-actor", "has no actor.onnx"),
     ("garbage-actor", "not a loadable ONNX model"),
+    ("swapped-actor", "is not the actor exported with controller.json"),
 ])
 def test_bad_export_folder_is_one_line_exit_2(export_dir, tmp_path, cli, how, match):
     d = _broken(export_dir, tmp_path, how)
@@ -369,7 +375,18 @@ def test_export_out_refuses_and_replaces(tiny_policy, export_dir, tmp_path, cli)
     r = cli("export", "--policy", tiny_policy, "--out", again)
     assert r.returncode == 0, r.stderr
     assert "runtime vs env" in r.stdout
-    assert sorted(os.listdir(again)) == ["actor.onnx", "controller.json", "hopftrack_runtime", "pyproject.toml"]
+    assert sorted(os.listdir(again)) == [".hopftrack", "actor.onnx", "controller.json", "hopftrack_runtime",
+                                         "pyproject.toml"]
+    # a folder of someone else's that holds a controller.json is not an export: refused, nothing touched
+    foreign = tmp_path / "foreign"
+    (foreign / "src").mkdir(parents=True)
+    (foreign / "controller.json").write_text("{}")
+    (foreign / "src" / "main.c").write_text("int main;")
+    assert "not written by hopftrack" in _one_line_error(cli("export", "--policy", tiny_policy, "--out", foreign))
+    # --force writes the export's files into it and deletes nothing
+    assert cli("export", "--policy", tiny_policy, "--out", foreign, "--force").returncode == 0
+    assert (foreign / "src" / "main.c").read_text() == "int main;" and (foreign / "actor.onnx").is_file()
+    assert not (foreign / ".hopftrack").exists()  # still not ours: never replaced whole
     (tmp_path / "empty").mkdir()
     assert cli("export", "--policy", tiny_policy, "--out", tmp_path / "empty").returncode == 0
     assert not [p for p in os.listdir(tmp_path) if ".tmp-" in p or ".old-" in p]

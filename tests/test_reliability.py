@@ -140,7 +140,7 @@ def full_disk(monkeypatch):
 def test_disk_full_during_eval_keeps_the_old_file_and_leaves_no_tmp(cli, tmp_path, tiny_policy, full_disk):
     out = tmp_path / "e.json"
     out.write_text("old")
-    line = one_line(cli("eval", "--policy", tiny_policy, "--seconds", "0.1", "--speeds", "0.4", "--json", out))
+    line = one_line(cli("eval", "--policy", tiny_policy, "--seconds", "0.1", "--speeds", "0.4", "--json", out), 1)
     assert "No space left" in line and str(out) in line
     assert out.read_text() == "old" and os.listdir(tmp_path) == ["e.json"]
 
@@ -150,14 +150,14 @@ def test_disk_full_during_train_is_one_line_without_tmp_files(cli, tmp_path, ful
     r = cli("train", "--out", run, "--steps", "128", "--env.num_envs", "16", "--ppo.num_steps_per_env", "8",
             "--ppo.num_mini_batches", "2", "--policy.hidden_dims", "16", "--runner.torch_threads", "1",
             "--env.physics.nthread", "1")
-    assert "No space left" in one_line(r)
+    assert "No space left" in one_line(r, 1)  # the machine, not the input: exit 1
     assert not [f for _, _, fs in os.walk(run) for f in fs if ".tmp" in f]
 
 
 def test_disk_full_during_demo_is_one_line(cli, tmp_path, tiny_policy, full_disk):
     r = cli("demo", "--policy", tiny_policy, "--out", tmp_path / "d", "--profile", "0.4",
             "--seconds-per-step", "0.2", "--eval-seconds", "0.1")
-    assert "No space left" in one_line(r)
+    assert "No space left" in one_line(r, 1)
     assert not [f for f in os.listdir(tmp_path / "d") if ".tmp" in f]
 
 
@@ -168,7 +168,7 @@ def test_disk_full_during_export_is_one_line(cli, tmp_path, tiny_policy, monkeyp
         raise OSError(errno.ENOSPC, "No space left on device")
 
     monkeypatch.setattr(torch.onnx, "export", no_space)
-    assert "No space left" in one_line(cli("export", "--policy", tiny_policy, "--onnx", tmp_path / "a.onnx"))
+    assert "No space left" in one_line(cli("export", "--policy", tiny_policy, "--onnx", tmp_path / "a.onnx"), 1)
     assert os.listdir(tmp_path) == []
 
 

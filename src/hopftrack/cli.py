@@ -11,6 +11,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import shlex
 import sys
 import typing
 
@@ -55,7 +56,11 @@ def config_overrides(args) -> dict:
     out = {}
     for k, v in vars(args).items():
         if k.startswith(CFG):
-            path, value = k[len(CFG):], parse_cli_value(v)
+            path = k[len(CFG):]
+            try:
+                value = parse_cli_value(v)
+            except UsageError as exc:
+                raise UsageError(f"--{path}: {exc}") from None
             if path in _SEQUENCE_FIELDS and not isinstance(value, list):
                 value = [value]
             out[path] = value
@@ -80,14 +85,51 @@ def _robot_args(p: argparse.ArgumentParser) -> None:
 
 
 def load_robot_from_args(args, physics=None):
-    from hopftrack.config import load_config_text
     from hopftrack.robot import load_robot
 
-    joint_map = load_config_text(args.joint_map, "--joint-map") if args.joint_map else None
+    joint_map = parse_joint_map(args.joint_map)
     kw = {} if physics is None else {"kp": physics.kp, "kd": physics.kd, "timestep": physics.timestep}
-    if joint_map is not None and not all(isinstance(v, str) for v in joint_map.values()):
-        raise UsageError("--joint-map must map canonical joint names to the file's joint names (strings)")
     return load_robot(args.robot, joint_map, **kw)
+
+
+def check_robot_args(args) -> None:
+    """``--joint-map`` validated before any work, and only beside ``--robot``."""
+    if args.joint_map is not None and args.robot is None:
+        raise UsageError("--joint-map belongs to --robot (the joints of that MJCF file)")
+    parse_joint_map(args.joint_map)
+
+
+def parse_joint_map(text: str | None) -> dict | None:
+    """``--joint-map``: a JSON object (inline or a file) from canonical joint names (FR_hip ..
+    RL_calf, each once) to the file's joint names (non-empty strings); anything else one line."""
+    from hopftrack.config import ConfigError, load_config_text
+    from hopftrack.robot import JOINT_NAMES
+
+    if text is None:
+        return None
+    stripped = text.strip()
+    if not stripped:
+        raise UsageError("--joint-map '': give a JSON object (or a file of one) mapping FR_hip..RL_calf")
+    if not stripped.startswith("{") and not os.path.isfile(text):
+        raise UsageError(f"--joint-map {text[:60]!r}: neither a JSON object nor an existing file")
+    try:
+        joint_map = load_config_text(text if stripped.startswith("{") else os.path.abspath(text), "--joint-map")
+    except ConfigError as exc:
+        raise UsageError(str(exc)) from None
+    unknown = [k for k in joint_map if k not in JOINT_NAMES]
+    if unknown:
+        raise UsageError(f"--joint-map: unknown joint {unknown[0]!r}; the keys are {', '.join(JOINT_NAMES)}")
+    bad = [k for k, v in joint_map.items() if not isinstance(v, str) or not v.strip()]
+    if bad:
+        raise UsageError(f"--joint-map: {bad[0]} -> {joint_map[bad[0]]!r}; each value must be a joint name of "
+                         "the MJCF file (a non-empty string)")
+    missing = [n for n in JOINT_NAMES if n not in joint_map]
+    if missing:
+        raise UsageError(f"--joint-map lacks {', '.join(missing[:3])}{' ...' if len(missing) > 3 else ''}; map "
+                         f"each of {', '.join(JOINT_NAMES)}")
+    if len(set(joint_map.values())) != len(joint_map):
+        raise UsageError("--joint-map maps two joints to the same name of the file")
+    return joint_map
 
 
 def _finite(value: float, flag: str, lo: float, hi: float) -> float:
@@ -106,6 +148,7 @@ def cmd_tg(args) -> int:
     _finite(args.seconds, "--seconds", 2.01, 3600.0)
     cfg = EnvConfig.build({}, {k.removeprefix("env."): v for k, v in config_overrides(args).items()})
     check_tg_setting(cfg.tg, args.amplitude, args.period)
+    check_robot_args(args)
     robot = load_robot_from_args(args, cfg.physics)
     res = run_tg_alone(cfg, args.amplitude, args.period, seconds=args.seconds, robot=robot)
     out = {k: v[0].item() for k, v in res.items()}
@@ -163,7 +206,7 @@ def cmd_train(args) -> int:
         args.out = f"runs/{probe.method}-{probe.seed}"
     check_out_dir(args.out)
     cfg, changes = train_config(args)
-    trainer = Trainer(cfg, args.out, resume=args.resume, evaluate=evaluate)
+    trainer = Trainer(cfg, args.out, resume=args.resume, evaluate=evaluate, force=args.force)
     if changes:
         print("resume: changed " + ", ".join(f"{p} {a!r} -> {b!r}" for p, a, b in changes), file=sys.stderr)
     for note in trainer.notes:
@@ -187,10 +230,11 @@ def cmd_eval(args) -> int:
     speeds = parse_speeds(args.speeds)
     seconds = check_seconds(args.seconds if args.seconds is not None else (20.0 if args.suite == "robust" else 50.0))
     for flag, suffix in (("json", None), ("markdown", None), ("plot", ".png")):
-        if getattr(args, flag):
+        if getattr(args, flag) is not None:  # --json '' is refused, not ignored
             writable_file(getattr(args, flag), f"--{flag}", suffix)
     if args.plot and not args.suite:
         raise UsageError("--plot belongs to a suite: add --suite robust or --suite range")
+    check_robot_args(args)
     policy = load_policy(args.policy)
     robot = None
     if args.robot:
@@ -235,9 +279,11 @@ def cmd_ablate(args) -> int:
     from hopftrack.config import load_config_text
     from hopftrack.evaluate.protocol import check_seconds
     from hopftrack.experiments.ablation import collect, parse_methods, plan, run_ablation
+    from hopftrack.experiments.raycluster import check_address
     from hopftrack.experiments.report import write_report
     from hopftrack.files import check_out_dir, writable_file
     from hopftrack.learn.config import TrainConfig
+    from hopftrack.outdir import check_owned, take
 
     methods = parse_methods(args.methods)
     trials = plan(methods, args.seeds)
@@ -245,18 +291,38 @@ def cmd_ablate(args) -> int:
     if not 1 <= args.cpus_per_trial <= 1024:
         raise UsageError(f"--cpus-per-trial {args.cpus_per_trial}: must be in 1..1024")
     check_out_dir(args.out)
-    if args.report_dir:
-        check_out_dir(args.report_dir, "--report-dir")
-    if args.results:
+    check_owned(args.out, "ablation", args.force)
+    report_dir = args.report_dir
+    if report_dir and os.path.abspath(report_dir) == os.path.abspath(args.out):
+        report_dir = None
+    if report_dir:
+        check_out_dir(report_dir, "--report-dir")
+        check_owned(report_dir, "report", args.force, "--report-dir")
+    if args.results is not None:
         writable_file(args.results, "--results", ".md")
-    base = TrainConfig.build(load_config_text(args.config), config_overrides(args) | {"method": "full"})
-    status = run_ablation(args.out, trials, base, eval_seconds=args.eval_seconds, address=args.address,
-                          cpus_per_trial=args.cpus_per_trial, rerun_changed=args.rerun_changed)
-    if status["skipped"]:
-        print(f"skipped finished trials: {', '.join(status['skipped'])}")
-    agg = collect(args.out, methods, args.seeds)
-    command = " ".join(["hopftrack", *sys.argv[1:]]) if sys.argv[1:2] == ["ablate"] else "hopftrack ablate"
-    table = write_report(agg, args.report_dir or args.out, args.seeds, base.steps, command, args.results)
+    extra = load_config_text(args.config)
+    for key, flag in (("method", "--methods"), ("seed", "--seeds")):
+        if key in extra:
+            raise UsageError(f"--config: {key} is set by {flag} for each trial; drop it from --config "
+                             f"(e.g. {flag} {extra[key]!r})")
+    base = TrainConfig.build(extra, config_overrides(args) | {"method": "full"})
+    check_address(args.address)
+    lock = take(args.out, "ablation", base.to_dict())
+    try:
+        status = run_ablation(args.out, trials, base, eval_seconds=args.eval_seconds, address=args.address,
+                              cpus_per_trial=args.cpus_per_trial, rerun_changed=args.rerun_changed)
+        if status["skipped"]:
+            print(f"skipped finished trials: {', '.join(status['skipped'])}")
+        agg = collect(args.out, methods, args.seeds)
+        command = " ".join(["hopftrack", *sys.argv[1:]]) if sys.argv[1:2] == ["ablate"] else "hopftrack ablate"
+        report_lock = take(report_dir, "report", what="--report-dir") if report_dir else None
+        try:
+            table = write_report(agg, report_dir or args.out, args.seeds, base.steps, command, args.results)
+        finally:
+            if report_lock is not None:
+                report_lock.release()
+    finally:
+        lock.release()
     print(table, end="")
     print(f"wrote {args.report_dir or args.out}/summary.json, per_speed.png, learning_curves.png"
           + (f" and {args.results}" if args.results else ""))
@@ -284,11 +350,12 @@ def cmd_demo(args) -> int:
     if args.seconds_per_step * n > MAX_SECONDS:
         raise UsageError(f"--profile of {n} speeds x --seconds-per-step {args.seconds_per_step:g} s "
                          f"is longer than {MAX_SECONDS:g} s")
-    _demo.check_out(args.out)
-    if args.video:
+    _demo.check_out(args.out, args.force)
+    if args.video is not None:
         check_video_path(args.video)
         select_gl_backend()  # before anything imports mujoco
-    _demo.run_demo(args.policy, args.out, profile, args.seconds_per_step, args.eval_seconds, args.video)
+    _demo.run_demo(args.policy, args.out, profile, args.seconds_per_step, args.eval_seconds, args.video,
+                   force=args.force)
     return 0
 
 
@@ -321,9 +388,9 @@ def _export_folder(args) -> int:
     from hopftrack.deploy.export import check_export_dir, export_controller
     from hopftrack.learn.policy import load_policy
 
-    check_export_dir(args.out)
+    check_export_dir(args.out, args.force)
     policy = load_policy(args.policy)
-    v = export_controller(policy, args.out)["verification"]
+    v = export_controller(policy, args.out, force=args.force)["verification"]
     print(f"exported {policy.source} to {args.out}/ (actor.onnx, controller.json, hopftrack_runtime/); "
           f"ONNX Runtime vs PyTorch: max abs action difference {v['onnx_vs_pytorch_max_abs_action']:.3g}; "
           f"runtime vs env on a {v['replay_seconds']:g} s run: max joint-target difference "
@@ -365,7 +432,7 @@ def cmd_recipe(args) -> int:
         return 0
     if args.out is None:
         raise UsageError("give --out DIR: the folder the recipe's steps run into (DIR/<step>, DIR/policy)")
-    final = run_recipe(recipes, args.name, args.out, args.threads)
+    final = run_recipe(recipes, args.name, args.out, args.threads, force=args.force)
     print(f"recipe {args.name}: done; the policy is in {final} (each step's run in {args.out}/<step>)")
     return 0
 
@@ -380,6 +447,8 @@ def _version() -> str:
         return "unknown"
 
 
+FORCE_HELP = ("write into --out even if it is not empty and was not written by hopftrack (no .hopftrack marker); "
+              "nothing is deleted")
 POLICY_HELP = ("policy folder, run folder, checkpoint.pt, export folder (export --out) or the name of a "
                "shipped policy (go1_range, go1_track, go1_level, go1_robust_fp, go1_robust, go1_full); "
                "default: go1_range")
@@ -407,6 +476,7 @@ def _train_parser(sub) -> None:
 
     tr = sub.add_parser("train", help="train a PMTG policy with PPO")
     tr.add_argument("--out", default=None, help="run folder (default runs/METHOD-SEED)")
+    tr.add_argument("--force", action="store_true", help=FORCE_HELP)
     tr.add_argument("--resume", action="store_true",
                     help="continue the run in --out from its checkpoint, with its own settings "
                          "(a flag given changes that field, and is reported)")
@@ -443,6 +513,7 @@ def _ablate_parser(sub) -> None:
     ab.add_argument("--seeds", type=int, default=3)
     ab.add_argument("--methods", default="original,shaping,symmetry,full")
     ab.add_argument("--out", default="runs/ablation")
+    ab.add_argument("--force", action="store_true", help=FORCE_HELP)
     ab.add_argument("--eval-seconds", type=float, default=50.0)
     ab.add_argument("--address", default=None, help="join an existing Ray cluster (e.g. auto)")
     ab.add_argument("--cpus-per-trial", type=int, default=2)
@@ -473,6 +544,7 @@ def _demo_parser(sub) -> None:
     de = sub.add_parser("demo", help="a policy following a speed profile, the evaluation protocol, plots (and a video)")
     de.add_argument("--policy", default=None, help=POLICY_HELP)
     de.add_argument("--out", default="out/demo", help="folder for the plots, eval.json and eval.md")
+    de.add_argument("--force", action="store_true", help=FORCE_HELP)
     de.add_argument("--profile", default=None, help="comma-separated target speeds (m/s), in turn (default: "
                                                     "0,0.6,1.5,0,0.3,1.0 within the policy's range: a start and a stop)")
     de.add_argument("--seconds-per-step", type=float, default=5.0, help="seconds each profile speed is held")
@@ -497,6 +569,8 @@ def _export_parser(sub) -> None:
     exo.add_argument("--out", default=None, help="controller folder: actor.onnx, controller.json and the "
                                                  "NumPy + ONNX Runtime runtime (docs/deploy.md)")
     exo.add_argument("--onnx", default=None, help="output file (.onnx): the actor alone")
+    ex.add_argument("--force", action="store_true", help="with --out: write into a folder that is not empty and "
+                    "was not written by hopftrack (files of the export's names replaced, nothing deleted)")
     ex.set_defaults(func=cmd_export)
 
 
@@ -518,6 +592,7 @@ def _recipe_parser(sub) -> None:
                                         "(src/hopftrack/recipes.json) in order, resumable")
     re_.add_argument("name", nargs="?", default=None, help="the recipe (the shipped policy's name; --list lists them)")
     re_.add_argument("--out", default=None, help="folder of the steps' runs (DIR/<step>) and the final policy (DIR/policy)")
+    re_.add_argument("--force", action="store_true", help=FORCE_HELP)
     re_.add_argument("--list", action="store_true", help="list the recipes and their steps")
     re_.add_argument("--markdown", action="store_true", help="with --list: as the Markdown table of docs/training.md")
     re_.add_argument("--dry-run", action="store_true",
@@ -553,13 +628,24 @@ def main(argv=None) -> int:
         return exc.code if isinstance(exc.code, int) else 2
     from pydantic import ValidationError
 
+    from hopftrack import outdir
     from hopftrack.config import format_error
+    from hopftrack.errors import EnvironmentFailure
+    from hopftrack.evaluate.video import check_gl_variable
 
+    outdir.COMMAND = shlex.join(["hopftrack", *argv])
     try:
-        return args.func(args)
+        check_stdout()
+        check_gl_variable()
+        code = args.func(args)
+        sys.stdout.flush()  # a closed pipe or a full disk behind stdout: exit 1, not a lost table
+        return code
     except UsageError as exc:
         sys.stderr.write(f"hopftrack {args.command}: error: {exc}\n")
         return 2
+    except EnvironmentFailure as exc:
+        sys.stderr.write(f"hopftrack {args.command}: error: {exc}\n")
+        return 1
     except ValidationError as exc:  # a config built in code from a bad value
         sys.stderr.write(f"hopftrack {args.command}: error: {format_error(exc)}\n")
         return 2
@@ -567,8 +653,33 @@ def main(argv=None) -> int:
         sys.stderr.write("hopftrack: interrupted\n")
         return 130
     except (OSError, MemoryError) as exc:  # the machine, not the input: exit 1, one line
-        sys.stderr.write(f"hopftrack {args.command}: error: {type(exc).__name__}: {exc}\n")
+        _stderr_line(f"hopftrack {args.command}: error: {type(exc).__name__}: {exc}")
         return 1
+    except RuntimeError as exc:
+        if not out_of_memory(exc):
+            raise
+        _stderr_line(f"hopftrack {args.command}: error: out of memory ({str(exc).splitlines()[0][:160]}); "
+                     "use fewer envs or a smaller network, or raise the memory limit")
+        return 1
+
+
+def out_of_memory(exc: BaseException) -> bool:
+    """torch's allocator failing (``DefaultCPUAllocator: can't allocate memory``) is a RuntimeError."""
+    return "can't allocate" in str(exc) or "out of memory" in str(exc).lower()
+
+
+def check_stdout() -> None:
+    """Results go to stdout: a closed stdout (``>&-``: Python's sys.stdout is None) is exit 1
+    before any work, not a table silently lost."""
+    from hopftrack.errors import EnvironmentFailure
+
+    if sys.stdout is None or getattr(sys.stdout, "closed", False):
+        raise EnvironmentFailure("stdout is closed; the results would be lost (redirect it to a file instead)")
+
+
+def _stderr_line(text: str) -> None:
+    if sys.stderr is not None:
+        sys.stderr.write(text + "\n")
 
 
 if __name__ == "__main__":

@@ -141,10 +141,13 @@ def set_path(tree: dict, path: str, value: Any) -> None:
     """Sets ``tree["a"]["b"] = value`` for ``path = "a.b"``, creating dicts on the way."""
     keys = path.split(".")
     node = tree
-    for k in keys[:-1]:
+    for i, k in enumerate(keys[:-1]):
         nxt = node.get(k)
-        if not isinstance(nxt, dict):
+        if nxt is None:
             nxt = node[k] = {}
+        elif not isinstance(nxt, dict):  # a section given as a value: refused, never replaced by defaults
+            raise ConfigError(f"config: {'.'.join(keys[:i + 1])} = {_show(nxt)}: must be a section "
+                              f"(a JSON object of fields), not a {type(nxt).__name__}")
         node = nxt
     node[keys[-1]] = value
 
@@ -202,7 +205,7 @@ def load_config_text(text: str | None, flag: str = "--config", _chain: tuple = (
             raise ConfigError(f"{flag} {src!r}: cannot read it ({exc})") from None
     try:
         data = json.loads(text)
-    except (json.JSONDecodeError, RecursionError) as exc:
+    except (ValueError, RecursionError) as exc:  # ValueError: also an integer of > 4300 digits
         raise ConfigError(f"{flag} ({src}): not valid JSON ({getattr(exc, 'msg', exc)})") from None
     if not isinstance(data, dict):
         raise ConfigError(f"{flag} ({src}): must be a JSON object of fields")
@@ -226,6 +229,8 @@ def parse_cli_value(text: str) -> Any:
         return json.loads(text)
     except (json.JSONDecodeError, RecursionError):
         pass
+    except ValueError:  # an integer of > 4300 digits (Python's int limit)
+        raise ConfigError(f"{text[:20]}... ({len(text)} characters): a number too long to be a value") from None
     if "," in text:
         return [parse_cli_value(t) for t in text.split(",")]
     return text

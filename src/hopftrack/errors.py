@@ -1,5 +1,10 @@
-"""The one exception type the CLI (and the benches) turn into a one-line message and exit code 2."""
+"""The exception types the CLI (and the benches) turn into one line: UsageError exit 2,
+EnvironmentFailure exit 1."""
 
 
 class UsageError(ValueError):
     """Bad input: an unknown name, a value out of range, a missing or corrupt file."""
+
+
+class EnvironmentFailure(Exception):
+    """The machine, not the input: a full disk, a broken OpenGL backend, no memory, a closed stdout."""

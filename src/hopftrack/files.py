@@ -11,8 +11,9 @@ import contextlib
 import json
 import os
 import shutil
+import stat
 
-from hopftrack.errors import UsageError
+from hopftrack.errors import EnvironmentFailure, UsageError
 
 
 def writable_dir(folder: str, what: str = "output folder") -> str:
@@ -54,6 +55,7 @@ def writable_file(path: str, what: str, suffix: str | None = None) -> str:
         raise UsageError(f"{what} {path!r}: give a file name ending in {suffix}")
     if os.path.isdir(path):
         raise UsageError(f"{what} {path!r} is a folder; give a file name")
+    check_regular(path, what)
     folder = os.path.dirname(os.path.abspath(path))
     if not os.path.isdir(folder):
         raise UsageError(f"{what} {path!r}: the folder {os.path.dirname(path) or '.'!r} does not exist "
@@ -65,8 +67,20 @@ def writable_file(path: str, what: str, suffix: str | None = None) -> str:
     return path
 
 
-class WriteError(UsageError):
-    """An OS error while writing (disk full, permissions): one line naming the path."""
+def check_regular(path: str, what: str = "output") -> None:
+    """An output file replaces only a regular file: never a symlink (nor its target), a device,
+    a pipe or a folder."""
+    try:
+        mode = os.lstat(path).st_mode
+    except OSError:
+        return  # absent: written new
+    if not stat.S_ISREG(mode):
+        kind = "a symlink" if stat.S_ISLNK(mode) else "a folder" if stat.S_ISDIR(mode) else "not a regular file"
+        raise UsageError(f"{what} {path!r} is {kind}; hopftrack replaces only regular files, give another name")
+
+
+class WriteError(EnvironmentFailure):
+    """An OS error while writing (disk full, permissions): one line naming the path, exit 1."""
 
 
 @contextlib.contextmanager
@@ -77,6 +91,7 @@ def atomic_writer(path: str, mode: str = "w"):
     on any error it is removed, and an ``OSError`` (e.g. no space left) becomes a
     :class:`WriteError` naming ``path``. An existing ``path`` is never touched until the
     new content is complete."""
+    check_regular(path)
     tmp = f"{path}.tmp-{os.getpid()}"
     try:
         fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o666)

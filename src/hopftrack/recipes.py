@@ -25,7 +25,8 @@ from typing import Any, Callable
 from hopftrack.config import ConfigError, load_config_text, presets
 from hopftrack.errors import UsageError
 from hopftrack.evaluate.protocol import evaluate
-from hopftrack.files import atomic_write_json, check_out_dir, move_folder_into_place, writable_dir
+from hopftrack.files import atomic_write_json, check_out_dir, move_folder_into_place
+from hopftrack.outdir import check_owned, take
 from hopftrack.learn.checkpoint import load_run_checkpoint, previous_generation
 from hopftrack.learn.config import METHODS, TrainConfig, changed_fields, from_saved
 from hopftrack.learn.policy import configure_policy, load_policy
@@ -374,23 +375,30 @@ def default_train(cfg, out: str, resume: bool) -> dict:
 
 
 def run_recipe(recipes: dict[str, Recipe], name: str, out: str, threads: int | None = None,
-               train: Callable | None = None, log: Callable[[str], None] | None = None) -> str:
+               train: Callable | None = None, log: Callable[[str], None] | None = None, force: bool = False) -> str:
     """Runs recipe ``name`` into ``out`` (resumable); returns the final policy's folder, ``out/policy``."""
-    import shutil
-    import tempfile
-
-
     train = train or default_train
     log = log or (lambda msg: print(msg, file=sys.stderr, flush=True))
     get_recipe(recipes, name)
     check_out_dir(out)
+    check_owned(out, "recipe", force)
     out = os.path.abspath(out)  # init_from names DIR/<step>: the same path however DIR is spelt
     steps = plan(recipes, name)
     cfgs = step_configs(steps, out, threads)  # every tree is checked before any work
     if os.path.isdir(out):
         for s in steps:  # refuse a folder of another recipe's settings before training anything
             step_state(s, out, cfgs[s.name])
-    writable_dir(out, "--out")
+    lock = take(out, "recipe", {"recipe": name})
+    try:
+        return _run_steps(recipes, name, out, threads, train, log, steps, cfgs)
+    finally:
+        lock.release()
+
+
+def _run_steps(recipes, name, out, threads, train, log, steps, cfgs) -> str:
+    import shutil
+    import tempfile
+
     for i, s in enumerate(steps, 1):
         state, detail = step_state(s, out, cfgs[s.name])
         head = f"recipe {name}, step {i}/{len(steps)} {s.name}"

@@ -42,6 +42,7 @@ from hopftrack.evaluate.demo import torch_threads
 from hopftrack.evaluate.onnx_export import OPSET, TOLERANCE, export_onnx, verify
 from hopftrack.evaluate.protocol import evaluation_env
 from hopftrack.files import check_out_dir, move_folder_into_place
+from hopftrack.outdir import LOCK, MARKER, check_owned, claim, owned_by_us
 from hopftrack.version import __version__
 
 RUNTIME_PACKAGE = "hopftrack_runtime"
@@ -111,18 +112,40 @@ def controller_spec(policy, robot=None) -> dict:
 
 
 def is_export(folder: str) -> bool:
-    return os.path.isfile(os.path.join(folder, "controller.json"))
+    """A folder hopftrack wrote as an export (its marker says so): the one kind replaced whole."""
+    return owned_by_us(folder, "export")
 
 
-def check_export_dir(out: str) -> str:
-    """Refuses (creating nothing) an --out that is a file or a non-empty folder that is not an export."""
+def check_export_dir(out: str, force: bool = False) -> str:
+    """Refuses (creating nothing) an --out that is a file, or a non-empty folder that is not a
+    previous export (``force``: any folder; its files are then written into it, nothing deleted)."""
     if not isinstance(out, str) or not out.strip():
         raise UsageError("--out: give a folder name")
     check_out_dir(out)
-    if os.path.isdir(out) and os.listdir(out) and not is_export(out):
-        raise UsageError(f"--out {out!r} exists and is not empty (and is not a previous export); "
-                         "give a new or empty folder")
+    check_owned(out, "export", force)
+    if force and os.path.isdir(out) and not is_export(out):
+        clash = [e for e in (ACTOR_FILE, "controller.json", "pyproject.toml", RUNTIME_PACKAGE, MARKER)
+                 if os.path.lexists(os.path.join(out, e)) and not os.path.isfile(os.path.join(out, e))]
+        if clash:
+            raise UsageError(f"--out {out!r}: {clash[0]!r} there is not a regular file; hopftrack deletes no "
+                             "folder it did not create, remove it yourself or choose another --out")
     return out
+
+
+def _place(tmp: str, out: str) -> None:
+    """The built export ``tmp`` into ``out``: a previous export (or an empty or absent folder) is
+    replaced whole; another folder (``--force``) gets the export's entries, nothing else touched."""
+    if not os.path.isdir(out) or is_export(out) or not [e for e in os.listdir(out) if e != LOCK]:
+        move_folder_into_place(tmp, out)
+        return
+    for entry in os.listdir(tmp):
+        if entry == MARKER:
+            continue  # someone else's folder stays unmarked: never replaced whole later
+        target = os.path.join(out, entry)
+        if entry == RUNTIME_PACKAGE and os.path.isdir(target) and not os.path.islink(target):
+            raise UsageError(f"--out {out!r}: {RUNTIME_PACKAGE}/ exists there; hopftrack deletes no folder it "
+                             "did not create")
+        os.replace(os.path.join(tmp, entry), target)
 
 
 def add_metadata(path: str, spec: dict) -> None:
@@ -174,12 +197,12 @@ def replay_difference(policy, controller, seconds: float = REPLAY_SECONDS, targe
     return worst
 
 
-def export_controller(policy, out: str) -> dict:
+def export_controller(policy, out: str, force: bool = False) -> dict:
     """Writes the export folder ``out`` (see the module docstring); returns controller.json."""
     if getattr(policy, "actor", None) is None:
         raise UsageError(f"policy {policy.source!r} is already an export; export needs a policy folder, "
                          "a run folder or a checkpoint.pt")
-    check_export_dir(out)
+    check_export_dir(out, force)
     out = os.path.normpath(out)
     tmp = f"{out}.tmp-{os.getpid()}"
     shutil.rmtree(tmp, ignore_errors=True)
@@ -204,14 +227,23 @@ def export_controller(policy, out: str) -> dict:
             "onnx_vs_pytorch_max_abs_action": onnx_diff, "onnx_observations": 200, "onnx_tolerance": TOLERANCE,
             "replay_max_abs_joint_target_rad": replay, "replay_seconds": REPLAY_SECONDS,
             "replay_target_speed": REPLAY_TARGET, "replay_tolerance_rad": REPLAY_TOLERANCE,
+            "actor_sha256": file_sha256(actor),
         }
         _write_json(os.path.join(tmp, "controller.json"), spec)
-        move_folder_into_place(tmp, out)
+        claim(tmp, "export", spec["config"])
+        _place(tmp, out)
     except OSError as exc:
         raise UsageError(f"cannot write the export {out!r}: {exc.strerror or exc}") from None
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
     return spec
+
+
+def file_sha256(path: str) -> str:
+    import hashlib
+
+    with open(path, "rb") as f:
+        return hashlib.sha256(f.read()).hexdigest()
 
 
 def _write_json(path: str, obj) -> None:

@@ -22,7 +22,8 @@ import os
 import numpy as np
 
 from hopftrack.errors import UsageError
-from hopftrack.files import check_out_dir, writable_dir
+from hopftrack.files import check_out_dir
+from hopftrack.outdir import check_owned, take
 
 #: Start from standing, walk, run, stop, start again: the targets outside the policy's range are
 #: left out (a policy trained on the paper's 0.2-1.2 m/s gets 0.6, 1.2, 0.3, 1.0).
@@ -54,9 +55,12 @@ def parse_profile(text) -> np.ndarray:
     return parse_speeds(text, "--profile")
 
 
-def check_out(out: str) -> str:
-    """Checks, creating nothing, that the output folder can be created and written (UsageError)."""
-    return check_out_dir(out, "--out")
+def check_out(out: str, force: bool = False) -> str:
+    """Checks, creating nothing, that the output folder can be created and written, and is new,
+    empty or an earlier demo's (``force``: any folder) (UsageError)."""
+    check_out_dir(out, "--out")
+    check_owned(out, "demo", force)
+    return out
 
 
 def check_seconds(seconds_per_step: float, eval_seconds: float) -> None:
@@ -141,24 +145,21 @@ def _gait_window(profile, seconds_per_step: float):
 
 def run_demo(policy_path: str | None, out: str, profile=None,
              seconds_per_step: float = DEFAULT_SECONDS_PER_STEP, eval_seconds: float = DEFAULT_EVAL_SECONDS,
-             video: str | None = None, echo=print) -> dict:
+             video: str | None = None, echo=print, force: bool = False) -> dict:
     """The whole demo (inputs already validated by the caller or validated here)."""
     with torch_threads(1):
-        return _run_demo(policy_path, out, profile, seconds_per_step, eval_seconds, video, echo)
+        return _run_demo(policy_path, out, profile, seconds_per_step, eval_seconds, video, echo, force)
 
 
-def _run_demo(policy_path, out, profile, seconds_per_step, eval_seconds, video, echo) -> dict:
+def _run_demo(policy_path, out, profile, seconds_per_step, eval_seconds, video, echo, force) -> dict:
     import time
 
-    from hopftrack.evaluate import plots
-    from hopftrack.evaluate.protocol import PAPER_SPEEDS, evaluate, markdown_table
-    from hopftrack.files import atomic_write_text
     from hopftrack.learn.policy import load_policy
 
     if profile is not None:
         profile = parse_profile(profile)
     check_seconds(seconds_per_step, eval_seconds)
-    check_out(out)
+    check_out(out, force)
     t0 = time.perf_counter()
     policy = load_policy(policy_path)
     lo, hi = policy.config.env.command.speed_range
@@ -170,7 +171,20 @@ def _run_demo(policy_path, out, profile, seconds_per_step, eval_seconds, video, 
         profile = check_speeds(profile, (lo, hi))
     except UsageError as exc:
         raise UsageError(f"--profile: {exc} (this policy's range)") from None
-    writable_dir(out, "--out")  # created only once the inputs are known to be good
+    lock = take(out, "demo", policy.config.to_dict())  # created only once the inputs are known to be good
+    try:
+        return _demo(policy, out, profile, seconds_per_step, eval_seconds, video, echo, t0)
+    finally:
+        lock.release()
+
+
+def _demo(policy, out, profile, seconds_per_step, eval_seconds, video, echo, t0) -> dict:
+    import time
+
+    from hopftrack.evaluate import plots
+    from hopftrack.evaluate.protocol import PAPER_SPEEDS, evaluate, markdown_table
+    from hopftrack.files import atomic_write_text
+
     echo(f"policy {policy.source} ({policy.config.method})")
 
     series, qpos, model = run_profile(policy, profile, seconds_per_step, record_qpos=video is not None)

@@ -12,12 +12,15 @@ and the TG parameters the policy chose: ``amplitude`` (A_h', rad), ``period`` (T
 
 from __future__ import annotations
 
+import sys
+
 import numpy as np
 
 from hopftrack.env.config import CONTROL_HZ, SPEED_RANGE, EnvConfig
 from hopftrack.env.locomotion import make_env
 from hopftrack.env.metrics import run_metrics
 from hopftrack.errors import UsageError
+from hopftrack.learn.policy import non_finite_rows
 
 PAPER_SPEEDS = (0.2, 0.4, 0.6, 0.8, 1.0, 1.2)
 #: Longest run the protocol accepts per target (s): 1 hour of simulated time.
@@ -96,11 +99,20 @@ def run_policy(policy, targets: np.ndarray, seconds: float, env_cfg: EnvConfig |
     if env.randomizer is not None:
         series["pushes"] = np.zeros((steps, n), np.int64)
     alive = np.ones(n, bool)
+    failed = np.zeros(n, bool)  # a non-finite action: the episode stops, a failure (non_finite_rows)
     for k in range(steps):
         if schedule is not None:
             env.set_target_speed(schedule(k * env.dt))
-        obs, _, terminated, _, info = env.step(policy(obs))
-        alive &= ~terminated
+        actions = np.array(policy(obs), dtype=np.float64)
+        bad = non_finite_rows(actions) & ~failed
+        for i in np.flatnonzero(bad):
+            sys.stderr.write(f"hopftrack: warning: policy {getattr(policy, 'source', '?')} gave a NaN or inf action "
+                             f"at {k * env.dt:.2f} s (env {i}, target {float(np.ravel(targets)[i]):g} m/s); that "
+                             "episode is stopped and counts as a failure\n")
+        failed |= bad
+        actions[failed] = 0.0
+        obs, _, terminated, _, info = env.step(actions)
+        alive &= ~terminated & ~failed
         for key in keys:
             series[key][k] = info[key]
         series["foot_contact"][k] = info["foot_contact"]
@@ -112,6 +124,7 @@ def run_policy(policy, targets: np.ndarray, seconds: float, env_cfg: EnvConfig |
         if on_step is not None:
             on_step(k, env)
     env.close()
+    series["policy_failed"] = failed
     return series
 
 
@@ -135,6 +148,9 @@ def evaluate(policy, speeds=PAPER_SPEEDS, seconds: float = 50.0, robot=None) -> 
             "period": float(np.mean(s["period"][a, i])),
             "v_ref": float(np.mean(s["v_ref"][a, i])),
         })
+        if s["policy_failed"][i]:  # a failure in every metric, never a number that looks like a result
+            rows[-1] = {k: (float("nan") if isinstance(x, float) else x) for k, x in rows[-1].items()}
+            rows[-1] |= {"target": float(v), "fell": True, "policy_failed": True}
     return {
         "policy": policy.source,
         "method": policy.config.method,
@@ -144,6 +160,7 @@ def evaluate(policy, speeds=PAPER_SPEEDS, seconds: float = 50.0, robot=None) -> 
         "tracking_error": float(np.mean([r["tracking_error"] for r in rows])),
         "yaw_deviation": float(np.mean([r["yaw_deviation"] for r in rows])),
         "falls": int(sum(r["fell"] for r in rows)),
+        "policy_failures": int(sum(r.get("policy_failed", False) for r in rows)),
     }
 
 

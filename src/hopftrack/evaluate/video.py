@@ -32,6 +32,25 @@ def _probe(backend: str, timeout: float = 60.0) -> bool:
     return r.returncode == 0
 
 
+#: MUJOCO_GL values MuJoCo accepts on Linux (mujoco/rendering/classic/gl_context.py); any other
+#: value makes ``import mujoco`` raise.
+KNOWN_GL = ("", "egl", "osmesa", "glfw", "glx", "enable", "enabled", "on", "true", "1",
+            "disable", "disabled", "off", "false", "0")
+
+
+def check_gl_variable() -> None:
+    """A ``MUJOCO_GL`` MuJoCo would refuse is one line, exit 1 (the environment), before any work."""
+    import platform
+
+    from hopftrack.errors import EnvironmentFailure
+
+    value = os.environ.get("MUJOCO_GL", "").strip().lower()
+    known = KNOWN_GL + {"Windows": ("wgl",), "Darwin": ("cgl",)}.get(platform.system(), ())
+    if value not in known:
+        raise EnvironmentFailure(f"the environment variable MUJOCO_GL={os.environ['MUJOCO_GL']!r} is not an OpenGL "
+                                 "backend MuJoCo knows (egl, osmesa, glfw, glx); unset it or set one of these")
+
+
 def select_gl_backend() -> str:
     """Returns the offscreen backend to use (and sets MUJOCO_GL); UsageError if none works."""
     chosen = os.environ.get("MUJOCO_GL", "").strip().lower()

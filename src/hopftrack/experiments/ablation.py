@@ -26,6 +26,7 @@ import numpy as np
 
 from hopftrack.errors import UsageError
 from hopftrack.evaluate.protocol import evaluate
+from hopftrack.experiments.raycluster import join
 from hopftrack.files import atomic_write_json, writable_dir
 from hopftrack.learn.config import METHODS, TrainConfig, from_saved
 from hopftrack.learn.policy import load_policy
@@ -184,9 +185,9 @@ def run_ablation(out: str, trials: list[Trial], base: TrainConfig, eval_seconds:
         # collecting, `cpus` in the update: bench/train_throughput.py)
         threads = {"env.physics.nthread": cpus, "runner.torch_threads": 1 if cpus == 1 else None}
         with interrupts_raise():
-            ray.init(address=address, num_cpus=None if address else ncpu, include_dashboard=False,
-                     log_to_driver=False, ignore_reinit_error=True,
-                     runtime_env={"env_vars": {"PYTHONWARNINGS": "ignore"}})
+            join(address, num_cpus=None if address else ncpu, include_dashboard=False,
+                 log_to_driver=False, ignore_reinit_error=True,
+                 runtime_env={"env_vars": {"PYTHONWARNINGS": "ignore"}})
             try:
                 task = ray.remote(num_cpus=cpus, max_retries=1)(run_trial)
                 refs = {task.remote(os.path.abspath(out), t, configs[t].replace(**threads), eval_seconds): t

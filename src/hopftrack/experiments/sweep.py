@@ -15,9 +15,12 @@ at its floor are reported beside it. The trial reports through ``tune.report``: 
 back to the driver through Ray, and the training folders are temporary folders on the worker
 (no shared filesystem). The code goes to the workers as a ``runtime_env`` (``py_modules``: this
 ``hopftrack`` package), so ``--address auto`` (a running cluster) works with nodes that have the
-dependencies but not this checkout. Tune's experiment state lives in ``<out>/tune`` on the
-driver: rerunning the same command resumes it (``Tuner.restore``): finished trials are kept,
-unfinished ones rerun.
+dependencies but not this checkout. Tune's files live in ``<out>/tune`` on the driver, but a
+rerun of the same command resumes from hopftrack's own JSON record of the finished trials,
+``<out>/trials.json`` (written by the driver as each trial finishes, checked when read), never
+from Tune's pickles (``Tuner.restore`` unpickles ``tune/tuner.pkl``: a sweep folder someone hands
+you would run their code). The finished trials are kept and given to Optuna as evaluated points
+(``evaluated_rewards``), the remaining ones run in a fresh Tuner; unfinished ones rerun.
 """
 
 from __future__ import annotations
@@ -26,7 +29,6 @@ import dataclasses
 import json
 import os
 import signal
-import socket
 import sys
 import tempfile
 import time
@@ -35,6 +37,7 @@ from hopftrack.config import deep_merge, load_config_text
 from hopftrack.errors import UsageError
 from hopftrack.evaluate.protocol import check_seconds
 from hopftrack.experiments.ablation import interrupts_raise, config_hash, lr_floor_fraction, train_and_evaluate
+from hopftrack.experiments.raycluster import check_address, join
 from hopftrack.experiments.sweep_space import (
     OBJECTIVE,
     Param,
@@ -50,8 +53,9 @@ from hopftrack.experiments.sweep_space import (
     summarise,
     trial_config,
 )
-from hopftrack.files import atomic_write_json, atomic_write_text, check_out_dir, writable_dir
+from hopftrack.files import atomic_write_json, atomic_write_text, check_out_dir
 from hopftrack.learn.config import TrainConfig
+from hopftrack.outdir import check_owned, take
 
 
 def _package_dir() -> str:
@@ -98,11 +102,10 @@ def _finished(trial) -> bool:
     return trial.status == "TERMINATED" and OBJECTIVE in (trial.last_result or {})
 
 
-def _callback(total: int):
+def _callback(total: int, records_path: str, done_before: int):
     """Tune callback (on the driver): a progress line per finished trial, to sys.stdout as it is
-    then (Tune pickles its callbacks with the experiment: no stream is kept). It keeps no count:
-    ``Tuner.restore`` brings back the callback pickled when the sweep began, so the number done
-    comes from Tune's own list of trials (restored finished ones included)."""
+    then (no stream is kept), and each finished trial appended to ``trials.json`` (the record a
+    rerun resumes from: :func:`load_records`). ``done_before``: trials finished by earlier runs."""
     from ray.tune import Callback
 
     class Progress(Callback):
@@ -120,7 +123,9 @@ def _callback(total: int):
                 return
             # Tune marks the trial TERMINATED after this hook: count it by its id
             done = {t.trial_id for t in trials if _finished(t)} | {trial.trial_id}
-            print(progress_line(len(done), total, trial.trial_id, trial.config, m), file=sys.stdout, flush=True)
+            append_record(records_path, trial.trial_id, trial.config, m)
+            print(progress_line(done_before + len(done), total, trial.trial_id, trial.config, m), file=sys.stdout,
+                  flush=True)
 
         def on_trial_error(self, iteration, trials, trial, **info):
             print(f"trial {trial.trial_id} failed: {trial.error_file or 'see the Ray logs'}", file=sys.stdout,
@@ -166,19 +171,61 @@ def _check_stored(out: str, spec: dict, spec_path: str, tune_dir: str) -> None:
         raise UsageError(f"--out {out!r} holds Tune results but no sweep_spec.json; choose another --out")
 
 
-def _finished_count(tuner) -> int:
-    """Trials of a restored Tuner that finished with a result (``Tuner.get_results``)."""
+#: What a finished trial's record keeps of its last result.
+RESULT_KEYS = ("tracking_error", "tracking_error_std", "tracking_error_worst_seed", "yaw_deviation",
+               "worst_target_error", "per_speed", "speeds", "falls", "lr_at_floor", "env_steps",
+               "train_wall_s", "seeds", "code")
+RECORDS = "trials.json"
+
+
+def append_record(path: str, trial_id: str, params: dict, metrics: dict) -> None:
+    """Adds a finished trial {trial_id, params, metrics} to the records file (rewritten atomically)."""
     try:
-        grid = tuner.get_results()
-    except Exception:  # noqa: BLE001 - a fresh or unreadable experiment: nothing finished
-        return 0
-    return sum(1 for r in grid if r.error is None and OBJECTIVE in (r.metrics or {}))
+        with open(path) as f:
+            records = json.load(f)
+    except (OSError, ValueError):
+        records = []
+    records.append({"trial_id": trial_id, "params": dict(params),
+                    "metrics": {k: metrics[k] for k in (OBJECTIVE, *RESULT_KEYS) if k in metrics}})
+    atomic_write_json(path, records)
+
+
+def load_records(path: str, space: list[Param]) -> list[dict]:
+    """The finished trials of earlier runs of this sweep, from hopftrack's own JSON record: the
+    resume reads no pickle (Tune's ``tuner.pkl`` / experiment state in ``tune/`` are never
+    restored: a sweep folder someone hands you stays data, not a program). Each record is
+    checked: its parameters are the space's, within their ranges, and its objective a finite number."""
+    import math
+
+    if not os.path.exists(path):
+        return []
+    try:
+        with open(path) as f:
+            records = json.load(f)
+    except (OSError, ValueError) as exc:
+        raise UsageError(f"{path!r} is unreadable ({str(exc).splitlines()[0][:100]}); remove it to start the "
+                         "sweep over, or choose another --out") from None
+    names = {p.name: p for p in space}
+    ok = isinstance(records, list)
+    for r in records if ok else ():
+        ok = (isinstance(r, dict) and isinstance(r.get("trial_id"), str) and isinstance(r.get("params"), dict)
+              and set(r["params"]) == set(names) and all(names[k].contains(v) for k, v in r["params"].items())
+              and isinstance(r.get("metrics"), dict)
+              and isinstance(r["metrics"].get(OBJECTIVE), (int, float))
+              and not isinstance(r["metrics"][OBJECTIVE], bool) and math.isfinite(r["metrics"][OBJECTIVE]))
+        if not ok:
+            break
+    if not ok:
+        raise UsageError(f"{path!r} is not a record of this sweep's trials (edited or corrupt); remove it to "
+                         "start the sweep over, or choose another --out")
+    return records
 
 
 # ------------------------------------------------------------------------------ the driver
 def run_sweep(base, out: str, *, trials: int = 8, seeds: int = 3, names: list[str] | None = None,
               fixed_paths=(), eval_seconds: float = 50.0, address: str | None = None, cpus_per_trial: int = 1,
-              concurrency: int | None = None, search_seed: int = 0, command: str = "hopftrack sweep") -> dict:
+              concurrency: int | None = None, search_seed: int = 0, command: str = "hopftrack sweep",
+              force: bool = False) -> dict:
     """Validates everything, then runs (or resumes) the sweep; writes ``sweep.json``, ``sweep.md``
     and ``best_config.json`` to ``out``. Returns the sweep.json content."""
     if not 1 <= trials <= 100_000:
@@ -194,6 +241,7 @@ def run_sweep(base, out: str, *, trials: int = 8, seeds: int = 3, names: list[st
     eval_seconds = check_seconds(eval_seconds, "--eval-seconds")
     check_address(address)
     check_out_dir(out)
+    check_owned(out, "sweep", force)
     notes: list[str] = []
     space = plan_space(base, fixed_paths, names, notes)
     check_space_configs(base, space)
@@ -202,6 +250,8 @@ def run_sweep(base, out: str, *, trials: int = 8, seeds: int = 3, names: list[st
     spec_path = os.path.join(out, "sweep_spec.json")
     tune_dir = os.path.join(os.path.abspath(out), "tune")
     _check_stored(out, spec, spec_path, tune_dir)
+    records_path = os.path.join(out, RECORDS)
+    records = load_records(records_path, space)[:trials]
 
     # ---- validated: from here on things are created
     import ray
@@ -224,36 +274,34 @@ def run_sweep(base, out: str, *, trials: int = 8, seeds: int = 3, names: list[st
     t_start = time.time()
     interrupted: list[int] = []
     with interrupts_raise():
+        join(address, num_cpus=None if address else (os.cpu_count() or 1), include_dashboard=False,
+             log_to_driver=False, ignore_reinit_error=True, logging_level="ERROR", runtime_env=runtime_env)
+        lock = None
         try:
-            ray.init(address=address, num_cpus=None if address else (os.cpu_count() or 1), include_dashboard=False,
-                     log_to_driver=False, ignore_reinit_error=True, logging_level="ERROR",
-                     runtime_env=runtime_env)
-        except (ConnectionError, ValueError, RuntimeError) as exc:
-            raise UsageError(f"--address {address!r}: cannot join a Ray cluster there "
-                             f"({str(exc).splitlines()[0][:160] if str(exc) else type(exc).__name__})") from None
-        try:
-            writable_dir(out, "--out")  # the first thing created, once Ray is there
+            lock = take(out, "sweep", spec)  # the first thing created, once Ray is there
             atomic_write_json(spec_path, spec | {"command": command})
             _stop_gracefully_on(interrupted)
             trainable = tune.with_resources(
                 tune.with_parameters(sweep_trial, base=worker_base.to_dict(), seeds=seed_list,
                                      eval_seconds=eval_seconds),
                 {"cpu": cpus})
-            if tune.Tuner.can_restore(tune_dir):
-                # the restored run config brings back its progress callback (it counts from Tune's trials)
-                tuner = tune.Tuner.restore(tune_dir, trainable=trainable, resume_unfinished=True,
-                                           resume_errored=False, restart_errored=True)
-                print(f"sweep: resuming {tune_dir}: {_finished_count(tuner)} of {trials} trials already finished",
+            grid = []
+            if records:
+                print(f"sweep: resuming from {records_path}: {len(records)} of {trials} trials already finished",
                       file=sys.stdout)
-            else:
-                tuner, limit = _new_tuner(trainable, tune_dir, base, space, trials, cpus, concurrency, search_seed)
-                print(f"sweep: {trials} trials x {seeds} seeds x {base.steps:,} steps of {base.method}, "
-                      f"{len(space)} parameters ({', '.join(p.name for p in space)}), {cpus} CPU(s) per trial, "
-                      f"up to {limit} at once; Tune state in {tune_dir}", file=sys.stdout, flush=True)
-            grid = tuner.fit()
+            if len(records) < trials:
+                # a fresh Tuner (never Tuner.restore: it unpickles tune/); Optuna is told the finished trials
+                tuner, limit = _new_tuner(trainable, tune_dir, base, space, trials, cpus, concurrency, search_seed,
+                                          records, records_path)
+                print(f"sweep: {trials - len(records)} trials x {seeds} seeds x {base.steps:,} steps of "
+                      f"{base.method}, {len(space)} parameters ({', '.join(p.name for p in space)}), {cpus} CPU(s) "
+                      f"per trial, up to {limit} at once; Tune state in {tune_dir}", file=sys.stdout, flush=True)
+                grid = tuner.fit()
         finally:
             ray.shutdown()
-    rows, failed = _collect(grid, space, base)
+            if lock is not None:
+                lock.release()
+    rows, failed = _collect(grid, space, base, records)
     imp, evaluator = importance(space, rows)
     result = {"command": command, "method": base.method, "steps": base.steps, "seeds": seed_list,
               "eval_seconds": eval_seconds, "trials_asked": trials, "trials_finished": len(rows),
@@ -276,9 +324,11 @@ def run_sweep(base, out: str, *, trials: int = 8, seeds: int = 3, names: list[st
 
 
 def _new_tuner(trainable, tune_dir: str, base, space: list[Param], trials: int, cpus: int,
-               concurrency: int | None, search_seed: int):
-    """A fresh Tuner (Optuna's TPE through ``OptunaSearch``, trial 1 = the base point) and the
-    most trials it runs at once."""
+               concurrency: int | None, search_seed: int, records: list[dict], records_path: str):
+    """A fresh Tuner (Optuna's TPE through ``OptunaSearch``, trial 1 = the base point) for the
+    trials not yet in ``records``, and the most trials it runs at once. Resuming, Optuna's study
+    starts with the recorded trials (``points_to_evaluate`` with their ``evaluated_rewards``:
+    added to the study, not rerun), so TPE samples from what was already learnt."""
     import optuna
     import ray
     from ray import tune
@@ -287,24 +337,39 @@ def _new_tuner(trainable, tune_dir: str, base, space: list[Param], trials: int, 
 
     optuna.logging.set_verbosity(optuna.logging.WARNING)
     sampler = optuna.samplers.TPESampler(seed=search_seed, n_startup_trials=max(2, min(10, trials // 2)))
+    if records:
+        seeded = {"points_to_evaluate": [r["params"] for r in records],
+                  "evaluated_rewards": [r["metrics"][OBJECTIVE] for r in records]}
+    else:
+        seeded = {"points_to_evaluate": [base_point(space, base)]}
     searcher = OptunaSearch(space={p.name: p.distribution() for p in space}, metric=OBJECTIVE,
-                            mode="min", points_to_evaluate=[base_point(space, base)], sampler=sampler)
+                            mode="min", sampler=sampler, **seeded)
+    todo = trials - len(records)
     fit = int(ray.cluster_resources().get("CPU", os.cpu_count() or 1) // cpus) or 1
-    limit = concurrency or max(1, min(trials, fit))
+    limit = concurrency or max(1, min(todo, fit))
     tuner = tune.Tuner(
         trainable,
         tune_config=tune.TuneConfig(search_alg=ConcurrencyLimiter(searcher, max_concurrent=limit),
-                                    num_samples=trials, metric=OBJECTIVE, mode="min"),
+                                    num_samples=todo, metric=OBJECTIVE, mode="min"),
         run_config=tune.RunConfig(name="tune", storage_path=os.path.dirname(tune_dir), verbose=0,
                                   failure_config=tune.FailureConfig(max_failures=2),
-                                  callbacks=[_callback(trials)]),
+                                  callbacks=[_callback(trials, records_path, len(records))]),
     )
     return tuner, limit
 
 
-def _collect(grid, space: list[Param], base) -> tuple[list[dict], list[dict]]:
-    """The finished trials of a ``ResultGrid`` (best first) and the failed ones."""
-    rows, failed = [], []
+def _row(trial_id, params: dict, m: dict, base) -> dict:
+    return {"trial_id": trial_id, "params": params, "overrides": overrides(params, base),
+            **{k: m[k] for k in RESULT_KEYS if k in m}}
+
+
+def _collect(grid, space: list[Param], base, records: list[dict] = ()) -> tuple[list[dict], list[dict]]:
+    """The finished trials (the records of earlier runs, then this run's ``ResultGrid``; best
+    first) and the failed ones."""
+    rows = [_row(r["trial_id"], {p.name: r["params"].get(p.name) for p in space}, r["metrics"], base)
+            for r in records]
+    seen = {r["trial_id"] for r in rows}
+    failed = []
     for res in grid:
         m = res.metrics or {}
         params = {p.name: (res.config or {}).get(p.name) for p in space}
@@ -312,28 +377,10 @@ def _collect(grid, space: list[Param], base) -> tuple[list[dict], list[dict]]:
             failed.append({"trial_id": m.get("trial_id") or os.path.basename(res.path or ""),
                            "params": params, "error": str(res.error).splitlines()[0][:300] if res.error else "no result"})
             continue
-        keep = {k: m[k] for k in ("tracking_error", "tracking_error_std", "tracking_error_worst_seed", "yaw_deviation",
-                                  "worst_target_error", "per_speed", "speeds", "falls", "lr_at_floor", "env_steps",
-                                  "train_wall_s", "seeds", "code") if k in m}
-        rows.append({"trial_id": m.get("trial_id"), "params": params,
-                     "overrides": overrides(params, base), **keep})
+        if m.get("trial_id") not in seen:
+            rows.append(_row(m.get("trial_id"), params, m, base))
     rows.sort(key=lambda r: r[OBJECTIVE])
     return rows, failed
-
-
-def check_address(address: str | None) -> None:
-    """``--address``: None (a local cluster), ``auto``, ``HOST:PORT`` or ``ray://HOST:PORT``; an
-    explicit address must accept a TCP connection within 5 s (Ray itself retries for minutes)."""
-    if address is None or address == "auto":
-        return
-    target = address[len("ray://"):] if address.startswith("ray://") else address
-    host, sep, port = target.rpartition(":")
-    if not sep or not port.isdigit() or not 0 < int(port) < 65536:
-        raise UsageError(f"--address {address!r}: give auto, HOST:PORT or ray://HOST:PORT")
-    try:
-        socket.create_connection((host or "127.0.0.1", int(port)), timeout=5).close()
-    except OSError as exc:
-        raise UsageError(f"--address {address!r}: nothing answers there ({exc.strerror or exc})") from None
 
 
 def _stop_gracefully_on(flag: list) -> None:
@@ -363,6 +410,8 @@ def add_arguments(p) -> None:
     p.add_argument("--cpus-per-trial", type=int, default=1, help="CPUs (and physics threads) of one trial")
     p.add_argument("--concurrency", type=int, default=None, help="most trials at once (default: as many as fit)")
     p.add_argument("--search-seed", type=int, default=0, help="seed of Optuna's sampler")
+    p.add_argument("--force", action="store_true", help="write into --out even if it is not empty and was not "
+                   "written by hopftrack (no .hopftrack marker); nothing is deleted")
     p.add_argument("--config", default=None,
                    help="JSON object (inline or a file) of fixed config fields for every trial (not searched)")
 
@@ -384,7 +433,8 @@ def run_from_args(args, flags: dict) -> int:
     command = " ".join(["hopftrack", *sys.argv[1:]]) if sys.argv[1:2] == ["sweep"] else "hopftrack sweep"
     res = run_sweep(base, args.out, trials=args.trials, seeds=args.seeds, names=names, fixed_paths=fixed,
                     eval_seconds=args.eval_seconds, address=args.address, cpus_per_trial=args.cpus_per_trial,
-                    concurrency=args.concurrency, search_seed=args.search_seed, command=command)
+                    concurrency=args.concurrency, search_seed=args.search_seed, command=command,
+                    force=args.force)
     best = res["best"]
     if best:
         print(f"best: trial {best['trial_id']}, tracking error {best[OBJECTIVE]:.3f} m/s, yaw {best['yaw_deviation']:.3f} "

@@ -83,6 +83,18 @@ class Param:
         v = min(max(value, self.low), self.high)
         return int(round(v)) if self.kind == "int" else float(v)
 
+    def contains(self, value) -> bool:
+        """Whether ``value`` (read back from JSON) is a point of this dimension."""
+        import math
+
+        if self.kind == "categorical":
+            return json.dumps(value) in {json.dumps(c) for c in self.choices}
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+            return False
+        if self.kind == "int" and value != int(value):
+            return False
+        return self.low <= value <= self.high
+
     def describe(self) -> str:
         if self.kind == "categorical":
             return ", ".join(str(c) for c in self.choices)

@@ -232,8 +232,9 @@ def _with_legacy_values(tree: dict) -> dict:
     for path, value in LEGACY_VALUES.items():
         node = tree
         for k in path.split(".")[:-1]:
-            node = node.get(k) if isinstance(node, dict) else None
-        if not isinstance(node, dict) or path.rsplit(".", 1)[-1] not in node:
+            node = node.get(k, {}) if isinstance(node, dict) else None
+        # a section stored as something else than an object is left for validation to refuse
+        if isinstance(node, dict) and path.rsplit(".", 1)[-1] not in node:
             set_path(tree, path, value)
     return tree
 

@@ -12,13 +12,13 @@ import tempfile
 import numpy as np
 import torch
 
-from hopftrack.control.runtime import ControllerError, load_spec
 from hopftrack.env.locomotion import make_env
 from hopftrack.env.observation import ACTION_DIM, obs_dim
 from hopftrack.errors import UsageError
 from hopftrack.files import check_out_dir, move_folder_into_place
-from hopftrack.learn.checkpoint import load_checkpoint, load_policy_files
+from hopftrack.learn.checkpoint import load_checkpoint, load_policy_files, seal
 from hopftrack.learn.config import TrainConfig, changed_fields, from_saved
+from hopftrack.learn.integrity import check_state
 from hopftrack.learn.network import build_actor, observation_td
 
 POLICIES_DIR = os.path.join(os.path.dirname(os.path.dirname(__file__)), "policies")
@@ -43,6 +43,13 @@ class Policy:
 
     def make_env(self, seed: int = 0, **changes):
         return make_env(self.env_config(**changes), seed=seed)
+
+
+def non_finite_rows(actions: np.ndarray) -> np.ndarray:
+    """(N,) bool: the rows of a batch of actions holding a NaN or inf. The env would turn them into
+    0 (the runtime's rule, docs/deploy.md), so an evaluation checks them first: such an episode
+    is stopped and counted as a failure, never scored as a robot standing still."""
+    return ~np.isfinite(np.asarray(actions, dtype=np.float64)).all(axis=-1)
 
 
 def shipped_policies() -> list[str]:
@@ -88,6 +95,7 @@ def load_policy(path: str | None = None) -> Policy:
     else:
         raise UsageError(f"policy {path!r} does not exist; pass a policy folder, a run folder or a checkpoint.pt")
     actor = build_actor(cfg.policy, obs_dim(cfg.env.observation), ACTION_DIM)
+    check_state(state, actor.state_dict(), f"policy {path!r}")  # names, dtypes, shapes, finite
     try:
         actor.load_state_dict(state)
     except (RuntimeError, KeyError, TypeError) as exc:
@@ -131,6 +139,8 @@ def configure_policy(source: str | None, out: str, changes: dict) -> dict:
     tmp = tempfile.mkdtemp(prefix=".configure-", dir=parent)
     try:
         shutil.copy2(os.path.join(path, "policy.safetensors"), tmp)
+        with open(os.path.join(tmp, "policy.safetensors"), "rb") as f:
+            meta = seal(meta, f.read())
         with open(os.path.join(tmp, "config.json"), "w") as f:
             json.dump(meta, f, indent=1)
         move_folder_into_place(tmp, out)
@@ -158,24 +168,15 @@ class ExportedPolicy(Policy):
 
 def load_exported(folder: str) -> ExportedPolicy:
     """The export folder as a policy, or one UsageError line saying what is wrong with it."""
-    try:
-        spec = load_spec(folder)
-    except ControllerError as exc:
-        raise UsageError(str(exc)) from None
+    from hopftrack.deploy.check import check_export_folder
+
+    spec, model = check_export_folder(folder)  # self-contained, its ONNX graph = controller.json
     where = os.path.join(folder, "controller.json")
-    try:
-        sizes = (spec["observation"]["size"], spec["action"]["size"])
-        onnx = spec["onnx"]
-        model = os.path.join(folder, onnx["file"])
-        tree = spec["config"]
-    except (KeyError, TypeError) as exc:
-        raise UsageError(f"{where!r} lacks {exc}; export the policy again") from None
-    cfg = from_saved(tree, where)
+    sizes = (spec["observation"]["size"], spec["action"]["size"])
+    cfg = from_saved(spec["config"], where)
     want = (obs_dim(cfg.env.observation), ACTION_DIM)
     if sizes != want:
         raise UsageError(f"{where!r}: observation/action sizes {sizes} do not match its config {want}")
-    if not os.path.isfile(model):
-        raise UsageError(f"export {folder!r} has no {onnx['file']}; export the policy again")
     import onnxruntime as ort  # only for export folders
 
     opts = ort.SessionOptions()

@@ -23,7 +23,7 @@ from hopftrack.env.locomotion import make_env
 from hopftrack.env.observation import ACTION_DIM, obs_dim
 from hopftrack.env.physics import default_threads
 from hopftrack.errors import UsageError
-from hopftrack.files import atomic_write_text, writable_dir
+from hopftrack.files import atomic_write_text
 from hopftrack.learn.checkpoint import (
     load_run_checkpoint, policy_metadata, previous_generation, save_checkpoint, save_policy,
 )
@@ -31,6 +31,7 @@ from hopftrack.learn.config import TrainConfig, changed_fields, from_saved
 from hopftrack.learn.network import OBS_GROUPS, actor_spec, build_actor, mlp_spec
 from hopftrack.learn.policy import Policy, load_policy
 from hopftrack.learn.ppo import PMTGPPO
+from hopftrack.outdir import abandon, check_owned, take
 from hopftrack.learn.vecenv import RslRlVecEnv, mirror_augmentation
 
 CHECKPOINT = "checkpoint.pt"
@@ -144,7 +145,8 @@ def fast_optimizer(optimizer: torch.optim.Optimizer) -> None:
 
 
 class Trainer:
-    def __init__(self, cfg: TrainConfig, out_dir: str, resume: bool = False, quiet: bool = False, evaluate=None):
+    def __init__(self, cfg: TrainConfig, out_dir: str, resume: bool = False, quiet: bool = False, evaluate=None,
+                 force: bool = False):
         """A new run of ``cfg`` in ``out_dir``, or (``resume``) the run there continued: its own
         settings are kept, and ``cfg`` may differ from them only in ``steps`` and ``runner.*``.
         ``evaluate(policy, speeds=..., seconds=...) -> result`` runs the periodic evaluation
@@ -157,6 +159,7 @@ class Trainer:
         self.out_dir = out_dir
         self.quiet = quiet
         self.notes: list[str] = []
+        check_owned(out_dir, "train", force)  # someone else's folder: refused, nothing touched
         ckpt_path = os.path.join(out_dir, CHECKPOINT)
         if not resume and (os.path.exists(ckpt_path) or os.path.exists(previous_generation(ckpt_path))):
             raise UsageError(f"{out_dir!r} already holds a run; pass --resume to continue it or choose another --out")
@@ -171,7 +174,15 @@ class Trainer:
                 p, old, new = bad[0]
                 raise UsageError(f"--resume: {out_dir!r} was trained with {p}={old!r}, not {new!r}; a resumed run "
                                  f"keeps its settings (only steps, runner.* and env.physics.nthread may change)")
-        writable_dir(out_dir, "--out")
+        self._lock = take(out_dir, "train", cfg.to_dict())  # a second writer of this folder: one line
+        try:
+            self._setup(cfg, ckpt)
+        except BaseException:
+            self._lock.release()
+            raise
+
+    def _setup(self, cfg: TrainConfig, ckpt: dict | None) -> None:
+        out_dir = self.out_dir
         torch.manual_seed(cfg.seed)
         np.random.seed(cfg.seed)
         self.threads = torch_threads_for(cfg)  # (collection, update); see torch_threads_for
@@ -192,8 +203,7 @@ class Trainer:
                     self._init_weights(cfg.init_from)
                 except UsageError:
                     self.env.close()
-                    with contextlib.suppress(OSError):
-                        os.rmdir(out_dir)  # nothing half-written: the folder only if this run made it empty
+                    abandon(self._lock, out_dir)  # nothing half-written: the folder only if this run made it
                     raise
         self._episode_return = np.zeros(self.env.num_envs)
         self._episode_steps = np.zeros(self.env.num_envs, dtype=np.int64)
@@ -246,7 +256,7 @@ class Trainer:
                 policy = load_policy(source)
             except UsageError as exc:
                 raise UsageError(f"init_from: {exc}") from None
-            if not isinstance(policy, Policy):
+            if getattr(policy, "actor", None) is None:  # ExportedPolicy (ONNX) is a Policy without torch weights
                 raise UsageError(f"init_from {source!r} is an export (ONNX); pass the policy or run folder it came from")
             actor, critic = policy.actor.state_dict(), None
         try:
@@ -316,12 +326,26 @@ class Trainer:
         from torch.utils.tensorboard import SummaryWriter
         from tqdm import tqdm
 
-        cfg, alg, venv = self.cfg, self.alg, self.venv
+        cfg = self.cfg
         writer = SummaryWriter(os.path.join(self.out_dir, "tb"), purge_step=self.iteration)
         total = cfg.iterations
         bar = tqdm(total=total * cfg.samples_per_iteration, initial=self.iteration * cfg.samples_per_iteration,
                    unit="step", unit_scale=True, disable=self.quiet, dynamic_ncols=True,
                    desc=f"{cfg.method} s{cfg.seed}")
+        try:
+            self._loop(writer, bar, total)
+        except BaseException:
+            bar.leave = False  # the bar's line cleared: an error message starts a line of its own
+            bar.close()
+            writer.close()
+            raise
+        bar.close()
+        self._log_hparams(writer)
+        writer.close()
+        return self.history[-1] if self.history else {}
+
+    def _loop(self, writer, bar, total: int) -> None:
+        cfg, alg, venv = self.cfg, self.alg, self.venv
         obs = venv.get_observations()
         alg.train_mode()
         while self.iteration < total:
@@ -364,10 +388,7 @@ class Trainer:
             if cfg.runner.snapshot_every and (self.iteration % cfg.runner.snapshot_every == 0 or self.iteration == total):
                 save_policy(os.path.join(self.out_dir, "snapshots", f"{self.iteration * n:09d}"),
                             self.alg.actor.state_dict(), self.policy_config())
-        bar.close()
-        self._log_hparams(writer)
-        writer.close()
-        return self.history[-1] if self.history else {}
 
     def close(self) -> None:
         self.env.close()
+        self._lock.release()
