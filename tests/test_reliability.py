@@ -302,3 +302,97 @@ def test_fuzz_the_command_line(args, cli, tmp_path, monkeypatch, stub_work):
     if r.returncode == 2:
         assert len(r.stderr.strip().splitlines()) == 1, (args, r.stderr)
     assert set(os.listdir(repo)) == before, args  # nothing written outside the test's folder
+
+
+# ------------------------------------------------------------------------------- issue 28: the remaining tracebacks
+BIG = "1" * 5000
+
+
+@pytest.mark.parametrize("args", [
+    ("train", "--seed", BIG), ("train", "--config", '{"seed": %s}' % BIG), ("tg", "--amplitude", BIG, "--period", "0.3"),
+    ("eval", "--seconds", BIG), ("sweep", "--trials", BIG), ("ablate", "--seeds", BIG),
+    ("train", "--env.tg.beta", BIG),
+])
+def test_integers_of_5000_digits_are_one_line(args, cli, tmp_path, monkeypatch, no_work):
+    monkeypatch.chdir(tmp_path)
+    assert len(one_line(cli(*args))) < 400
+    assert os.listdir(tmp_path) == []
+
+
+def test_a_bogus_mujoco_gl_is_one_line_exit_1(cli, monkeypatch, no_work):
+    monkeypatch.setenv("MUJOCO_GL", "bogus")
+    for args in (("eval", "--seconds", "0.1"), ("demo",), ("tg", "--amplitude", "0.2", "--period", "0.3")):
+        assert "MUJOCO_GL='bogus'" in one_line(cli(*args), 1)
+
+
+def test_out_of_memory_is_one_line_exit_1(cli, tmp_path, monkeypatch):
+    def no_memory(*a, **k):
+        raise RuntimeError("[enforce fail at alloc_cpu.cpp:117] data. DefaultCPUAllocator: can't allocate memory")
+
+    monkeypatch.setattr("hopftrack.learn.trainer.make_env", no_memory)
+    assert "out of memory" in one_line(cli("train", "--out", tmp_path / "r", "--steps", "128"), 1)
+
+
+@pytest.mark.parametrize("address, match", [
+    ("not an address", "give auto, HOST:PORT"), ("localhost:0", "give auto"), ("127.0.0.1:1", "nothing answers"),
+])
+def test_ray_addresses_are_checked_up_front(address, match, cli, tmp_path, monkeypatch):
+    monkeypatch.setattr("hopftrack.experiments.raycluster.CONNECT_TIMEOUT_S", 0.5)
+    for cmd in ("ablate", "sweep"):
+        line = one_line(cli(cmd, "--out", tmp_path / cmd, "--seeds", "1", "--address", address))
+        assert match in line
+    monkeypatch.setenv("RAY_ADDRESS", address)
+    assert "RAY_ADDRESS" in one_line(cli("ablate", "--out", tmp_path / "a", "--seeds", "1"))
+    assert not os.listdir(tmp_path)
+
+
+def test_ablate_config_naming_the_method_is_refused_not_ignored(cli, tmp_path):
+    line = one_line(cli("ablate", "--out", tmp_path / "a", "--config", '{"method": "original"}'))
+    assert "--methods" in line and not (tmp_path / "a").exists()
+
+
+@pytest.mark.parametrize("value, match", [
+    ("5", "neither a JSON object"), ("not json", "neither a JSON object"), ("[1, 2]", "neither a JSON object"),
+    ('{"FR_hip": "a"', "not valid JSON"), ('{"XX_hip": "a"}', "unknown joint 'XX_hip'"),
+    ('{"FR_hip": {"nested": 1}}', "each value must be"), ('{"FR_hip": 3}', "each value must be"),
+    ('{"FR_hip": "a"}', "lacks"), ("", "give a JSON object"),
+])
+def test_joint_map_is_validated_before_any_work(value, match, cli, no_work):
+    assert match in one_line(cli("eval", "--robot", "robot.xml", "--joint-map", value, "--seconds", "0.1"))
+
+
+def test_joint_map_without_robot_is_refused(cli, no_work):
+    assert "belongs to --robot" in one_line(cli("eval", "--joint-map", "{}"))
+
+
+def test_a_closed_stdout_is_exit_1_not_a_lost_table(cli, monkeypatch, no_work):
+    import sys
+
+    monkeypatch.setattr(sys, "stdout", None)
+    assert "stdout is closed" in one_line(cli("eval", "--seconds", "0.1"), 1)
+
+
+def test_disk_full_in_training_starts_its_own_line(tmp_path, capsys, full_disk):
+    """The progress bar is cleared before the error, so the message is not glued to it."""
+    from hopftrack import cli as _cli
+
+    code = _cli.main(["train", "--out", str(tmp_path / "run"), "--steps", "128", "--env.num_envs", "16",
+                      "--ppo.num_steps_per_env", "8", "--ppo.num_mini_batches", "2", "--policy.hidden_dims", "16",
+                      "--runner.torch_threads", "1", "--env.physics.nthread", "1"])
+    err = capsys.readouterr().err
+    assert code == 1 and "\rhopftrack train: error:" in err or "\nhopftrack train: error:" in err or \
+        err.startswith("hopftrack train: error:")
+
+
+def test_a_port_that_accepts_but_is_not_ray_is_refused_fast(cli, tmp_path, monkeypatch):
+    import socket
+    import time
+
+    monkeypatch.setattr("hopftrack.experiments.raycluster.CONNECT_TIMEOUT_S", 0.5)
+    with socket.socket() as server:  # accepts (the kernel's backlog), never answers
+        server.bind(("127.0.0.1", 0))
+        server.listen(4)
+        t0 = time.monotonic()
+        line = one_line(cli("ablate", "--out", tmp_path / "a", "--seeds", "1",
+                            "--address", f"127.0.0.1:{server.getsockname()[1]}"))
+    assert "not a Ray cluster" in line and time.monotonic() - t0 < 5 and not os.listdir(tmp_path)

@@ -20,6 +20,9 @@ from hopftrack.errors import UsageError
 
 class _Parser(argparse.ArgumentParser):
     def error(self, message):  # one line, exit 2, no usage dump
+        import re
+
+        message = re.sub(r"'([^']{60})[^']{20,}'", r"'\1...'", message)  # a 5000-digit value is not echoed whole
         sys.stderr.write(f"hopftrack: error: {message} (see `{self.prog} --help`)\n")
         sys.exit(2)
 

@@ -186,7 +186,7 @@ def run_ablation(out: str, trials: list[Trial], base: TrainConfig, eval_seconds:
         threads = {"env.physics.nthread": cpus, "runner.torch_threads": 1 if cpus == 1 else None}
         with interrupts_raise():
             join(address, num_cpus=None if address else ncpu, include_dashboard=False,
-                 log_to_driver=False, ignore_reinit_error=True,
+                 log_to_driver=False, ignore_reinit_error=True, logging_level="ERROR",
                  runtime_env={"env_vars": {"PYTHONWARNINGS": "ignore"}})
             try:
                 task = ray.remote(num_cpus=cpus, max_retries=1)(run_trial)

@@ -29,10 +29,35 @@ def check_address(address: str | None, flag: str = "--address") -> None:
     if not sep or not port.isdigit() or not 0 < int(port) < 65536 or any(c.isspace() for c in host):
         raise UsageError(f"{flag} {address!r}: give auto, HOST:PORT or ray://HOST:PORT")
     try:
-        socket.create_connection((host or "127.0.0.1", int(port)), timeout=CONNECT_TIMEOUT_S).close()
+        conn = socket.create_connection((host or "127.0.0.1", int(port)), timeout=CONNECT_TIMEOUT_S)
     except (OSError, UnicodeError) as exc:
         raise UsageError(f"{flag} {address!r}: nothing answers there within {CONNECT_TIMEOUT_S:g} s "
                          f"({getattr(exc, 'strerror', None) or exc})") from None
+    with conn:
+        if not speaks_grpc(conn):
+            raise UsageError(f"{flag} {address!r}: something accepts connections there but gives no gRPC "
+                             f"(HTTP/2) answer within {CONNECT_TIMEOUT_S:g} s; it is not a Ray cluster")
+
+
+#: The HTTP/2 client connection preface (RFC 9113, 3.4).
+_PREFACE = b"PRI * HTTP/2.0\r\n\r\nSM\r\n\r\n"
+
+
+def speaks_grpc(conn: socket.socket) -> bool:
+    """Ray's GCS and client servers are gRPC: an HTTP/2 server's first frame is SETTINGS (type 4).
+    Something else on the port (or a proxy that accepts every connection) never sends one, and
+    ``ray.init`` would wait on it for long."""
+    try:
+        conn.sendall(_PREFACE)
+        head = b""
+        while len(head) < 9:
+            chunk = conn.recv(9 - len(head))
+            if not chunk:
+                return False
+            head += chunk
+    except OSError:
+        return False
+    return head[3] == 0x04
 
 
 def join(address: str | None, **kwargs) -> None:
