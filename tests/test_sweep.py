@@ -61,7 +61,19 @@ def test_sweep_on_local_ray_writes_results_and_a_rerun_resumes(cli, tmp_path):
 
     before = trial_dirs()
     assert len(before) == 3
+    # a planted pickle in Tune's folder is never unpickled: the rerun resumes from trials.json
+    import pickle
+
+    planted = tmp_path / "pwned"
+
+    class Payload:
+        def __reduce__(self):
+            return (open, (str(planted), "w"))
+
+    for name in ("tuner.pkl", "trainable.pkl"):
+        (out / "tune" / name).write_bytes(pickle.dumps(Payload()))
     again = cli("sweep", "--out", out, *TINY_SWEEP)
+    assert not planted.exists()
     assert again.returncode == 0, again.stderr
     assert "3 of 3 trials already finished" in again.stdout
     assert not [ln for ln in again.stdout.splitlines() if ln.startswith("trial ")]
@@ -235,3 +247,25 @@ def test_tg_box_ranges_override_the_named_scaling():
                       ("env.tg.period_range", [0.0, 0.4]), ("env.tg.period_range", [0.2, 9.0])):
         with pytest.raises(ConfigError, match=path.replace(".", r"\.")):
             TrainConfig.build({}, {path: bad})
+
+
+def test_sweep_records_are_checked_before_a_resume(tmp_path):
+    from hopftrack.experiments.sweep import RECORDS, load_records
+    from hopftrack.experiments.sweep_space import Param
+
+    space = [Param("ppo.desired_kl", "float", 0.001, 0.1, log=True), Param("ppo.num_mini_batches", "categorical",
+                                                                          choices=(2, 4))]
+    path = tmp_path / RECORDS
+    good = {"trial_id": "a", "params": {"ppo.desired_kl": 0.01, "ppo.num_mini_batches": 4},
+            "metrics": {"tracking_error": 0.05}}
+    path.write_text(json.dumps([good]))
+    assert load_records(str(path), space) == [good]
+    for bad in ({**good, "params": {"ppo.desired_kl": 5.0, "ppo.num_mini_batches": 4}},
+                {**good, "params": {"ppo.desired_kl": 0.01, "ppo.num_mini_batches": 3}},
+                {**good, "metrics": {"tracking_error": "NaN"}}, {**good, "params": {}}, "x"):
+        path.write_text(json.dumps([bad]))
+        with pytest.raises(UsageError, match="not a record of this sweep"):
+            load_records(str(path), space)
+    path.write_text("{" + "1" * 5000)
+    with pytest.raises(UsageError, match="unreadable"):
+        load_records(str(path), space)
