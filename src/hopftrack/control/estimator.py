@@ -44,7 +44,7 @@ import dataclasses
 import numpy as np
 
 from .kinematics import LegKinematics
-from .rotations import quat_to_matrix, quat_to_rpy
+from .rotations import cross, quat_to_matrix, quat_to_rpy
 
 GRAVITY = 9.81
 
@@ -100,7 +100,7 @@ class StateEstimator:
         c = np.maximum(ramp(force, self.p.contact_force), ramp(force.min(axis=1, keepdims=True), self.p.stand_force))
         total = c.sum(axis=1)
         safe = np.maximum(total, 1e-9)[:, None]
-        v_feet = -(foot_vel + np.cross(gyro[:, None, :], foot))
+        v_feet = -(foot_vel + cross(gyro[:, None, :], foot))
         v = np.einsum("nl,nli->ni", c, v_feet) / safe
         h_feet = -np.einsum("nj,nlj->nl", rot[:, 2, :], foot)
         w = np.where(total[:, None] > 1e-9, c, 1.0)  # no foot on the ground: the mean of the four
@@ -122,7 +122,7 @@ class StateEstimator:
         pvv, pvb, pbb = state["est_p_vv"], state["est_p_vb"], state["est_p_bb"]
         # prediction
         g_trunk = -GRAVITY * rot[:, 2, :]  # R^T g
-        v += dt * (acc - b + g_trunk - np.cross(gyro, v))
+        v += dt * (acc - b + g_trunk - cross(gyro, v))
         h += dt * np.einsum("nj,nj->n", rot[:, 2, :], v)
         pvv += -2.0 * dt * pvb + dt * dt * pbb + (p.accel_noise * dt) ** 2
         pvb -= dt * pbb

@@ -19,6 +19,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from .rotations import cross
+
 
 def _skew(a: np.ndarray) -> np.ndarray:
     """(..., 3) -> (..., 3, 3) the cross-product matrices."""
@@ -70,7 +72,5 @@ class LegKinematics:
         foot = (pose @ self.foot[..., None])[..., :3, 0]
         if down is not None:
             foot = foot + self.foot_radius[:, None] * down[:, None, :]
-        axes = np.stack([np.broadcast_to(x[..., 0], (n, 4, 3)) for x in axes], axis=2)  # (n, 4, 3 joints, 3)
-        anchors = np.stack([np.broadcast_to(x, (n, 4, 3)) for x in anchors], axis=2)
-        vel = np.einsum("nlk,nlki->nli", dq, np.cross(axes, foot[:, :, None, :] - anchors))
+        vel = sum(dq[:, :, k, None] * cross(axes[k][..., 0], foot - anchors[k]) for k in range(3))
         return foot, vel
