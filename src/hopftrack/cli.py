@@ -370,6 +370,54 @@ def cmd_recipe(args) -> int:
     return 0
 
 
+# ------------------------------------------------------------------------------------ sim-robot, run, plot
+def cmd_sim_robot(args) -> int:
+    from hopftrack.files import writable_file
+    from hopftrack.robot_io.sim_server import ServerOptions, check_options, parse_fault, parse_push, serve
+
+    o = check_options(ServerOptions(port=args.port, seconds=args.seconds, start=args.start,
+                                    start_noise=args.start_noise, seed=args.seed, payload=args.payload,
+                                    pushes=[parse_push(p) for p in args.push], faults=[parse_fault(f) for f in args.fault],
+                                    events=args.events, viewer=args.viewer))
+    if o.events:
+        writable_file(o.events, "--events")
+    if o.viewer and not os.environ.get("DISPLAY") and not os.environ.get("WAYLAND_DISPLAY"):
+        raise UsageError("--viewer needs a display (DISPLAY is not set)")
+    n = serve(o)
+    print(f"sim-robot: {n['seconds']:.2f} s simulated, {n['cmds']} LowCmd received ({n['rejected']} rejected), "
+          f"{n['states_sent']} LowState sent ({n['dropped']} dropped on purpose), {n['slips']} schedule slips"
+          + (", the robot fell" if n["fell"] else ""))
+    return 0
+
+
+def cmd_run(args) -> int:
+    from hopftrack.robot_io.loop import RunOptions, prepare, run
+
+    o = RunOptions(controller=args.controller, robot=args.robot, profile=args.profile, log=args.log,
+                   transport=args.transport, sim_truth=args.sim_truth, stand_seconds=args.stand_seconds,
+                   lie_seconds=args.lie_seconds, damping_kd=args.damping_kd, connect_timeout=args.connect_timeout,
+                   rt_priority=args.rt_priority)
+    prepared = prepare(o)
+    code, s = run(o, prepared)
+    timing = (f"period median {s['period_ms_median']:.2f} ms, p99 {s['period_ms_p99']:.2f} ms"
+              if "period_ms_median" in s else "no command sent")
+    line = (f"run: {s['reason']}; {s['steps']} periods, {timing}, {s['misses']} deadline misses, {s['late']} late "
+            f"wake-ups, {s['stale_periods']} periods without a new LowState; log {o.log}")
+    print(line, file=sys.stderr if code else sys.stdout)
+    return code
+
+
+def cmd_plot(args) -> int:
+    from hopftrack.files import writable_file
+    from hopftrack.robot_io.steplog import plot_log, read_log
+
+    out = args.out or os.path.splitext(args.log)[0] + ".png"
+    writable_file(out, "--out", ".png")
+    read_log(args.log)
+    print(f"wrote {plot_log(args.log, out)}")
+    return 0
+
+
 # ------------------------------------------------------------------------------------ parser
 def _version() -> str:
     from importlib.metadata import PackageNotFoundError, version
@@ -528,6 +576,51 @@ def _recipe_parser(sub) -> None:
     re_.set_defaults(func=cmd_recipe)
 
 
+def _robot_io_parsers(sub) -> None:
+    """``hopftrack sim-robot``, ``run`` and ``plot`` (docs/deploy.md, Running on a robot-style interface)."""
+    from hopftrack.robot_io.sim_server import FAULTS
+
+    sr = sub.add_parser("sim-robot", help="our MuJoCo Go1 in real time behind the Go1 low-level UDP interface "
+                                          "(LowCmd in, LowState out) on 127.0.0.1")
+    sr.add_argument("--port", type=int, default=8007, help="UDP port on 127.0.0.1 (the Go1's: 8007)")
+    sr.add_argument("--seconds", type=float, default=None, help="stop after this much simulated time (default: run until Ctrl-C)")
+    sr.add_argument("--start", choices=["lying", "standing"], default="lying", help="the start pose")
+    sr.add_argument("--start-noise", type=float, default=0.0, help="uniform noise on each start joint angle (rad, <= 0.3)")
+    sr.add_argument("--seed", type=int, default=0, help="seed of the start noise")
+    sr.add_argument("--payload", type=float, default=0.0, help="mass added to the trunk (kg, -3..10)")
+    sr.add_argument("--push", action="append", default=[], metavar="VX,VY@T",
+                    help="add (VX, VY) m/s to the trunk's velocity at simulated time T s (repeatable)")
+    sr.add_argument("--fault", action="append", default=[], metavar="KIND@T",
+                    help=f"inject a fault at simulated time T s (repeatable): {', '.join(FAULTS)}")
+    sr.add_argument("--events", default=None, help="write the events (first command, faults, pushes, damping, fall) "
+                                                   "here as JSON lines")
+    sr.add_argument("--viewer", action="store_true", help="show MuJoCo's passive viewer (needs a display)")
+    sr.set_defaults(func=cmd_sim_robot)
+
+    ru = sub.add_parser("run", help="the exported controller in real time against a Go1-style UDP interface, "
+                                    "with the safety supervisor (stand up, walk, lie down, damping stop)")
+    ru.add_argument("--controller", required=True, help="an export folder (hopftrack export --out DIR)")
+    ru.add_argument("--robot", default="udp://127.0.0.1:8007", help="udp://HOST:PORT of the robot's low-level interface")
+    ru.add_argument("--profile", default="0.6:10,0:2",
+                    help="walking speeds: V:S pairs (m/s : seconds) inline or in a file, or - for one speed per line on stdin")
+    ru.add_argument("--log", default="steps.jsonl", help="the step log (JSON lines; hopftrack plot LOG)")
+    ru.add_argument("--transport", choices=["auto", "sdk", "wire"], default="auto",
+                    help="sdk: the Go1 SDK's robot_interface; wire: hopftrack's own encoder; auto: the SDK if installed")
+    ru.add_argument("--sim-truth", action="store_true",
+                    help="TEMPORARY: feed a true-state export from the sim-robot's true state (never on a robot)")
+    ru.add_argument("--stand-seconds", type=float, default=2.0, help="stand-up ramp (s)")
+    ru.add_argument("--lie-seconds", type=float, default=2.0, help="lie-down ramp (s)")
+    ru.add_argument("--damping-kd", type=float, default=3.0, help="Kd of the damping stop (N m s/rad)")
+    ru.add_argument("--connect-timeout", type=float, default=2.0, help="seconds to wait for the first LowState")
+    ru.add_argument("--rt-priority", type=int, default=0, help="SCHED_FIFO priority of the loop (1-99; 0: normal)")
+    ru.set_defaults(func=cmd_run)
+
+    pl = sub.add_parser("plot", help="plot a step log of `hopftrack run`")
+    pl.add_argument("log", help="the step log")
+    pl.add_argument("--out", default=None, help="the PNG (default: LOG with .png)")
+    pl.set_defaults(func=cmd_plot)
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = _Parser(prog="hopftrack", description=__doc__.split("\n\n")[0])
     p.add_argument("--version", action="version", version=f"hopftrack {_version()}")
@@ -542,6 +635,7 @@ def build_parser() -> argparse.ArgumentParser:
     _export_parser(sub)
     _configure_parser(sub)
     _recipe_parser(sub)
+    _robot_io_parsers(sub)
     return p
 
 
