@@ -583,7 +583,7 @@ def _robot_io_parsers(sub) -> None:
     sr = sub.add_parser("sim-robot", help="our MuJoCo Go1 in real time behind the Go1 low-level UDP interface "
                                           "(LowCmd in, LowState out) on 127.0.0.1")
     sr.add_argument("--port", type=int, default=8007, help="UDP port on 127.0.0.1 (the Go1's: 8007)")
-    sr.add_argument("--seconds", type=float, default=None, help="stop after this much simulated time (default: run until Ctrl-C)")
+    sr.add_argument("--seconds", type=float, default=None, help="stop after this many seconds (wall clock; default: run until Ctrl-C)")
     sr.add_argument("--start", choices=["lying", "standing"], default="lying", help="the start pose")
     sr.add_argument("--start-noise", type=float, default=0.0, help="uniform noise on each start joint angle (rad, <= 0.3)")
     sr.add_argument("--seed", type=int, default=0, help="seed of the start noise")

@@ -112,20 +112,82 @@ def _sleep_until(target: float) -> None:
         pass
 
 
+class Session:
+    """One control period's decisions, without I/O or clock: ``period(st) -> (command or None, row)``.
+    The real-time :func:`run` and the in-process :func:`run_offline` both drive it."""
+
+    def __init__(self, ctl, adapt, source, o: RunOptions):
+        from hopftrack.robot_io.sim_robot import LYING
+        from hopftrack.robot_io.supervisor import Supervisor
+
+        self.ctl, self.adapt, self.source = ctl, adapt, source
+        self.dt = float(ctl.dt)
+        kp, kd = float(ctl.spec["servo"]["kp"]), float(ctl.spec["servo"]["kd"])
+        self.sup = Supervisor(_limits(ctl), ctl.params.robot.nominal, LYING, kp, kd, self.dt, o.stand_seconds,
+                              o.lie_seconds, damping_kd=o.damping_kd)
+        self.est = _estimate_slice(ctl)
+        self.t_walk, self.last_s = 0.0, None
+
+    def period(self, st: dict | None):
+        from hopftrack.control.runtime import ControllerError
+        from hopftrack.robot_io.supervisor import Command
+
+        sup, ctl, row = self.sup, self.ctl, {"new": st is not None}
+        why = sup.check(st)
+        if st is not None:
+            self.last_s = self.adapt(st)
+            row.update(tick=st["tick"], sensors=self.last_s)
+            if st.get("extra") is not None and np.any(st["extra"]):
+                row["truth_vx"] = float(st["extra"][0])
+        s = self.last_s  # a period without a new LowState: the controller sees the last one
+        if why is not None:
+            sup.stop(why)
+        cmd, before = None, sup.phase
+        if sup.phase != "damping":
+            cmd = sup.advance(st, walk_ended=self.source.at(self.t_walk) is None)
+            if sup.phase == "walk":
+                if before != "walk":
+                    self.t_walk = 0.0
+                    ctl.reset(s)
+                v = self.source.at(self.t_walk)
+                v = float(ctl.speed_range[0]) if v is None else v  # ended: the next period lies down
+                try:
+                    obs = ctl.observation(s, v)
+                    action = ctl.policy(obs)
+                    q = ctl.apply(action)
+                except ControllerError as exc:
+                    sup.stop(f"controller: {exc}")
+                else:
+                    z = np.zeros(12)
+                    cmd = Command(q, z, sup.kp, sup.kd, z)
+                    row.update(v=v, action=action, estimate=obs[self.est] if self.est else None)
+                self.t_walk += self.dt
+        if sup.phase == "damping":
+            cmd = sup.damping()
+        row["phase"] = sup.phase
+        if cmd is not None:
+            row.update(q=None if sup.phase in ("damping", "done", "connect") else cmd.q, kp=float(cmd.kp[0]),
+                       kd=float(cmd.kd[0]))
+        return cmd, row
+
+    def ended(self) -> tuple[str, int] | None:
+        """(reason, exit code) once the sequence ended or stopped."""
+        sup = self.sup
+        if sup.phase == "done":
+            return "done: lying down", 0
+        if sup.phase == "damping":
+            return sup.reason, 130 if sup.reason.startswith("interrupt") else 1
+        return None
+
+
 def run(o: RunOptions, prepared=None, out=sys.stderr) -> tuple[int, dict]:
-    """Runs the sequence; returns (exit code, summary)."""
-    from hopftrack.control.runtime import ControllerError
+    """Runs the sequence in real time; returns (exit code, summary)."""
     from hopftrack.robot_io import link as _link
-    from hopftrack.robot_io.sim_robot import LYING
     from hopftrack.robot_io.steplog import StepLog
-    from hopftrack.robot_io.supervisor import Supervisor
 
     ctl, adapt, source, host, port = prepared or prepare(o)
-    dt = float(ctl.dt)
-    kp, kd = float(ctl.spec["servo"]["kp"]), float(ctl.spec["servo"]["kd"])
-    sup = Supervisor(_limits(ctl), ctl.params.robot.nominal, LYING, kp, kd, dt, o.stand_seconds, o.lie_seconds,
-                     damping_kd=o.damping_kd)
-    est = _estimate_slice(ctl)
+    session = Session(ctl, adapt, source, o)
+    sup, dt = session.sup, session.dt
     if o.rt_priority:
         try:
             os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(o.rt_priority))
@@ -138,7 +200,7 @@ def run(o: RunOptions, prepared=None, out=sys.stderr) -> tuple[int, dict]:
     old = {s: signal.signal(s, lambda *_: sup.interrupt()) for s in (signal.SIGINT, signal.SIGTERM)}
     n = {"steps": 0, "late": 0, "misses": 0, "stale_periods": 0, "new_states": 0}
     periods, computes = [], []
-    code, t_walk, last_sent, reason, last_s, damp_until = 0, 0.0, None, None, None, 0
+    code, last_sent, reason, damp_until = 0, None, None, 0
     t0 = time.perf_counter()
     print(f"run: {o.controller} -> {o.robot} ({lk.name}), {1 / dt:g} Hz; connecting", file=out, flush=True)
     try:
@@ -148,58 +210,18 @@ def run(o: RunOptions, prepared=None, out=sys.stderr) -> tuple[int, dict]:
             _sleep_until(sched)
             wake = time.perf_counter()
             st = lk.poll()
-            row = {"k": k, "t": round(wake - t0, 5), "new": st is not None}
             if st is None and sup.phase != "connect":
                 n["stale_periods"] += 1
-            elif st is not None:
-                n["new_states"] += 1
+            n["new_states"] += st is not None
             if sup.phase == "connect" and st is None and wake - t0 > o.connect_timeout:
                 reason, code = f"no LowState from {o.robot} within {o.connect_timeout:g} s", 1
                 break
-            why = sup.check(st)
-            if st is not None:
-                s = last_s = adapt(st)
-                row["tick"] = st["tick"]
-                row["sensors"] = s
-                if st.get("extra") is not None and np.any(st["extra"]):
-                    row["truth_vx"] = float(st["extra"][0])
-            s = last_s  # a period without a new LowState: the controller sees the last one
-            if why is not None:
-                sup.stop(why)
-            cmd, phase_before = None, sup.phase
-            if sup.phase != "damping":
-                cmd = sup.advance(st, walk_ended=source.at(t_walk) is None)
-                if sup.phase == "walk":
-                    if phase_before != "walk":
-                        t_walk = 0.0
-                        ctl.reset(s)
-                    v = source.at(t_walk)
-                    if v is None:  # ended at once: the next period lies down
-                        v = float(ctl.speed_range[0])
-                    try:
-                        obs = ctl.observation(s, v)
-                        action = ctl.policy(obs)
-                        q = ctl.apply(action)
-                    except ControllerError as exc:
-                        sup.stop(f"controller: {exc}")
-                    else:
-                        from hopftrack.robot_io.supervisor import Command
-
-                        z = np.zeros(12)
-                        cmd = Command(q, z, sup.kp, sup.kd, z)
-                        row.update(v=v, action=action, estimate=obs[est] if est else None)
-                    t_walk += dt
-            if sup.phase == "damping":
-                cmd = sup.damping()
-            row["phase"] = sup.phase
+            cmd, row = session.period(st)
             if cmd is not None:
                 lk.send(cmd.q, cmd.dq, cmd.kp, cmd.kd, cmd.tau)
-                row.update(q=None if sup.phase in ("damping", "done", "connect") else cmd.q, kp=float(cmd.kp[0]),
-                           kd=float(cmd.kd[0]))
             sent = time.perf_counter()
             late = wake - sched
-            row["lateness_ms"] = 1000 * late
-            row["compute_ms"] = 1000 * (sent - wake)
+            row.update(k=k, t=round(wake - t0, 5), lateness_ms=1000 * late, compute_ms=1000 * (sent - wake))
             if cmd is not None:
                 if last_sent is not None:
                     row["period_ms"] = 1000 * (sent - last_sent)
@@ -210,9 +232,8 @@ def run(o: RunOptions, prepared=None, out=sys.stderr) -> tuple[int, dict]:
             n["misses"] += sent > sched + dt
             n["steps"] += 1
             log.write(row)
-            if sup.phase in ("damping", "done") and reason is None:
-                reason = sup.reason or "done: lying down"
-                code = 0 if sup.phase == "done" else (130 if sup.reason.startswith("interrupt") else 1)
+            if reason is None and session.ended():
+                reason, code = session.ended()
                 # keep the damping command going for 0.5 s (a real motor board times out without commands)
                 damp_until = k + int(round(0.5 / dt))
             if reason is not None and k >= damp_until:
@@ -225,6 +246,32 @@ def run(o: RunOptions, prepared=None, out=sys.stderr) -> tuple[int, dict]:
         log.close({"end": reason, "exit": code, "summary": summary})
         lk.close()
     return code, {"reason": reason, **summary}
+
+
+def run_offline(o: RunOptions, sim, prepared=None, max_seconds: float = 600.0) -> tuple[int, list[dict]]:
+    """The same sequence in process: ``sim`` (a :class:`~hopftrack.robot_io.sim_robot.SimRobot`)
+    stepped synchronously, a LowState read every control period; no UDP, no clock. The reference
+    the real-time run is compared with. Returns (exit code, rows)."""
+    from hopftrack.robot_io import wire
+
+    ctl, adapt, source, _, _ = prepared or prepare(o)
+    session = Session(ctl, adapt, source, o)
+    sub = int(round(session.dt / sim.dt))
+    rows, k = [], 0
+    while k * session.dt < max_seconds:
+        st = wire.state_arrays(np.frombuffer(wire.seal(sim.low_state()), dtype=wire.LOW_STATE)[0])
+        cmd, row = session.period(st)
+        row.update(k=k, t=round(k * session.dt, 5))
+        rows.append(row)
+        if session.ended():
+            return session.ended()[1], rows
+        if cmd is not None:
+            sim.command({"mode": np.full(12, wire.SERVO_MODE), **wire.motor_commands(
+                wire.parse(wire.low_cmd(cmd.q, cmd.dq, cmd.kp, cmd.kd, cmd.tau), wire.LOW_CMD))})
+        for _ in range(sub):
+            sim.step()
+        k += 1
+    return 1, rows
 
 
 def _sensor_names(adapt):

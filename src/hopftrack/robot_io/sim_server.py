@@ -107,7 +107,7 @@ class _Events:
 
 
 def serve(o: ServerOptions, ready=None) -> dict:
-    """Runs the sim-robot until ``o.seconds`` (simulated) or SIGINT / SIGTERM; returns the counters."""
+    """Runs the sim-robot for ``o.seconds`` of wall-clock time (None: until SIGINT / SIGTERM); returns the counters."""
     from hopftrack.robot_io.sim_robot import SimRobot
 
     sim = SimRobot(o.start, o.seed, o.payload, o.start_noise)
@@ -141,10 +141,10 @@ def serve(o: ServerOptions, ready=None) -> dict:
         ready()
     print(f"sim-robot: udp://{HOST}:{o.port}, physics {1000 * dt:g} ms, start {o.start}; waiting for LowCmd",
           file=sys.stderr, flush=True)
-    next_t = time.perf_counter()
+    next_t = t_start = time.perf_counter()
     last_view = 0.0
     try:
-        while not stop["flag"] and (o.seconds is None or sim.time < o.seconds):
+        while not stop["flag"] and (o.seconds is None or time.perf_counter() - t_start < o.seconds):
             # the newest valid LowCmd
             newest = None
             while True:
