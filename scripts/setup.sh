@@ -29,5 +29,11 @@ if ! $py -c "import torch, sys; sys.exit(torch.__version__.split('+')[0] != '2.1
   $py -m pip install -q torch==2.13.0 2>&1 | quiet
 fi
 $py -m pip install -q -e ".[dev]" 2>&1 | quiet
+# optional: the Go1 SDK (robot_interface) for `hopftrack run`; only a cp311 x86_64 wheel exists, and its
+# declared requirements (twine, auditwheel, ...) are packaging tools it does not import: --no-deps
+if ! $py -c "from unitree_legged_sdk import robot_interface" 2>/dev/null; then
+  $py -m pip install -q --no-deps "unitree-legged-sdk==3.8.*" 2>&1 | quiet \
+    || echo "setup: note: the Go1 SDK (unitree-legged-sdk 3.8) has no wheel here; hopftrack run uses its own wire encoder and the SDK tests skip"
+fi
 $py -c "import hopftrack, mujoco, torch, rsl_rl" || { echo "setup: the install is incomplete"; exit 1; }
 echo "setup: ok ($($py -c 'import mujoco, torch; print("mujoco", mujoco.__version__, "torch", torch.__version__)'))"

@@ -32,7 +32,13 @@ def generated() -> dict[str, dict[str, str]]:
         "train-config": config_table(PPOConfig, "ppo.") + "\n" + config_table(PolicyNetConfig, "policy.")
         + "\n" + config_table(RunnerConfig, "runner."),
     }
-    return {"env.md": env, "deploy.md": {"sensors": sensors_table(), "controller-terms": env["controller-terms"]}}
+    from hopftrack.robot_io import sensors as robot_sensors
+    from hopftrack.robot_io import wire
+
+    return {"env.md": env, "deploy.md": {"sensors": sensors_table(), "controller-terms": env["controller-terms"],
+                                         "lowcmd": wire.layout_table(wire.LOW_CMD),
+                                         "lowstate": wire.layout_table(wire.LOW_STATE),
+                                         "robot-sensors": robot_sensors.sensors_table()}}
 
 
 def render(doc: str, text: str, tables: dict[str, str]) -> str:

@@ -66,3 +66,16 @@ def adapter(ctl, sim_truth: bool):
     extra = sorted(k for k in need if k not in ROBOT_SENSORS)
     raise UsageError(f"this export needs simulator-only inputs ({', '.join(extra)}); a robot has only "
                      f"{', '.join(ROBOT_SENSORS)} (against the sim-robot, --sim-truth feeds its true state)")
+
+
+_FROM = {"imu_quaternion": "`imu.quaternion` (w, x, y, z)", "imu_gyroscope": "`imu.gyroscope` (rad/s, trunk frame)",
+         "imu_accelerometer": "`imu.accelerometer` (m/s^2 specific force, trunk frame)",
+         "joint_pos": "`motorState[0..11].q` (rad)", "joint_vel": "`motorState[0..11].dq` (rad/s)",
+         "foot_force": "`footForce` (N in the sim-robot; legs FR, FL, RR, RL)"}
+
+
+def sensors_table() -> str:
+    """The robot's sensors and where each comes from in a LowState (docs/deploy.md is generated from it)."""
+    rows = ["| key | size | from the LowState |", "|---|---|---|"]
+    rows += [f"| `{k}` | {n} | {_FROM[k]} |" for k, n in ROBOT_SENSORS.items()]
+    return "\n".join(rows) + "\n"

@@ -15,7 +15,7 @@ Disturbances and faults (``--push``, ``--payload``, ``--fault``) act at simulate
 | `nan` | every LowState's quaternion and joint angles are NaN |
 | `joint` | motor 2 (FR knee) reports 1.0 rad beyond its upper limit (an encoder fault) |
 | `torque` | motor 2 reports tauEst 60 N m (over its 35.55 N m limit) |
-| `drop` | the next 2 LowStates are not sent (a lost packet; then as before) |
+| `drop` | the next 4 LowStates (20 ms) are not sent (lost packets; then as before) |
 
 Events go to ``--events FILE`` (JSON lines: ``{"t": sim time, "event": ...}``): ``first_cmd``,
 ``fault``, ``push``, ``damping`` (the first LowCmd with Kp = 0 on every motor after a servo
@@ -174,7 +174,7 @@ def serve(o: ServerOptions, ready=None) -> dict:
                 active.add(kind)
                 events(sim.time, "fault", kind=kind)
                 if kind == "drop":
-                    drop_left = 2
+                    drop_left = 4
                     active.discard("drop")
             while pushes and pushes[0][0] <= sim.time:
                 t, vx, vy = pushes.pop(0)
