@@ -32,8 +32,14 @@ def generated() -> dict[str, dict[str, str]]:
         "train-config": config_table(PPOConfig, "ppo.") + "\n" + config_table(PolicyNetConfig, "policy.")
         + "\n" + config_table(RunnerConfig, "runner."),
     }
+    from hopftrack.robot_io import sensors as robot_sensors
+    from hopftrack.robot_io import wire
+
     return {"env.md": env, "deploy.md": {"sensors": sensors_table(), "robot-sensors": sensors_table(robot=True),
-                                 "controller-terms": env["controller-terms"]}}
+                                         "controller-terms": env["controller-terms"],
+                                         "lowcmd": wire.layout_table(wire.LOW_CMD),
+                                         "lowstate": wire.layout_table(wire.LOW_STATE),
+                                         "lowstate-sensors": robot_sensors.sensors_table()}}
 
 
 def render(doc: str, text: str, tables: dict[str, str]) -> str:
