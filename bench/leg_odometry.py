@@ -25,7 +25,7 @@ import mujoco
 import numpy as np
 
 from _runner import Bench, check_positive
-from hopftrack.control.rotations import cross, quat_to_matrix
+from hopftrack.control.rotations import cross, world_z_in_trunk
 from hopftrack.env.config import CONTROL_HZ
 from hopftrack.evaluate.protocol import evaluation_env, run_policy
 from hopftrack.robot.model import LEGS
@@ -85,9 +85,9 @@ def main(argv=None) -> int:
             kin = env.control.estimator.kin
             weight = env.control.estimator.p.contact_force[0] / 0.5
             s = env.sensors()
-            rot = quat_to_matrix(s["imu_quaternion"])
+            up = world_z_in_trunk(s["imu_quaternion"])
             for label, (low, w) in variants(weight).items():
-                foot, fv = kin.feet(s["joint_pos"], s["joint_vel"], down=-rot[:, 2, :] if low else None)
+                foot, fv = kin.feet(s["joint_pos"], s["joint_vel"], down=-up if low else None)
                 v = -(fv + cross(s["imu_gyroscope"][:, None, :], foot))
                 c = w(s["foot_force"])
                 est.setdefault(label, []).append(((c[..., None] * v).sum(1)[:, 0] / np.maximum(c.sum(1), 1e-9), c.sum(1)))

@@ -44,7 +44,7 @@ import dataclasses
 import numpy as np
 
 from .kinematics import LegKinematics
-from .rotations import cross, quat_to_matrix, quat_to_rpy
+from .rotations import cross, quat_to_rpy, world_z_in_trunk
 
 GRAVITY = 9.81
 
@@ -93,16 +93,18 @@ class StateEstimator:
         self.p, self.dt = params, dt
         self.kin = LegKinematics(params.legs)
 
-    def measure_legs(self, rot, gyro, q, dq, force):
-        """Leg odometry: (velocity measurement (N, 3), its weight C (N,), height measurement (N,))."""
-        foot, foot_vel = self.kin.feet(q, dq, down=-rot[:, 2, :])
+    def measure_legs(self, up, gyro, q, dq, force):
+        """Leg odometry from the world's z axis in the trunk frame ``up`` (N, 3) (the third row of
+        R), gyro, encoders and foot forces: (velocity measurement (N, 3), its weight C (N,),
+        height measurement (N,))."""
+        foot, foot_vel = self.kin.feet(q, dq, down=-up)
         ramp = lambda f, r: np.clip((f - r[0]) / (r[1] - r[0]), 0.0, 1.0)  # noqa: E731
         c = np.maximum(ramp(force, self.p.contact_force), ramp(force.min(axis=1, keepdims=True), self.p.stand_force))
         total = c.sum(axis=1)
         safe = np.maximum(total, 1e-9)[:, None]
         v_feet = -(foot_vel + cross(gyro[:, None, :], foot))
         v = np.einsum("nl,nli->ni", c, v_feet) / safe
-        h_feet = -np.einsum("nj,nlj->nl", rot[:, 2, :], foot)
+        h_feet = -(up[:, None, :] * foot).sum(axis=2)
         w = np.where(total[:, None] > 1e-9, c, 1.0)  # no foot on the ground: the mean of the four
         h = (w * h_feet).sum(axis=1) / w.sum(axis=1)
         return v, total, h
@@ -114,21 +116,20 @@ class StateEstimator:
         p, dt = self.p, self.dt
         quat = np.asarray(sensors["imu_quaternion"], dtype=np.float64)
         quat = quat / np.linalg.norm(quat, axis=1, keepdims=True)
-        rot = quat_to_matrix(quat)
+        up = world_z_in_trunk(quat)  # the third row of R(q): what the filter needs of it
         gyro = np.asarray(sensors["imu_gyroscope"], dtype=np.float64)
         acc = np.asarray(sensors["imu_accelerometer"], dtype=np.float64)
         q, dq = np.asarray(sensors["joint_pos"], dtype=np.float64), np.asarray(sensors["joint_vel"], dtype=np.float64)
         v, b, h = state["est_v"], state["est_bias"], state["est_height"]
         pvv, pvb, pbb = state["est_p_vv"], state["est_p_vb"], state["est_p_bb"]
         # prediction
-        g_trunk = -GRAVITY * rot[:, 2, :]  # R^T g
-        v += dt * (acc - b + g_trunk - cross(gyro, v))
-        h += dt * np.einsum("nj,nj->n", rot[:, 2, :], v)
+        v += dt * (acc - b - GRAVITY * up - cross(gyro, v))  # R^T g = -9.81 up
+        h += dt * (up * v).sum(axis=1)
         pvv += -2.0 * dt * pvb + dt * dt * pbb + (p.accel_noise * dt) ** 2
         pvb -= dt * pbb
         pbb += p.bias_walk ** 2 * dt
         force = np.asarray(sensors["foot_force"], dtype=np.float64)
-        z, weight, h_meas = self.measure_legs(rot, gyro, q, dq, force)
+        z, weight, h_meas = self.measure_legs(up, gyro, q, dq, force)
         # the leg odometry's update
         on = weight >= 0.5
         r = np.where(on, p.leg_noise ** 2 / np.maximum(weight, 0.5), np.inf)[:, None]

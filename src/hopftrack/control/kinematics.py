@@ -40,14 +40,22 @@ class LegKinematics:
         self.axis = axis / np.linalg.norm(axis, axis=-1, keepdims=True)  # (4, 3, 3): leg, joint, xyz
         self.foot = np.append(a("foot_pos"), np.ones((4, 1)), axis=1)  # (4, 4) homogeneous
         self.foot_radius = a("foot_radius")  # (4,)
-        # T_k Tr(c_k) and Tr(-c_k) of each leg and joint, (4, 3, 4, 4)
-        self._before = np.tile(np.eye(4), (4, 3, 1, 1))
-        self._before[..., :3, :3] = body_rot
-        self._before[..., :3, 3] = body_pos + np.einsum("lkij,lkj->lki", body_rot, anchor)
-        self._after = np.tile(np.eye(4), (4, 3, 1, 1))
-        self._after[..., :3, 3] = -anchor
+        # T_k Tr(c_k) and Tr(-c_k) of each leg and joint, (4, 3, 4, 4), folded: between the joint
+        # rotations stand the constants Tr(-c_{k-1}) T_k Tr(c_k); after the last, Tr(-c_2) f
+        before = np.tile(np.eye(4), (4, 3, 1, 1))
+        before[..., :3, :3] = body_rot
+        before[..., :3, 3] = body_pos + np.einsum("lkij,lkj->lki", body_rot, anchor)
+        after = np.tile(np.eye(4), (4, 3, 1, 1))
+        after[..., :3, 3] = -anchor
+        self._between = [before[:, 0]] + [after[:, k - 1] @ before[:, k] for k in (1, 2)]  # (4, 4, 4) each
+        self._foot = (after[:, 2] @ self.foot[..., None])  # (4, 4, 1)
+        # per joint the columns (axis, 0) and (0, 1): one product gives its axis and anchor
+        self._axis_anchor = np.zeros((4, 3, 4, 2))
+        self._axis_anchor[..., :3, 0] = self.axis
+        self._axis_anchor[..., 3, 1] = 1.0
         self._k = _skew(self.axis)  # (4, 3, 3, 3)
         self._k2 = self._k @ self._k
+        self._eye = np.eye(3)
 
     def feet(self, q: np.ndarray, dq: np.ndarray, down: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
         """Joint angles and velocities (N, 12), canonical order -> the foot positions and their
@@ -59,18 +67,16 @@ class LegKinematics:
         q, dq = q.reshape(n, 4, 3), dq.reshape(n, 4, 3)
         s, c = np.sin(q)[..., None, None], np.cos(q)[..., None, None]
         turn = np.zeros((n, 4, 3, 4, 4))
-        turn[..., :3, :3] = np.eye(3) + s * self._k + (1.0 - c) * self._k2  # Rodrigues: Rot(a_k, q_k)
+        turn[..., :3, :3] = self._eye + s * self._k + (1.0 - c) * self._k2  # Rodrigues: Rot(a_k, q_k)
         turn[..., 3, 3] = 1.0
-        pose = self._before[:, 0]  # (4, 4, 4) -> (n, 4, 4, 4) after the first product
-        anchors, axes = [], []
+        pose = self._between[0]
+        frames = []
         for k in range(3):
             if k:
-                pose = pose @ self._before[:, k]
-            anchors.append(pose[..., :3, 3])
-            axes.append(pose[..., :3, :3] @ self.axis[:, k, :, None])
-            pose = pose @ turn[:, :, k] @ self._after[:, k]
-        foot = (pose @ self.foot[..., None])[..., :3, 0]
+                pose = pose @ turn[:, :, k - 1] @ self._between[k]
+            frames.append(pose @ self._axis_anchor[:, k])  # (n, 4, 4, 2): the joint's axis, anchor
+        foot = (pose @ turn[:, :, 2] @ self._foot)[..., :3, 0]
         if down is not None:
             foot = foot + self.foot_radius[:, None] * down[:, None, :]
-        vel = sum(dq[:, :, k, None] * cross(axes[k][..., 0], foot - anchors[k]) for k in range(3))
+        vel = sum(dq[:, :, k, None] * cross(f[..., :3, 0], foot - f[..., :3, 1]) for k, f in enumerate(frames))
         return foot, vel

@@ -27,6 +27,13 @@ def quat_to_matrix(q: np.ndarray) -> np.ndarray:
         np.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], -1)], -2)
 
 
+def world_z_in_trunk(q: np.ndarray) -> np.ndarray:
+    """(..., 4) unit quaternions -> (..., 3) the world's z axis in the trunk frame: R(q)^T e_z,
+    the third row of :func:`quat_to_matrix` (gravity is -9.81 times it)."""
+    w, x, y, z = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
+    return np.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], -1)
+
+
 def cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """``a x b`` over the last axis (3), broadcast: ``np.cross`` without its per-call overhead
     (a few times faster on one robot's arrays)."""
