@@ -188,3 +188,20 @@ def test_the_estimate_follows_a_walking_robot():
     err = (np.array(est) - np.array(true))[100:, 0]
     assert series["alive"].all()
     assert abs(err.mean()) < 0.03 and np.sqrt((err ** 2).mean()) < 0.05, (err.mean(), np.sqrt((err ** 2).mean()))
+
+
+def test_a_push_shows_on_the_accelerometer_and_in_the_estimate():
+    """The randomisation's push sets the trunk velocity without a force; the sensor model gives
+    the accelerometer R^T dv / dt for that step, so the estimate follows the jump at once."""
+    env = _sensor_env(**{"sensors.scale": 0.0, "randomization.push_velocity": [1.0, 1.0],
+                         "randomization.push_interval": [0.2, 0.2], "randomization.push_direction": "lateral"})
+    a = np.zeros((2, 14))
+    for _ in range(20):
+        env.step(a)
+    before = env.control.trunk["base_linvel"][:, 1].copy()
+    env.step(a)  # the first push: due after 20 steps (0.2 s)
+    assert np.all(env.randomizer.pushes == 1)
+    jump = env.control.trunk["base_linvel"][:, 1] - before
+    true = env.true_state()["base_linvel"][:, 1]
+    assert np.all(np.abs(jump) > 0.7)
+    np.testing.assert_allclose(env.control.trunk["base_linvel"][:, 1], true, atol=0.15)

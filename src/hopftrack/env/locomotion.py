@@ -246,7 +246,8 @@ class LocomotionEnv:
         if self.sensor_model is None:
             obs, actor = self.control.observe(truth, self.target_speed, fresh, noise)
         else:
-            self._readings = self.sensor_model.read(self.rng, advance=not self.unstepped)
+            impulse = None if self.randomizer is None or self.unstepped else self.randomizer.impulse
+            self._readings = self.sensor_model.read(self.rng, advance=not self.unstepped, impulse=impulse)
             obs, actor = self.control.observe(self._readings, self.target_speed, fresh, noise, truth=truth)
         self.obs[:], self.actor_obs[:] = obs, actor
         return obs, actor

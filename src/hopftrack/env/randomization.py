@@ -117,6 +117,7 @@ class Randomizer:
         depth = cfg.latency_steps[1] + 1
         self.history = np.zeros((n, depth, 12))  # joint targets, newest first
         self.pushes = np.zeros(n, dtype=np.int64)
+        self.impulse = np.zeros((n, 3))  # the world-frame velocity change of this step's pushes (m/s)
         s = obs_slices()  # the noisy channels are all in the base layout
         self._noise = [(s[name], scale) for name, scale in NOISE_SCALES.items()]
 
@@ -169,6 +170,7 @@ class Randomizer:
         """Adds velocity impulses to the envs whose push time has come; returns their mask."""
         c = self.cfg
         due = episode_step >= self.p["next_push"]
+        self.impulse[:] = 0.0
         if not due.any():
             return due
         idx = np.flatnonzero(due)
@@ -181,6 +183,7 @@ class Randomizer:
         v = self.physics.qvel  # a view into physics.state (world-frame linear velocity of the free joint)
         v[idx, state.free_v] += speed * np.cos(angle)
         v[idx, state.free_v + 1] += speed * np.sin(angle)
+        self.impulse[idx, 0], self.impulse[idx, 1] = speed * np.cos(angle), speed * np.sin(angle)
         self.p["next_push"][idx] = episode_step[idx] + np.round(rng.uniform(*c.push_interval, idx.size) / self.dt)
         self.pushes[idx] += 1
         return due

@@ -16,7 +16,8 @@ imu_quaternion      true orientation with roll / pitch errors (bias +-tilt_bias 
 imu_gyroscope       true trunk angular velocity + bias (+-gyro_bias) + white gyro_noise     0.005, 0.01 rad/s
 imu_accelerometer   MuJoCo's accelerometer at the trunk origin, the mean over the control   0.1, 0.1 m/s^2
                     step's physics steps (the IMU's low-pass), + bias (+-accel_bias)
-                    + white accel_noise
+                    + white accel_noise; a randomisation push (a velocity jump in
+                    MuJoCo) reads as R^T dv / dt in its step
 joint_pos           true angle + white joint_pos_noise, quantised to encoder_resolution     1e-3, 2.1e-5 rad
 joint_vel           true velocity + white joint_vel_noise                                   0.1 rad/s
 foot_force          |net contact force| x a gain drawn per foot in foot_force_scale,        [0.8, 1.2],
@@ -40,6 +41,7 @@ from pydantic import Field, field_validator
 
 from hopftrack.config import Section
 from hopftrack.control.rotations import quat_to_rpy
+from hopftrack.env.state import rotate_to_body
 
 
 class SensorConfig(Section):
@@ -124,9 +126,12 @@ class SensorModel:
         self.p["force_scale"][envs] = 1.0 + s * (rng.uniform(lo, hi, (k, 4)) - 1.0)
         self.p["force_offset"][envs] = sym(c.foot_force_offset, (4,))
 
-    def read(self, rng: np.random.Generator, advance: bool) -> dict[str, np.ndarray]:
+    def read(self, rng: np.random.Generator, advance: bool, impulse=None) -> dict[str, np.ndarray]:
         """One reading of every sensor of every env (:data:`ROBOT_SENSORS`); ``advance`` moves the
-        yaw drift on by one control step (False at a reset's first reading)."""
+        yaw drift on by one control step (False at a reset's first reading). ``impulse`` (N, 3):
+        the world-frame velocity change the randomisation's pushes gave the trunks this step;
+        a push sets the velocity without a force, so the accelerometer is given what a push
+        delivered within the control step would make it read, ``R^T dv / dt``."""
         c, st, p, s = self.cfg, self.state, self.p, self.cfg.scale
         n = self.physics.num_envs
         white = lambda std, shape: rng.normal(0.0, std * s, (n, *shape)) if std * s > 0 else 0.0  # noqa: E731
@@ -136,6 +141,8 @@ class SensorModel:
         rpy[:, :2] += p["tilt_bias"] + white(c.tilt_noise, (2,))
         rpy[:, 2] += p["yaw_offset"]
         acc = self.physics.substep_sensordata[:, :, self._acc].mean(axis=1)
+        if impulse is not None and impulse.any():
+            acc = acc + rotate_to_body(st.base_quat, impulse) / self.dt
         q = st.joint_pos + white(c.joint_pos_noise, (12,))
         if c.encoder_resolution > 0:
             q = np.round(q / c.encoder_resolution) * c.encoder_resolution
