@@ -219,13 +219,44 @@ def test_rebuilt_env_gives_the_training_envs_observation_for_the_same_state():
 
 
 # ------------------------------------------------------------------------------- the CLI from the tree
-def test_help_shows_every_field_with_its_default(cli):
-    r = cli("train", "--help")
+def test_help_all_shows_every_field_with_its_default_and_a_readable_type(cli):
+    r = cli("train", "--help-all")
     assert r.returncode == 0
     text = " ".join(r.stdout.split())
     for path, field in LEAVES:
-        assert f"--{path}" in text, path
+        assert f"--{path.replace('_', '-')} " in text, path
         assert f"(default: {json.dumps(default_of(field))})" in text, path
+    for raw in ("Literal[", "tuple[", " | None", "``", ":func:", ":class:"):
+        assert raw not in text, raw
+
+
+def test_short_help_lists_sections_and_help_section_shows_one(cli):
+    short = cli("train", "--help")
+    assert short.returncode == 0 and len(short.stdout.splitlines()) < 80
+    assert "--method {original,shaping,symmetry,full}" in short.stdout and "--env.tg.beta" not in short.stdout
+    assert " env.tg " in short.stdout and "--help-all" in short.stdout
+    tg = cli("train", "--help", "env.tg")
+    assert tg.returncode == 0 and "--env.tg.beta FLOAT" in tg.stdout and "--ppo.gamma" not in tg.stdout
+    env = cli("train", "--help", "env")
+    assert "--env.tg.beta" in env.stdout and "--env.reward.weights.vel" in env.stdout.replace("\n", " ")
+    bad = cli("train", "--help", "env.t")
+    assert bad.returncode == 2 and len(bad.stderr.strip().splitlines()) == 1 and "env.tg" in bad.stderr
+    top = cli("--help")
+    assert top.returncode == 0 and "``" not in top.stdout and "train" in top.stdout
+
+
+def test_kebab_and_underscore_spellings_are_the_same_flag():
+    from hopftrack import cli as cli_mod
+
+    p = cli_mod.build_parser()
+    for argv in (["train", "--init-from", "x", "--env.tg.knee-amplitude", "0.3", "--paper-reward"],
+                 ["train", "--init_from", "x", "--env.tg.knee_amplitude", "0.3", "--paper_reward"]):
+        args = p.parse_args(cli_mod.normalise_flags(argv))
+        assert cli_mod.config_overrides(args) == {"init_from": "x", "env.tg.knee_amplitude": 0.3}
+        assert args.paper_reward
+    demo = p.parse_args(cli_mod.normalise_flags(["demo", "--seconds_per_step", "2"]))
+    assert demo.seconds_per_step == 2.0
+    assert cli_mod.normalise_flags(["--a_b=c_d", "v_w", "--", "--e_f"]) == ["--a-b=c_d", "v_w", "--", "--e_f"]
 
 
 def test_version(cli):

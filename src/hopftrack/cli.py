@@ -1,8 +1,10 @@
 """The ``hopftrack`` command line. Every subcommand answers bad input with one line, exit 2.
 
-The configuration flags of ``train``, ``ablate`` and ``tg`` are generated from the configuration
-tree (``hopftrack.config``): one ``--path.to.field VALUE`` per field, with its help and default
-(``--env.tg.beta 0.6``; dashes and underscores are the same), on top of ``--config FILE|JSON``.
+The configuration flags of ``train``, ``ablate``, ``sweep``, ``tg`` and ``configure`` are
+generated from the configuration tree (``hopftrack.cli_flags``): one ``--path.to.field VALUE``
+per field, kebab-case like every flag (``--env.tg.knee-amplitude 0.3``; the underscore spelling
+is the same flag), with its help and default, on top of ``--config FILE|JSON``; ``--help`` is
+short, ``--help SECTION`` and ``--help-all`` list them.
 Exit codes: 0 done, 2 bad input (one line), 1 an environment failure (one line), 130 interrupted.
 """
 
@@ -13,12 +15,24 @@ import json
 import os
 import shlex
 import sys
-import typing
 
+from hopftrack.cli_flags import (  # noqa: F401  (CFG, normalise_flags: re-exported for the recipes and tests)
+    CFG, SectionHelp, add_config_flags, config_overrides, normalise_flags,
+)
 from hopftrack.errors import UsageError
+
+DESCRIPTION = ("Speed tracking for a Go1-class quadruped: a policy-modulated Hopf trajectory generator (PMTG) "
+               "in MuJoCo, trained with PPO (rsl_rl).")
+EPILOG = ("`hopftrack COMMAND --help` shows a command's flags. Exit codes: 0 done, 2 bad input (one line), "
+          "1 an environment failure (one line), 130 interrupted.")
 
 
 class _Parser(argparse.ArgumentParser):
+    def __init__(self, *args, add_help=True, **kwargs):
+        super().__init__(*args, add_help=False, **kwargs)
+        if add_help:  # -h, --help [SECTION] (see hopftrack.cli_flags)
+            self.add_argument("-h", "--help", action=SectionHelp)
+
     def error(self, message):  # one line, exit 2, no usage dump
         import re
 
@@ -27,63 +41,9 @@ class _Parser(argparse.ArgumentParser):
         sys.exit(2)
 
 
-CFG = "cfg:"  # argparse dest prefix of the generated configuration flags
-
-
-def add_config_flags(p: argparse.ArgumentParser, cls, prefix: str = "", skip=(), aliases=None) -> None:
-    """One flag per leaf field of the section ``cls`` (``--<prefix><path>``), help and default
-    from the field; unset flags stay absent, so explicit values are known."""
-    from hopftrack.config import default_of, leaf_fields, type_name
-
-    aliases = aliases or {}
-    g = p.add_argument_group("configuration (every field of the tree; also --config FILE|JSON)")
-    for path, field in leaf_fields(cls):
-        full = prefix + path
-        if full in skip:
-            continue
-        flags = [f"--{full}", *aliases.get(full, ())]
-        if typing.get_origin(field.annotation) is tuple:
-            _SEQUENCE_FIELDS.add(full)
-        g.add_argument(*flags, dest=CFG + full, default=argparse.SUPPRESS, metavar=type_name(field.annotation),
-                       help=f"{' '.join((field.description or '').split())} (default: {json.dumps(default_of(field))})"
-                       .replace("%", "%%"))
-
-
-_SEQUENCE_FIELDS: set[str] = set()  # tuple-typed fields: a single value is a sequence of one
-
-
-def config_overrides(args) -> dict:
-    """{dotted path: parsed value} of the configuration flags given on the command line."""
-    from hopftrack.config import parse_cli_value
-
-    out = {}
-    for k, v in vars(args).items():
-        if k.startswith(CFG):
-            path = k[len(CFG):]
-            try:
-                value = parse_cli_value(v)
-            except UsageError as exc:
-                raise UsageError(f"--{path}: {exc}") from None
-            if path in _SEQUENCE_FIELDS and not isinstance(value, list):
-                value = [value]
-            out[path] = value
-    return out
-
-
-def normalise_flags(argv: list[str]) -> list[str]:
-    """``--env.tg.knee-amplitude`` -> ``--env.tg.knee_amplitude`` (dotted flags only)."""
-    out = []
-    for tok in argv:
-        if tok.startswith("--") and "." in tok.split("=", 1)[0]:
-            name, eq, val = tok.partition("=")
-            tok = "--" + name[2:].replace("-", "_") + eq + val
-        out.append(tok)
-    return out
-
-
 def _robot_args(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--robot", default=None, help="path of a 12-joint quadruped MJCF (default: our Go1)")
-    p.add_argument("--joint-map", default=None,
+    p.add_argument("--robot", default=None, metavar="MJCF", help="path of a 12-joint quadruped MJCF (default: our Go1)")
+    p.add_argument("--joint-map", default=None, metavar="JSON|FILE",
                    help="JSON object (or file) mapping FR_hip..RL_calf to the file's joint names")
 
 
@@ -510,9 +470,9 @@ def _tg_parser(sub) -> None:
     from hopftrack.env.config import EnvConfig
 
     tg = sub.add_parser("tg", help="run the Hopf TG alone (no policy) on the robot and measure its speed")
-    tg.add_argument("--amplitude", type=float, required=True, help="A_h' (rad), physical thigh amplitude")
-    tg.add_argument("--period", type=float, required=True, help="T' (s), gait period")
-    tg.add_argument("--seconds", type=float, default=10.0, help="run length (s), > 2 (scored from 2 s)")
+    tg.add_argument("--amplitude", type=float, required=True, metavar="RAD", help="A_h' (rad), physical thigh amplitude")
+    tg.add_argument("--period", type=float, required=True, metavar="S", help="T' (s), gait period")
+    tg.add_argument("--seconds", type=float, default=10.0, metavar="S", help="run length (s), > 2 (scored from 2 s)")
     tg.add_argument("--json", action="store_true", help="print one JSON object")
     _robot_args(tg)
     add_config_flags(tg, EnvConfig, "env.", skip=("env.num_envs",),
@@ -526,12 +486,12 @@ def _train_parser(sub) -> None:
     from hopftrack.learn.config import TrainConfig
 
     tr = sub.add_parser("train", help="train a PMTG policy with PPO")
-    tr.add_argument("--out", default=None, help="run folder (default runs/METHOD-SEED)")
+    tr.add_argument("--out", default=None, metavar="DIR", help="run folder (default runs/METHOD-SEED)")
     tr.add_argument("--force", action="store_true", help=FORCE_HELP)
     tr.add_argument("--resume", action="store_true",
                     help="continue the run in --out from its checkpoint, with its own settings "
                          "(a flag given changes that field, and is reported)")
-    tr.add_argument("--config", default=None, help="JSON object (inline or a file) of config fields, nested "
+    tr.add_argument("--config", default=None, metavar="NAME|FILE|JSON", help="JSON object (inline or a file) of config fields, nested "
                                                     'like config.json: \'{"env": {"reward": {"c_gain": 1}}}\'')
     tr.add_argument("--paper-reward", action="store_true",
                     help="the paper's literal velocity kernel C = 1/(2|v_R|) and yaw-rate command 0")
@@ -543,15 +503,15 @@ def _eval_parser(sub) -> None:
     """``hopftrack eval``."""
     ev = sub.add_parser("eval", help="evaluate a policy with the paper's protocol")
     ev.add_argument("--policy", default=None, help=POLICY_HELP)
-    ev.add_argument("--speeds", default="0.2,0.4,0.6,0.8,1.0,1.2", help="comma-separated target speeds (m/s)")
-    ev.add_argument("--seconds", type=float, default=None, help="seconds per target (default: 50, the paper's; "
+    ev.add_argument("--speeds", metavar="V,V,...", default="0.2,0.4,0.6,0.8,1.0,1.2", help="comma-separated target speeds (m/s)")
+    ev.add_argument("--seconds", type=float, default=None, metavar="S", help="seconds per target (default: 50, the paper's; "
                                                                  "20 with --suite)")
     ev.add_argument("--suite", choices=["robust", "range"], default=None,
                     help="robust: the protocol under friction, payload, servo gains, latency, noise and pushes; "
                          "range: every target 0-1.5 m/s (the policy's range) and step responses")
-    ev.add_argument("--json", default=None, help="write the results as JSON here")
-    ev.add_argument("--markdown", default=None, help="write the table as Markdown here")
-    ev.add_argument("--plot", default=None, help="with --suite: write the suite's plot (PNG) here")
+    ev.add_argument("--json", default=None, metavar="FILE", help="write the results as JSON here")
+    ev.add_argument("--markdown", default=None, metavar="FILE", help="write the table as Markdown here")
+    ev.add_argument("--plot", default=None, metavar="PNG", help="with --suite: write the suite's plot (PNG) here")
     _robot_args(ev)
     ev.set_defaults(func=cmd_eval)
 
@@ -563,16 +523,16 @@ def _ablate_parser(sub) -> None:
     ab = sub.add_parser("ablate", help="train and evaluate the four methods x seeds on Ray")
     ab.add_argument("--seeds", type=int, default=3)
     ab.add_argument("--methods", default="original,shaping,symmetry,full")
-    ab.add_argument("--out", default="runs/ablation")
+    ab.add_argument("--out", default="runs/ablation", metavar="DIR")
     ab.add_argument("--force", action="store_true", help=FORCE_HELP)
     ab.add_argument("--eval-seconds", type=float, default=50.0)
     ab.add_argument("--address", default=None, help="join an existing Ray cluster (e.g. auto)")
     ab.add_argument("--cpus-per-trial", type=int, default=2)
-    ab.add_argument("--config", default=None, help="JSON object (inline or a file) of config fields for every trial")
+    ab.add_argument("--config", default=None, metavar="NAME|FILE|JSON", help="JSON object (inline or a file) of config fields for every trial")
     ab.add_argument("--rerun-changed", action="store_true",
                     help="retrain trials whose stored config differs from the one asked for (default: refuse)")
-    ab.add_argument("--results", default=None, help="also write the report into this Markdown file")
-    ab.add_argument("--report-dir", default=None,
+    ab.add_argument("--results", default=None, metavar="MD", help="also write the report into this Markdown file")
+    ab.add_argument("--report-dir", default=None, metavar="DIR",
                     help="folder for summary.json and the plots (default: --out); e.g. a folder you commit")
     add_config_flags(ab, TrainConfig, skip=("method", "seed"))
     ab.set_defaults(func=cmd_ablate)
@@ -594,13 +554,13 @@ def _demo_parser(sub) -> None:
     """``hopftrack demo``."""
     de = sub.add_parser("demo", help="a policy following a speed profile, the evaluation protocol, plots (and a video)")
     de.add_argument("--policy", default=None, help=POLICY_HELP)
-    de.add_argument("--out", default="out/demo", help="folder for the plots, eval.json and eval.md")
+    de.add_argument("--out", default="out/demo", metavar="DIR", help="folder for the plots, eval.json and eval.md")
     de.add_argument("--force", action="store_true", help=FORCE_HELP)
-    de.add_argument("--profile", default=None, help="comma-separated target speeds (m/s), in turn (default: "
+    de.add_argument("--profile", default=None, metavar="V,V,...", help="comma-separated target speeds (m/s), in turn (default: "
                                                     "0,0.6,1.5,0,0.3,1.0 within the policy's range: a start and a stop)")
     de.add_argument("--seconds-per-step", type=float, default=5.0, help="seconds each profile speed is held")
     de.add_argument("--eval-seconds", type=float, default=50.0, help="seconds per target in the evaluation (paper: 50)")
-    de.add_argument("--video", default=None, help="also render the profile run to this MP4 (offscreen, 640x360, 30 fps)")
+    de.add_argument("--video", default=None, metavar="MP4", help="also render the profile run to this MP4 (offscreen, 640x360, 30 fps)")
     de.set_defaults(func=cmd_demo)
 
 
@@ -617,9 +577,9 @@ def _export_parser(sub) -> None:
     ex = sub.add_parser("export", help="export a deployable controller folder (--out) or the actor alone (--onnx)")
     ex.add_argument("--policy", default=None, help=POLICY_HELP)
     exo = ex.add_mutually_exclusive_group(required=True)
-    exo.add_argument("--out", default=None, help="controller folder: actor.onnx, controller.json and the "
+    exo.add_argument("--out", default=None, metavar="DIR", help="controller folder: actor.onnx, controller.json and the "
                                                  "NumPy + ONNX Runtime runtime (docs/deploy.md)")
-    exo.add_argument("--onnx", default=None, help="output file (.onnx): the actor alone")
+    exo.add_argument("--onnx", default=None, metavar="FILE", help="output file (.onnx): the actor alone")
     ex.add_argument("--force", action="store_true", help="with --out: write into a folder that is not empty and "
                     "was not written by hopftrack (files of the export's names replaced, nothing deleted)")
     ex.set_defaults(func=cmd_export)
@@ -632,7 +592,7 @@ def _configure_parser(sub) -> None:
     co = sub.add_parser("configure", help="a copy of a policy (same weights) with changed env settings that keep "
                                           "its observation layout, e.g. the outer loops around it")
     co.add_argument("--policy", default=None, help=POLICY_HELP)
-    co.add_argument("--out", required=True, help="the new policy folder (new or empty)")
+    co.add_argument("--out", required=True, metavar="DIR", help="the new policy folder (new or empty)")
     add_config_flags(co, EnvConfig, "env.")
     co.set_defaults(func=cmd_configure)
 
@@ -700,9 +660,9 @@ def _robot_io_parsers(sub) -> None:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = _Parser(prog="hopftrack", description=__doc__.split("\n\n")[0])
+    p = _Parser(prog="hopftrack", description=DESCRIPTION, epilog=EPILOG)
     p.add_argument("--version", action="version", version=f"hopftrack {_version()}")
-    sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
+    sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser, title="commands", metavar="COMMAND")
     _tg_parser(sub)
     _train_parser(sub)
     _eval_parser(sub)
