@@ -38,10 +38,14 @@ def test_tiny_training_runs_logs_and_checkpoints(tmp_path):
     ea.Reload()
     tags = set(ea.Tags()["scalars"])
     wanted = {f"reward/{k}" for k in ("vel", "ori", "motion", "smooth", "balance", "torque", "roll", "pitch", "yaw", "total")}
-    wanted |= {"tg/amplitude", "tg/period", "tg/v_ref", "track/tracking_error", "train/learning_rate",
-               "loss/kl", "loss/value", "loss/symmetry", "loss/surrogate",
-               "Train/mean_reward", "Train/mean_episode_length", "hparam/tracking_error"}
-    assert wanted <= tags, wanted - tags
+    wanted |= {"tg/amplitude", "tg/period", "tg/v_ref", "track/tracking_error", "episode/falls", "hparam/tracking_error"}
+    rsl_rl = {"Loss/value", "Loss/surrogate", "Loss/entropy", "Loss/symmetry", "Loss/kl", "Loss/learning_rate",
+              "Policy/mean_std", "Perf/total_fps", "Perf/collection_time", "Perf/learning_time",
+              "Train/mean_reward", "Train/mean_episode_length", "Train/mean_reward/time"}
+    assert wanted | rsl_rl <= tags, (wanted | rsl_rl) - tags
+    groups = {t.split("/")[0] for t in tags}  # one spelling per group (no loss/ beside Loss/)
+    assert groups <= {"reward", "track", "tg", "episode", "eval", "hparam", "Loss", "Policy", "Perf", "Train"}, groups
+    assert [e.step for e in ea.Scalars("Loss/value")] == [1, 2]  # x axis: iterations, as rsl_rl's
     hist = json.loads((run / "history.json").read_text())
     assert len(hist) == 2 and {"reward", "tracking_error", "samples_per_s"} <= set(hist[0])
     assert not list(run.glob("*.tmp*"))
@@ -375,3 +379,23 @@ def test_run_policy_records_the_reward_terms_asked_for(tiny_policy):
     assert s["reward_ori"].shape == (30, 2) and np.all((s["reward_ori"] > 0) & (s["reward_ori"] <= 1))
     np.testing.assert_array_equal(s["reward_yaw"], np.abs(s["yaw"]))  # R_yaw = |yaw - yaw0|
     assert "reward_vel" not in s and "reward_ori" not in run_policy(policy, np.array([0.4]), 0.1)
+
+
+def test_run_folder_and_policy_record_versions_commit_command_and_host(tmp_path):
+    from hopftrack.runinfo import RUN_INFO, mujoco_mismatch, versions
+
+    _train(tmp_path / "run")
+    info = json.loads((tmp_path / "run" / RUN_INFO).read_text())
+    (start,) = info["starts"]
+    assert start["iteration"] == 0 and start["host"]["cpu_count"] == os.cpu_count() and start["command"]
+    assert {"mujoco", "torch", "rsl-rl-lib", "numpy", "python"} <= set(start["versions"])
+    assert start["git"] is None or len(start["git"]["commit"]) == 40
+    _train(tmp_path / "run", resume=True, steps=256)  # a resumed run adds its start
+    assert [s["iteration"] for s in json.loads((tmp_path / "run" / RUN_INFO).read_text())["starts"]] == [0, 2]
+    policy = tmp_path / "run" / "policy"
+    meta = json.loads((policy / "config.json").read_text())
+    assert meta["versions"]["mujoco"] == versions()["mujoco"] and mujoco_mismatch(str(policy)) is None
+    meta["versions"]["mujoco"] = "0.0.1"
+    (policy / "config.json").write_text(json.dumps(meta))
+    assert "trained with MuJoCo 0.0.1" in mujoco_mismatch(str(policy))
+    assert mujoco_mismatch(str(tmp_path)) is None  # no config.json (or none recorded): nothing said

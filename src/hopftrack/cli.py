@@ -199,6 +199,11 @@ def cmd_eval(args) -> int:
         raise UsageError("--plot belongs to a suite: add --suite robust or --suite range")
     check_robot_args(args)
     policy = load_policy(args.policy)
+    from hopftrack.runinfo import mujoco_mismatch
+
+    note = mujoco_mismatch(policy.source) if os.path.isdir(policy.source) else None
+    if note:
+        print(note, file=sys.stderr)
     robot = None
     if args.robot:
         robot = load_robot_from_args(args, policy.config.env.physics)

@@ -122,10 +122,13 @@ def load_run_checkpoint(path: str) -> tuple[dict, str | None]:
 
 
 def policy_metadata(cfg, iteration: int) -> dict:
-    """The ``config.json`` of a policy folder: the whole config tree and what the weights fit."""
+    """The ``config.json`` of a policy folder: the whole config tree, what the weights fit, and
+    the library versions it was trained with (``eval`` notes a different MuJoCo)."""
+    from hopftrack.runinfo import versions
+
     return {"format": POLICY_FORMAT, "config": cfg.to_dict(), "obs_dim": obs_dim(cfg.env.observation),
             "action_dim": ACTION_DIM,
-            "iteration": iteration, "env_steps": iteration * cfg.samples_per_iteration}
+            "iteration": iteration, "env_steps": iteration * cfg.samples_per_iteration, "versions": versions()}
 
 
 def save_policy(directory: str, actor_state: dict, config: dict) -> None:

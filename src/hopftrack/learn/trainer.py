@@ -4,7 +4,8 @@ We drive ``rsl_rl.algorithms.PPO`` (act / process_env_step / compute_returns / u
 own loop instead of ``OnPolicyRunner.learn`` because we need what the runner does not do:
 atomic, weights-only checkpoints that also hold the RNG and environment state (so that a resumed
 run reproduces an uninterrupted one bit for bit), a progress bar with the tracking error, and
-TensorBoard logs of every reward term and TG parameter.
+TensorBoard logs of every reward term and TG parameter (beside what rsl_rl's logger writes, under
+its tag names, over iterations). ``run_info.json`` records each start (``hopftrack.runinfo``).
 """
 
 from __future__ import annotations
@@ -32,6 +33,7 @@ from hopftrack.learn.network import OBS_GROUPS, actor_spec, build_actor, mlp_spe
 from hopftrack.learn.policy import Policy, load_policy
 from hopftrack.learn.ppo import PMTGPPO
 from hopftrack.outdir import abandon, check_owned, take
+from hopftrack.runinfo import record_start
 from hopftrack.learn.vecenv import RslRlVecEnv, mirror_augmentation
 
 CHECKPOINT = "checkpoint.pt"
@@ -208,6 +210,7 @@ class Trainer:
         self._episode_return = np.zeros(self.env.num_envs)
         self._episode_steps = np.zeros(self.env.num_envs, dtype=np.int64)
         atomic_write_text(os.path.join(out_dir, "config.json"), cfg.to_json())
+        record_start(out_dir, self.iteration)  # run_info.json: versions, git commit, command line, host
 
     # ------------------------------------------------------------------ checkpoint
     def save(self) -> None:
@@ -291,16 +294,26 @@ class Trainer:
                 "eval_s": time.perf_counter() - t0}
 
     # ------------------------------------------------------------------ the loop
-    def _log(self, writer, step: int, means: dict, losses: dict, row: dict) -> None:
-        for k, v in means.items():
-            writer.add_scalar(k, v, step)
+    def _log(self, writer, it: int, means: dict, losses: dict, row: dict) -> None:
+        """TensorBoard at iteration ``it`` (rsl_rl's x axis): what rsl_rl's logger writes under
+        its names (``Loss/*`` every loss of the update, ``Loss/learning_rate``, ``Policy/mean_std``,
+        ``Perf/*``, ``Train/mean_reward`` and ``Train/mean_episode_length``, also over wall-clock
+        seconds as ``.../time``), ours under groups of their own (reward/, track/, tg/, episode/)."""
+        ours = {k: v for k, v in means.items() if not k.startswith("Train/")}
+        for k, v in ours.items():
+            writer.add_scalar(k, v, it)
         for k, v in losses.items():
-            writer.add_scalar(f"loss/{k}", v, step)
-        writer.add_scalar("train/learning_rate", self.alg.learning_rate, step)
-        writer.add_scalar("Loss/learning_rate", self.alg.learning_rate, step)  # rsl_rl's name
-        writer.add_scalar("train/action_std", float(self.alg.get_policy().output_std.detach().mean()), step)
-        for k in ("samples_per_s", "collect_s", "update_s"):
-            writer.add_scalar(f"perf/{k}", row[k], step)
+            writer.add_scalar(f"Loss/{k}", v, it)
+        writer.add_scalar("Loss/learning_rate", self.alg.learning_rate, it)
+        writer.add_scalar("Policy/mean_std", float(self.alg.get_policy().output_std.detach().mean()), it)
+        writer.add_scalar("Perf/total_fps", int(row["samples_per_s"]), it)
+        writer.add_scalar("Perf/collection_time", row["collect_s"], it)
+        writer.add_scalar("Perf/learning_time", row["update_s"], it)
+        seconds = int(sum(h["collect_s"] + h["update_s"] for h in self.history))
+        for k in ("Train/mean_reward", "Train/mean_episode_length"):
+            if k in means:
+                writer.add_scalar(k, means[k], it)
+                writer.add_scalar(f"{k}/time", means[k], seconds)
 
     def _log_hparams(self, writer) -> None:
         """TensorBoard's HPARAMS tab: every leaf of the tree beside the run's final numbers."""
@@ -372,9 +385,8 @@ class Trainer:
                    "falls": m["episode/falls"], "collect_s": t1 - t0, "update_s": t2 - t1,
                    "samples_per_s": n / (t2 - t0), "learning_rate": float(alg.learning_rate)}
             self.history.append(row)
-            step = self.iteration * n
             if self.iteration % cfg.runner.log_every == 0:
-                self._log(writer, step, m, losses, row)
+                self._log(writer, self.iteration, m, losses, row)
             bar.update(n)
             bar.set_postfix(R=f"{m['reward/total']:.3f}", err=f"{m['track/tracking_error']:.3f}",
                             falls=m["episode/falls"], lr=f"{alg.learning_rate:.1e}",
@@ -382,7 +394,7 @@ class Trainer:
             if cfg.runner.eval_every and (self.iteration % cfg.runner.eval_every == 0 or self.iteration == total):
                 row |= self.periodic_evaluation()
                 for k in ("tracking_error", "yaw_deviation", "falls"):
-                    writer.add_scalar(f"eval/{k}", row[f"eval_{k}"], step)
+                    writer.add_scalar(f"eval/{k}", row[f"eval_{k}"], self.iteration)
             if self.iteration % cfg.runner.save_every == 0 or self.iteration == total:
                 self.save()
             if cfg.runner.snapshot_every and (self.iteration % cfg.runner.snapshot_every == 0 or self.iteration == total):
