@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
 # Sets up hopftrack on a fresh machine: Debian rendering libraries, a virtualenv in .venv,
-# the CPU build of torch pinned to 2.13.0, and the package itself (editable, with test extras).
+# the CPU build of torch pinned to 2.13.0, and the package itself (editable, with the test and
+# sweep extras: the tests cover ablate and sweep too).
 # Idempotent: a second run only checks.
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -28,7 +29,7 @@ if ! $py -c "import torch, sys; sys.exit(torch.__version__.split('+')[0] != '2.1
   $py -m pip install -q --upgrade pip 2>&1 | quiet
   $py -m pip install -q torch==2.13.0 2>&1 | quiet
 fi
-$py -m pip install -q -e ".[dev]" 2>&1 | quiet
+$py -m pip install -q -e ".[dev,sweep]" 2>&1 | quiet
 # optional: the Go1 SDK (robot_interface) for `hopftrack run`; only a cp311 x86_64 wheel exists, and its
 # declared requirements (twine, auditwheel, ...) are packaging tools it does not import: --no-deps
 if ! $py -c "from unitree_legged_sdk import robot_interface" 2>/dev/null; then

@@ -20,6 +20,7 @@ from hopftrack.cli_flags import (  # noqa: F401  (CFG, normalise_flags: re-expor
     CFG, SectionHelp, add_config_flags, config_overrides, normalise_flags,
 )
 from hopftrack.errors import UsageError
+from hopftrack.extras import require
 
 DESCRIPTION = ("Speed tracking for a Go1-class quadruped: a policy-modulated Hopf trajectory generator (PMTG) "
                "in MuJoCo, trained with PPO (rsl_rl).")
@@ -253,6 +254,7 @@ def cmd_ablate(args) -> int:
     from hopftrack.learn.config import TrainConfig
     from hopftrack.outdir import check_owned, take
 
+    require("sweep", "hopftrack ablate", ("ray",))
     methods = parse_methods(args.methods)
     trials = plan(methods, args.seeds)
     check_seconds(args.eval_seconds, "--eval-seconds")
@@ -301,6 +303,7 @@ def cmd_ablate(args) -> int:
 def cmd_sweep(args) -> int:
     from hopftrack.experiments.sweep import run_from_args
 
+    require("sweep", "hopftrack sweep")
     return run_from_args(args, config_overrides(args))
 
 
