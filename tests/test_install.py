@@ -15,6 +15,10 @@ def test_ray_and_optuna_are_the_sweep_extra_not_core_dependencies():
     core = " ".join(project["dependencies"])
     assert "ray" not in core and "optuna" not in core
     assert any(d.startswith("ray[tune]") for d in project["optional-dependencies"]["sweep"])
+    from hopftrack.runinfo import TRAINED_WITH
+
+    for name, v in TRAINED_WITH.items():  # pinned to what the shipped policies were trained with
+        assert f"{name}=={v}" in project["dependencies"][[d.split("=")[0] for d in project["dependencies"]].index(name)]
     with open(os.path.join(ROOT, "scripts", "setup.sh")) as f:
         assert '".[dev,sweep]"' in f.read()  # CI's venv has what the tests need
 

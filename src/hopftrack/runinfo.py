@@ -19,6 +19,8 @@ from importlib.metadata import PackageNotFoundError, version
 from hopftrack.files import atomic_write_json
 
 RUN_INFO = "run_info.json"
+#: what the shipped policies were trained with (their config.json predates ``versions``); pyproject pins these
+TRAINED_WITH = {"mujoco": "4.0.1", "torch": "2.13.0"}
 #: the distributions whose versions decide a run's numbers (import name aside: rsl-rl-lib is rsl_rl)
 PACKAGES = ("hopftrack", "mujoco", "torch", "rsl-rl-lib", "numpy", "gymnasium")
 
