@@ -529,13 +529,15 @@ def _ablate_parser(sub) -> None:
     from hopftrack.learn.config import TrainConfig
 
     ab = sub.add_parser("ablate", help="train and evaluate the four methods x seeds on Ray")
-    ab.add_argument("--seeds", type=int, default=3)
-    ab.add_argument("--methods", default="original,shaping,symmetry,full")
-    ab.add_argument("--out", default="runs/ablation", metavar="DIR")
+    ab.add_argument("--seeds", type=int, default=3, metavar="N", help="seeds per method (0..N-1) (default: 3)")
+    ab.add_argument("--methods", default="original,shaping,symmetry,full", metavar="M,M,...",
+                    help="the methods to train (default: original,shaping,symmetry,full)")
+    ab.add_argument("--out", default="runs/ablation", metavar="DIR", help="the trials' runs and the report (default: runs/ablation)")
     ab.add_argument("--force", action="store_true", help=FORCE_HELP)
-    ab.add_argument("--eval-seconds", type=float, default=50.0)
-    ab.add_argument("--address", default=None, help="join an existing Ray cluster (e.g. auto)")
-    ab.add_argument("--cpus-per-trial", type=int, default=2)
+    ab.add_argument("--eval-seconds", type=float, default=50.0, metavar="S",
+                    help="seconds per target of the protocol (default: 50, the paper's)")
+    ab.add_argument("--address", default=None, metavar="ADDR", help="join an existing Ray cluster (e.g. auto)")
+    ab.add_argument("--cpus-per-trial", type=int, default=2, metavar="N", help="CPUs of one trial (default: 2)")
     ab.add_argument("--config", default=None, metavar="NAME|FILE|JSON", help="JSON object (inline or a file) of config fields for every trial")
     ab.add_argument("--rerun-changed", action="store_true",
                     help="retrain trials whose stored config differs from the one asked for (default: refuse)")
