@@ -44,8 +44,6 @@ def _facts():
     from hopftrack.evaluate.protocol import SPEED_RANGE
 
     env = EnvConfig()
-    stale_env = pytest.mark.xfail(strict=True, reason="stale in src/hopftrack/env/gym_env.py (edited in another "
-                                                       "branch): fix the docstring there, then drop this mark")
     demo_md = _doc("docs/demo.md")
     return [
         pytest.param(_gym_module, r"Observation ``Box\(-inf, inf, \((\d+),\)", (obs_dim(env.observation),),
@@ -56,9 +54,9 @@ def _facts():
         pytest.param(_gym_module, r'``metadata\["render_fps"\]`` = (\d+)', (Go1SpeedEnv.metadata["render_fps"],),
                      id="gym-render-fps"),
         pytest.param(_gym_module, r"``speed_range`` \(([\d.]+)-([\d.]+) m/s\)", tuple(env.command.speed_range),
-                     id="gym-speed-range", marks=stale_env),
+                     id="gym-speed-range"),
         pytest.param(lambda: _docstring(Go1SpeedEnv), r"dict of the (\w+) unweighted terms", (len(REWARD_TERMS),),
-                     id="gym-reward-term-count", marks=stale_env),
+                     id="gym-reward-term-count"),
         pytest.param(lambda: demo_md, r"--profile ([\d.,]+)\]", (tuple(DEFAULT_PROFILE),),
                      id="demo-md-default-profile"),
         pytest.param(lambda: demo_md, r"a speed outside ([\d.]+)-([\d.]+) m/s in `--profile`", tuple(SPEED_RANGE),

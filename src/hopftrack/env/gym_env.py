@@ -10,7 +10,13 @@ Observation ``Box(-inf, inf, (58,), float64)``, action ``Box(-1, 1, (14,), float
 outside are clipped) and reward: the tables below are appended from their one source,
 ``hopftrack.env.observation`` and ``hopftrack.env.locomotion``.
 
-Episodes: v_T drawn uniformly from ``speed_range`` (0.2-1.2 m/s) at reset unless
+The default config's layout; a shipped policy's observation has the channels of its own config
+(the default policy's: 60), so run a policy in ``Go1SpeedEnv(config=policy.config.env)``
+(``hopftrack.learn.policy.load_policy``). With ``env.sensors.estimator`` (the default policy's)
+the velocity and height channels are the state estimator's, from the simulated robot's sensors
+(docs/sensors.md).
+
+Episodes: v_T drawn uniformly from ``speed_range`` (0-1.5 m/s) at reset unless
 ``reset(options={"target_speed": v})`` fixes it; ``terminated`` on a fall or a broken (NaN /
 exploding) simulation, ``truncated`` after ``episode_length`` (1000) steps. The env counts the
 steps itself; the registration's ``max_episode_steps`` (1000) makes ``gymnasium.make`` add a
@@ -174,7 +180,7 @@ class Go1SpeedEnv(gymnasium.Env):
 
     ``step(action)`` returns ``(obs, reward, terminated, truncated, info)``; on the step that
     ends an episode ``obs`` is that episode's last observation. ``info``: ``reward_terms``
-    (dict of the six unweighted terms above), ``v_robot``, ``v_target``, ``v_ref``,
+    (dict of the nine unweighted terms above), ``v_robot``, ``v_target``, ``v_ref``,
     ``amplitude`` (A_h', rad), ``period`` (T', s), ``tracking_error`` (|v_R - v_T|), ``yaw``,
     ``roll``, ``pitch``, ``foot_contact`` (4,), ``fell``, ``time_outs``, ``nan_reset``.
     The layout, action and reward tables are in the module docstring and ``docs/env.md``.
