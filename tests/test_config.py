@@ -378,10 +378,11 @@ def test_every_shipped_policy_has_a_recipe():
     from hopftrack.recipes import load_recipes
 
     assert sorted(load_recipes()) == shipped_policies()
-    assert os.path.basename(DEFAULT_POLICY) == "go1_range"
+    assert os.path.basename(DEFAULT_POLICY) == "go1_sense"
 
 
-@pytest.mark.parametrize("name", ["go1_full", "go1_robust", "go1_robust_fp", "go1_track", "go1_level", "go1_range"])
+@pytest.mark.parametrize("name", ["go1_full", "go1_robust", "go1_robust_fp", "go1_track", "go1_level", "go1_range",
+                                  "go1_sense"])
 def test_recipe_builds_the_shipped_policys_tree(name):
     """The recipe's last train step's tree (preset + method, seed, steps, overrides), with its
     configure step's env overrides applied, is the shipped config.json's tree, leaf for leaf,
@@ -394,11 +395,14 @@ def test_recipe_builds_the_shipped_policys_tree(name):
     recipes = load_recipes()
     meta, shipped = _shipped(name)
     built = recipe_config(recipes, name, "DIR")
-    assert [p for p, _, _ in changed_fields(shipped, built)] == (["init_from"] if shipped.init_from else [])
     steps = plan(recipes, name)
     last_train = [s for s in steps if s.kind == "train"][-1]
+    from_step = shipped.init_from is not None and last_train.init_from_policy is None
+    assert [p for p, _, _ in changed_fields(shipped, built)] == (["init_from"] if from_step else [])
     if shipped.init_from is None:
         assert last_train.init_from is None and built.init_from is None
+    elif last_train.init_from_policy is not None:  # a shipped policy's actor: the same name in both trees
+        assert built.init_from == shipped.init_from == last_train.init_from_policy
     else:
         source = next(s for s in steps if (s.recipe, s.name) == last_train.init_from)
         assert built.init_from == os.path.join("DIR", source.name)

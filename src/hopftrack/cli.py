@@ -469,8 +469,8 @@ def _version() -> str:
 FORCE_HELP = ("write into --out even if it is not empty and was not written by hopftrack (no .hopftrack marker); "
               "nothing is deleted")
 POLICY_HELP = ("policy folder, run folder, checkpoint.pt, export folder (export --out) or the name of a "
-               "shipped policy (go1_range, go1_track, go1_level, go1_robust_fp, go1_robust, go1_full); "
-               "default: go1_range")
+               "shipped policy (go1_sense, go1_range, go1_track, go1_level, go1_robust_fp, go1_robust, go1_full); "
+               "default: go1_sense")
 
 
 def _tg_parser(sub) -> None:
