@@ -132,6 +132,27 @@ def test_offline_sequence_walks_and_lies_down(export, tmp_path):
     assert code == 0 and phases[-1] == "done" and "walk" in phases and not sim.fallen()
 
 
+@pytest.mark.slow
+def test_offline_default_policy_walks_on_the_low_state_alone(tmp_path):
+    """The shipped default reads only what a LowState holds (IMU, encoders, foot forces; no
+    --sim-truth): stand up, 0.6 m/s for 4 s, lie down, no fall, the true speed near the target."""
+    from hopftrack.deploy.export import export_controller
+    from hopftrack.learn.policy import load_policy
+    from hopftrack.robot_io.sim_robot import SimRobot
+
+    out = str(tmp_path / "ctl")
+    export_controller(load_policy(None), out)
+    o = RunOptions(out, profile="0.6:4", log=str(tmp_path / "s.jsonl"), sim_truth=False, stand_seconds=0.5)
+    sim = SimRobot(seed=2, start_noise=0.1)
+    code, rows = run_offline(o, sim)
+    walk = [r for r in rows if r["phase"] == "walk"]
+    assert code == 0 and rows[-1]["phase"] == "done" and not sim.fallen()
+    assert set(walk[-1]["sensors"]) == {"imu_quaternion", "imu_gyroscope", "imu_accelerometer", "joint_pos",
+                                        "joint_vel", "foot_force"}
+    vx = np.array([r["truth_vx"] for r in walk[-200:]])
+    assert abs(vx.mean() - 0.6) < 0.05, vx.mean()
+
+
 def test_offline_nan_state_reaches_damping_in_the_same_period(export, tmp_path):
     from hopftrack.robot_io.sim_robot import SimRobot
 
