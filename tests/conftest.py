@@ -56,3 +56,13 @@ def tiny_policy(tmp_path_factory):
     finally:
         t.close()
     return str(out / "policy")
+
+
+@pytest.fixture(scope="module")
+def export_dir(tiny_policy, tmp_path_factory):
+    """An export folder (``hopftrack export --out``) of the tiny policy, one per test module."""
+    from hopftrack import cli
+
+    out = str(tmp_path_factory.mktemp("export") / "ctl")
+    assert cli.main(["export", "--policy", tiny_policy, "--out", out]) == 0
+    return out

@@ -21,12 +21,8 @@ OBS = np.random.default_rng(0).normal(size=(8, 200)).astype(np.float32)  # cut t
 
 
 @pytest.fixture(scope="module")
-def export_folder(tiny_policy, tmp_path_factory):
-    from hopftrack import cli
-
-    out = str(tmp_path_factory.mktemp("export") / "ctl")
-    assert cli.main(["export", "--policy", tiny_policy, "--out", out]) == 0
-    return out
+def export_folder(export_dir):
+    return export_dir
 
 
 def actions(path):

@@ -21,15 +21,6 @@ def _one_line_error(r):
     return lines[0]
 
 
-@pytest.fixture(scope="module")
-def export_dir(tiny_policy, tmp_path_factory):
-    from hopftrack import cli
-
-    out = str(tmp_path_factory.mktemp("export") / "ctl")
-    assert cli.main(["export", "--policy", tiny_policy, "--out", out]) == 0
-    return out
-
-
 def _runtime(folder):
     """The runtime package copied into ``folder`` (imported from there, not from hopftrack)."""
     import importlib
