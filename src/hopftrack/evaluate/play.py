@@ -1,14 +1,13 @@
 """``hopftrack play``: the policy walking in MuJoCo's interactive viewer, speed set from the keyboard.
 
 Keys (in the viewer window): up / down arrow: target speed +- 0.1 m/s (clipped to the policy's
-speed range: the default policy 0-1.5, go1_full 0.2-1.2); R: reset the robot. The simulation
-runs in real time (100 Hz control), one env; a fall resets it. The top-left overlay shows the
-target speed, the measured forward speed (mean over the last second) and the TG's reference speed; both side panels start closed (the
-viewer's own keys open them again). Closing the window ends it (exit 0), so does Ctrl-C (one
-line, exit 130). Needs a display: it opens it first (``hopftrack.render.display_problem``), and
-where none opens (DISPLAY unset, or ``DISPLAY=:99`` with no X server) it says so in one line
-(exit 2).
-"""
+speed range: the default policy 0-1.5, go1_full 0.2-1.2); R: reset the robot. The simulation runs
+in real time (100 Hz control), one env; a fall resets it. The top-left overlay shows the target
+speed, the measured forward speed (mean over the last second) and the TG's reference speed; both
+side panels start closed (the viewer's own keys open them again). Closing the window ends it (exit
+0), so does Ctrl-C (one line, exit 130). Needs a display: it opens it first
+(``hopftrack.render.display_problem``), and where none opens (DISPLAY unset, or ``DISPLAY=:99``
+with no X server) it says so in one line (exit 2). """
 
 from __future__ import annotations
 
