@@ -97,6 +97,8 @@ class Randomizer:
     """Draws and applies the randomisation of a LocomotionEnv's batch (see the module table)."""
 
     PARAMS = ("friction", "payload", "com", "kp", "kd", "strength", "latency", "next_push")
+    #: the per-episode parameters :meth:`hold` can fix per env (none needs the generator when fixed)
+    HOLDABLE = ("friction", "payload", "kp", "kd", "strength", "latency")
 
     def __init__(self, cfg: RandomizationConfig, physics, robot, control_dt: float):
         self.cfg, self.physics, self.robot, self.dt = cfg, physics, robot, control_dt
@@ -117,6 +119,7 @@ class Randomizer:
         depth = cfg.latency_steps[1] + 1
         self.history = np.zeros((n, depth, 12))  # joint targets, newest first
         self.pushes = np.zeros(n, dtype=np.int64)
+        self.held: dict[str, np.ndarray] = {}  # per-env values that replace the draws (hold)
         s = obs_slices()  # the noisy channels are all in the base layout
         self._noise = [(s[name], scale) for name, scale in NOISE_SCALES.items()]
 
@@ -138,8 +141,29 @@ class Randomizer:
             self.p["latency"][envs] = rng.integers(lo, hi + 1, k)
         if c.push_velocity[1] > 0:
             self.p["next_push"][envs] = episode_step[envs] + np.round(u(c.push_interval) / self.dt)
+        for name, v in self.held.items():  # after the draws: the generator's stream is the same
+            self.p[name][envs] = v[envs, None] if self.p[name].ndim == 2 else v[envs]
         self.history[envs] = 0.0
         self._write_models(envs)
+
+    def hold(self, **values) -> None:
+        """Holds per-env values (arrays over the batch) instead of the draws, from the next reset
+        on: ``friction``, ``payload`` (kg), ``kp``, ``kd``, ``strength`` (one factor on every
+        joint), ``latency`` (control steps). The configured ranges still switch the machinery on
+        (per-env models for the first five, the latency buffer's depth for the last) and are still
+        drawn from. The evaluation suites run several fixed conditions in one batch this way."""
+        n = self.physics.num_envs
+        for name, v in values.items():
+            if name not in self.HOLDABLE:
+                raise ValueError(f"hold: {name!r} is not one of {', '.join(self.HOLDABLE)}")
+            v = np.array(v, dtype=np.int64 if name == "latency" else float)
+            if v.shape != (n,):
+                raise ValueError(f"hold: {name} needs one value per env ({n}), got shape {v.shape}")
+            if name == "latency" and not (v.min() >= 0 and v.max() < self.history.shape[1]):
+                raise ValueError(f"hold: latency must be in 0..{self.history.shape[1] - 1} (the configured range)")
+            if name != "latency" and not self.cfg.dynamics:
+                raise ValueError(f"hold: {name} needs a randomised model parameter (per-env models)")
+            self.held[name] = v
 
     def _write_models(self, envs: np.ndarray) -> None:
         if not self.cfg.dynamics:

@@ -15,7 +15,6 @@ Imports of mujoco / torch happen inside the functions, so the CLI can choose the
 
 from __future__ import annotations
 
-import contextlib
 import json
 import os
 
@@ -32,21 +31,6 @@ DEFAULT_SECONDS_PER_STEP = 5.0
 DEFAULT_EVAL_SECONDS = 50.0
 VIDEO_FPS = 30
 VIDEO_SIZE = (640, 360)
-
-
-@contextlib.contextmanager
-def torch_threads(n: int = 1):
-    """Inference on a handful of envs: one torch thread. With torch's default (one per core) a
-    batch-1 forward pass spins against the physics threads and any other job on the machine
-    (measured here: 8 s of profile 6.4 s with 2 threads vs 0.55 s with 1)."""
-    import torch
-
-    old = torch.get_num_threads()
-    torch.set_num_threads(n)
-    try:
-        yield
-    finally:
-        torch.set_num_threads(old)
 
 
 def parse_profile(text) -> np.ndarray:
@@ -134,6 +118,13 @@ def segment_table(rows: list[dict]) -> str:
     errs = [r["tracking_error"] for r in rows if np.isfinite(r["tracking_error"])]
     lines.append(f"| **mean** | | | **{np.mean(errs) if errs else float('nan'):.3f}** | | |")
     return "\n".join(lines) + "\n"
+
+
+def torch_threads(n: int = 1):
+    """:func:`hopftrack.evaluate.protocol.torch_threads` (imported on first use: protocol loads the env)."""
+    from hopftrack.evaluate.protocol import torch_threads as threads
+
+    return threads(n)
 
 
 def _gait_window(profile, seconds_per_step: float):

@@ -12,6 +12,7 @@ and the TG parameters the policy chose: ``amplitude`` (A_h', rad), ``period`` (T
 
 from __future__ import annotations
 
+import contextlib
 import sys
 
 import numpy as np
@@ -71,6 +72,24 @@ def parse_speeds(text, flag: str = "--speeds") -> np.ndarray:
         raise UsageError(f"{flag}: {exc}") from None
 
 
+@contextlib.contextmanager
+def torch_threads(n: int = 1):
+    """Inference on a handful of envs: one torch thread. With torch's default (one per core) a
+    small forward pass spins against the physics threads and any other job on the machine
+    (measured here: 8 s of profile 6.4 s with 2 threads vs 0.55 s with 1; under two competing
+    trainings, 200 steps of 6 envs 5.2 s with 2 threads vs 0.46 s with 1, bench/suite_speed.py).
+    One thread also gives a row the same actions whatever the batch size (two do not at 6 rows),
+    so batching conditions keeps their numbers."""
+    import torch
+
+    old = torch.get_num_threads()
+    torch.set_num_threads(n)
+    try:
+        yield
+    finally:
+        torch.set_num_threads(old)
+
+
 def evaluation_env(policy, **changes) -> EnvConfig:
     """The env the policy was trained in, without the training's randomisation (evaluations set
     their own conditions), with ``changes`` (dotted paths) applied."""
@@ -78,16 +97,26 @@ def evaluation_env(policy, **changes) -> EnvConfig:
 
 
 def run_policy(policy, targets: np.ndarray, seconds: float, env_cfg: EnvConfig | None = None,
-               schedule=None, seed: int = 0, on_step=None, robot=None, reward_terms: tuple[str, ...] = ()):
+               schedule=None, seed: int = 0, on_step=None, robot=None, reward_terms: tuple[str, ...] = (),
+               setup=None):
     """Runs the policy on one env per row of ``targets``; ``schedule(t_seconds) -> speeds`` (optional)
     changes the command during the run; ``on_step(k, env)`` (optional) is called after each step
     (e.g. to record ``env.physics.qpos`` for a video); each name in ``reward_terms`` also records
-    that unweighted reward term as ``"reward_NAME"``. Returns the time series (dict of (steps, N) arrays)."""
+    that unweighted reward term as ``"reward_NAME"``; ``setup(env)`` (optional) is called on the
+    new env before its reset (e.g. to hold per-env randomisation values). The policy runs on one
+    torch thread (:func:`torch_threads`). Returns the time series (dict of (steps, N) arrays)."""
+    with torch_threads(1):
+        return _run_policy(policy, targets, seconds, env_cfg, schedule, seed, on_step, robot, reward_terms, setup)
+
+
+def _run_policy(policy, targets, seconds, env_cfg, schedule, seed, on_step, robot, reward_terms, setup):
     n = len(targets)
     steps = int(round(seconds * CONTROL_HZ))
     base = env_cfg or evaluation_env(policy)
     cfg = base.replace(**{"num_envs": n, "episode.length": steps + 1, "episode.init_joint_noise": 0.0})
     env = make_env(cfg, seed=seed, robot=robot)
+    if setup is not None:
+        setup(env)
     env.set_target_speed(targets)
     obs = env.reset_all()
     keys = ("v_robot", "v_target", "v_ref", "amplitude", "period", "yaw", "roll", "pitch", "tracking_error")

@@ -11,6 +11,8 @@ until the 0.3 s running mean of v_x is back within 0.05 m/s of the target). Push
 
 from __future__ import annotations
 
+import json
+
 import numpy as np
 
 from hopftrack.env.config import CONTROL_HZ
@@ -48,18 +50,93 @@ CONDITIONS: tuple[tuple[str, dict], ...] = (
 )
 
 
+#: The randomisation fields a shared batch holds per env (``Randomizer.hold``): a condition that
+#: fixes them to one value (a degenerate range) needs no draw from the env's generator.
+HELD = {"friction": "friction", "payload": "payload", "kp_scale": "kp", "kd_scale": "kd",
+        "motor_strength": "strength", "latency_steps": "latency"}
+_NOMINAL = {"payload": 0.0, "kp": 1.0, "kd": 1.0, "strength": 1.0, "latency": 0}
+
+
+def _held_values(cfg) -> dict | None:
+    """A condition's fixed values of the HELD fields ({field: value}, None for the file's), or
+    None where its run draws from the env's generator (a range, noise, pushes, a centre-of-mass
+    shift, a sensor model): such a condition runs in a batch of its own, so that its stream of
+    draws, and its numbers, are those of a run alone."""
+    r = cfg.randomization
+    if cfg.sensors.estimator or r.com_offset > 0 or r.obs_noise > 0 or r.push_velocity[1] > 0:
+        return None
+    out = {}
+    for name in HELD:
+        v = getattr(r, name)
+        if v is not None and v[0] != v[1]:
+            return None
+        out[name] = None if v is None else v[0]
+    return out
+
+
+def plan_batches(policy, conditions) -> list[list[int]]:
+    """The conditions (indices) that share an env batch: those that draw nothing (see
+    :func:`_held_values`) and agree on everything but the HELD values, and on whether their env
+    has per-env models (those also give the floor's friction priority in every contact); every
+    other condition alone. Each condition's numbers are then those of its run alone."""
+    groups: dict[str, list[int]] = {}
+    batches: list[list[int]] = []
+    for i, (_, overrides) in enumerate(conditions):
+        cfg = evaluation_env(policy, **overrides)
+        if _held_values(cfg) is None:
+            batches.append([i])
+            continue
+        key = json.dumps([cfg.randomization.dynamics, cfg.replace(randomization={}).to_dict()],
+                         sort_keys=True)
+        if key not in groups:
+            groups[key] = []
+            batches.append(groups[key])
+        groups[key].append(i)
+    return batches
+
+
+def run_batch(policy, conditions, speeds, seconds: float, seed: int = 0, robot=None) -> list[dict]:
+    """Runs ``conditions`` ((name, overrides) that :func:`plan_batches` put together) in one env
+    batch, ``len(speeds)`` envs each; returns each condition's result (:func:`run_condition`)."""
+    speeds = list(speeds)
+    cfgs = [evaluation_env(policy, **o) for _, o in conditions]
+    if len(conditions) == 1:
+        cfg, setup = cfgs[0], None
+    else:
+        held = [_held_values(c) for c in cfgs]
+        used = [f for f in HELD if any(h[f] is not None and (f != "latency_steps" or h[f] > 0) for h in held)]
+        cfg = cfgs[0].replace(randomization={f: [min(h[f] for h in held if h[f] is not None),
+                                                 max(h[f] for h in held if h[f] is not None)] for f in used})
+
+        def setup(env):
+            nominal = _NOMINAL | {"friction": env.randomizer.nominal["friction"]}
+            env.randomizer.hold(**{HELD[f]: np.repeat([nominal[HELD[f]] if h[f] is None else h[f] for h in held],
+                                                      len(speeds)) for f in used})
+
+        if not used:  # all nominal: nothing to hold
+            setup = None
+    s = run_policy(policy, np.tile(np.asarray(speeds, float), len(conditions)), seconds, env_cfg=cfg, seed=seed,
+                   robot=robot, setup=setup)
+    return [_condition_result(s, j * len(speeds), speeds, c.randomization.active) for j, c in enumerate(cfgs)]
+
+
 def run_condition(policy, overrides: dict, speeds, seconds: float, seed: int = 0, robot=None) -> dict:
-    cfg = evaluation_env(policy, **overrides)
-    s = run_policy(policy, np.asarray(speeds, float), seconds, env_cfg=cfg, seed=seed, robot=robot)
+    """One condition alone: the protocol's ``speeds`` for ``seconds`` under ``overrides``."""
+    return run_batch(policy, [("", overrides)], speeds, seconds, seed, robot)[0]
+
+
+def _condition_result(s: dict, first: int, speeds, randomized: bool) -> dict:
+    """One condition's result from the columns ``first`` .. ``first + len(speeds)`` of a batch's
+    time series; ``randomized``: whether its env alone would have a randomiser (push rows)."""
     rows = []
     dt = 1.0 / CONTROL_HZ
-    for i, v in enumerate(speeds):
+    for i, v in enumerate(speeds, start=first):
         alive = s["alive"][:, i]
         a = alive if alive.any() else np.ones_like(alive)
         row = {"target": float(v),
                **run_metrics(s["v_robot"][a, i], v, s["yaw"][a, i], s["roll"][a, i], s["pitch"][a, i]),
                "fell": bool(not alive[-1])}
-        if "pushes" in s:
+        if randomized:
             steps = np.flatnonzero(np.diff(s["pushes"][:, i], prepend=0) > 0)
             rec = [recovery_time(s["v_robot"][:, i], v, k, dt, alive=alive) for k in steps]
             row["push_steps"] = steps.tolist()
@@ -79,12 +156,16 @@ def run_condition(policy, overrides: dict, speeds, seconds: float, seed: int = 0
 def robustness_suite(policy, speeds=PAPER_SPEEDS, seconds: float = 20.0, seed: int = 0, robot=None,
                      conditions=CONDITIONS, progress=None) -> dict:
     seconds = check_seconds(seconds)
+    done: dict[int, dict] = {}
     results = []
-    for name, overrides in conditions:
-        r = run_condition(policy, overrides, speeds, seconds, seed, robot)
-        results.append({"condition": name, "overrides": overrides, **r})
-        if progress:
-            progress(results[-1])
+    for batch in plan_batches(policy, conditions):  # the conditions that draw nothing share a batch
+        for i, r in zip(batch, run_batch(policy, [conditions[i] for i in batch], speeds, seconds, seed, robot)):
+            name, overrides = conditions[i]
+            done[i] = {"condition": name, "overrides": overrides, **r}
+        while len(results) in done:  # in the conditions' order, each as soon as those before it are done
+            results.append(done[len(results)])
+            if progress:
+                progress(results[-1])
     errs = [r["tracking_error"] for r in results]
     return {"policy": policy.source, "method": policy.config.method, "seconds": seconds,
             "speeds": [float(v) for v in speeds], "conditions": results,
