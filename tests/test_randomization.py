@@ -162,6 +162,42 @@ def test_suite_conditions_are_valid_env_configs():
         EnvConfig().replace(**overrides)
 
 
+def test_hold_fixes_per_env_values_over_the_draws_and_refuses_what_it_cannot_hold():
+    env = make_env(EnvConfig().replace(**{"num_envs": 3, "randomization.friction": [0.4, 1.2],
+                                          "randomization.latency_steps": [0, 2]}), seed=0)
+    r = env.randomizer
+    r.hold(friction=[0.5, 0.8, 1.1], kp=[1.0, 0.9, 1.2], latency=[0, 2, 1])
+    env.reset_all()
+    assert r.p["friction"].tolist() == [0.5, 0.8, 1.1] and r.p["latency"].tolist() == [0, 2, 1]
+    assert r.p["kp"][:, 0].tolist() == [1.0, 0.9, 1.2] and (r.p["kp"] == r.p["kp"][:, :1]).all()
+    assert [m.geom_friction[r.floor, 0] for m in env.physics.models] == [0.5, 0.8, 1.1]
+    for bad, match in (({"com": [0.0] * 3}, "not one of"), ({"friction": [0.5]}, "one value per env"),
+                       ({"latency": [0, 3, 0]}, "latency must be in 0..2")):
+        with pytest.raises(ValueError, match=match):
+            r.hold(**bad)
+    plain = make_env(EnvConfig().replace(**{"num_envs": 2, "randomization.latency_steps": [0, 1]}), seed=0)
+    with pytest.raises(ValueError, match="per-env models"):
+        plain.randomizer.hold(payload=[0.0, 1.0])
+
+
+def test_suite_batches_only_the_conditions_that_draw_nothing_and_their_numbers_do_not_change(tiny_policy):
+    from hopftrack.evaluate.robustness import CONDITIONS, plan_batches, run_batch, run_condition
+    from hopftrack.learn.policy import load_policy
+
+    policy = load_policy(tiny_policy)
+    names = [[CONDITIONS[i][0] for i in b] for b in plan_batches(policy, CONDITIONS)]
+    assert names[:2] == [["nominal", "latency 10 ms", "latency 20 ms"],
+                         ["friction 0.4", "friction 1.2", "payload +3 kg", "kp, kd x 0.85", "kp, kd x 1.15"]]
+    assert all(len(b) == 1 for b in names[2:]) and len(names) == 7  # noise and the four pushes: alone
+    picked = [CONDITIONS[i] for i in (1, 3, 4)]  # friction 0.4, payload, gains (one batch: per-env models)
+    speeds = (0.2, 0.4, 0.8, 1.2)  # MIN_SHARED_SPEEDS: below 4 rows torch's kernels round otherwise
+    together = run_batch(policy, picked, speeds, 0.5)
+    assert together == [run_condition(policy, o, speeds, 0.5) for _, o in picked]
+    picked = [CONDITIONS[i] for i in (0, 7)]  # nominal, latency 20 ms (no per-env models)
+    assert run_batch(policy, picked, speeds, 0.5) == [run_condition(policy, o, speeds, 0.5) for _, o in picked]
+    assert all(len(b) == 1 for b in plan_batches(policy, CONDITIONS, 3))
+
+
 def test_load_robot_applies_our_physics_to_another_mjcf_and_says_what_changed(tmp_path):
     from hopftrack.robot import default_xml, load_robot
 

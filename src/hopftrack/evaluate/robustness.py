@@ -54,6 +54,10 @@ CONDITIONS: tuple[tuple[str, dict], ...] = (
 #: fixes them to one value (a degenerate range) needs no draw from the env's generator.
 HELD = {"friction": "friction", "payload": "payload", "kp_scale": "kp", "kd_scale": "kd",
         "motor_strength": "strength", "latency_steps": "latency"}
+#: Fewest envs per condition for a shared batch: torch's kernels for 1-3 rows round differently
+#: from those for 4 or more (measured: a row's actions agree across every batch of 4-80 rows, not
+#: between 3 rows and 4), so a condition of fewer speeds runs alone.
+MIN_SHARED_SPEEDS = 4
 _NOMINAL = {"payload": 0.0, "kp": 1.0, "kd": 1.0, "strength": 1.0, "latency": 0}
 
 
@@ -74,16 +78,17 @@ def _held_values(cfg) -> dict | None:
     return out
 
 
-def plan_batches(policy, conditions) -> list[list[int]]:
+def plan_batches(policy, conditions, n_speeds: int = len(PAPER_SPEEDS)) -> list[list[int]]:
     """The conditions (indices) that share an env batch: those that draw nothing (see
     :func:`_held_values`) and agree on everything but the HELD values, and on whether their env
     has per-env models (those also give the floor's friction priority in every contact); every
-    other condition alone. Each condition's numbers are then those of its run alone."""
+    other condition alone, and every condition alone below MIN_SHARED_SPEEDS speeds. Each
+    condition's numbers are then those of its run alone."""
     groups: dict[str, list[int]] = {}
     batches: list[list[int]] = []
     for i, (_, overrides) in enumerate(conditions):
         cfg = evaluation_env(policy, **overrides)
-        if _held_values(cfg) is None:
+        if n_speeds < MIN_SHARED_SPEEDS or _held_values(cfg) is None:
             batches.append([i])
             continue
         key = json.dumps([cfg.randomization.dynamics, cfg.replace(randomization={}).to_dict()],
@@ -158,7 +163,7 @@ def robustness_suite(policy, speeds=PAPER_SPEEDS, seconds: float = 20.0, seed: i
     seconds = check_seconds(seconds)
     done: dict[int, dict] = {}
     results = []
-    for batch in plan_batches(policy, conditions):  # the conditions that draw nothing share a batch
+    for batch in plan_batches(policy, conditions, len(speeds)):  # the conditions that draw nothing share a batch
         for i, r in zip(batch, run_batch(policy, [conditions[i] for i in batch], speeds, seconds, seed, robot)):
             name, overrides = conditions[i]
             done[i] = {"condition": name, "overrides": overrides, **r}
