@@ -31,6 +31,8 @@ MIN_SECONDS = 1.0 / CONTROL_HZ
 #: Most targets in one evaluation batch, and most simulated target-seconds (memory bound).
 MAX_TARGETS = 64
 MAX_TARGET_SECONDS = 6 * MAX_SECONDS
+#: Envs per MuJoCo thread of an evaluation, at least (physics_threads).
+ENVS_PER_THREAD = 16
 #: The start from rest that the "after the start" maxima of roll and pitch leave out (s).
 START_SECONDS = 2.0
 
@@ -90,6 +92,18 @@ def torch_threads(n: int = 1):
         torch.set_num_threads(old)
 
 
+def physics_threads(num_envs: int) -> int:
+    """MuJoCo threads for an evaluation batch of ``num_envs``: one per core that other processes
+    leave free (:func:`hopftrack.cores.free_cores`, measured at the start), and at least
+    ENVS_PER_THREAD envs a thread; below 2 x ENVS_PER_THREAD envs, one (nothing measured). The
+    numbers do not depend on it (each env is stepped alone, on whichever thread)."""
+    if num_envs < 2 * ENVS_PER_THREAD:
+        return 1
+    from hopftrack.cores import free_cores
+
+    return max(1, min(free_cores(), num_envs // ENVS_PER_THREAD))
+
+
 def evaluation_env(policy, **changes) -> EnvConfig:
     """The env the policy was trained in, without the training's randomisation (evaluations set
     their own conditions), with ``changes`` (dotted paths) applied."""
@@ -104,7 +118,7 @@ def run_policy(policy, targets: np.ndarray, seconds: float, env_cfg: EnvConfig |
     (e.g. to record ``env.physics.qpos`` for a video); each name in ``reward_terms`` also records
     that unweighted reward term as ``"reward_NAME"``; ``setup(env)`` (optional) is called on the
     new env before its reset (e.g. to hold per-env randomisation values). The policy runs on one
-    torch thread (:func:`torch_threads`). Returns the time series (dict of (steps, N) arrays)."""
+    torch thread (:func:`torch_threads`), the physics on :func:`physics_threads`. Returns the time series (dict of (steps, N) arrays)."""
     with torch_threads(1):
         return _run_policy(policy, targets, seconds, env_cfg, schedule, seed, on_step, robot, reward_terms, setup)
 
@@ -113,7 +127,8 @@ def _run_policy(policy, targets, seconds, env_cfg, schedule, seed, on_step, robo
     n = len(targets)
     steps = int(round(seconds * CONTROL_HZ))
     base = env_cfg or evaluation_env(policy)
-    cfg = base.replace(**{"num_envs": n, "episode.length": steps + 1, "episode.init_joint_noise": 0.0})
+    cfg = base.replace(**{"num_envs": n, "episode.length": steps + 1, "episode.init_joint_noise": 0.0,
+                          "physics.nthread": physics_threads(n)})
     env = make_env(cfg, seed=seed, robot=robot)
     if setup is not None:
         setup(env)
