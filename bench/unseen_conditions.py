@@ -20,7 +20,7 @@ import numpy as np
 
 from _runner import Bench
 from hopftrack.evaluate.protocol import check_seconds
-from hopftrack.evaluate.robustness import fixed_condition, push_condition, run_condition
+from hopftrack.evaluate.robustness import fixed_condition, push_condition, robustness_suite
 from hopftrack.errors import UsageError
 
 BENCH = Bench(__file__, __doc__)
@@ -72,8 +72,12 @@ def main(argv=None) -> int:
     label = args.label or os.path.basename(os.path.normpath(policy.source)).replace("policy", "") or "policy"
     extra = {} if args.speed_integral is None else {"command.speed_integral_gain": args.speed_integral}
     rows = []
-    for name, overrides in CONDITIONS:
-        runs = [run_condition(policy, overrides | extra, SPEEDS, args.seconds, seed=100 + s) for s in range(args.seeds)]
+    conditions = tuple((name, overrides | extra) for name, overrides in CONDITIONS)
+    # one suite per seed: the conditions that draw nothing share env batches (their numbers as alone)
+    suites = [robustness_suite(policy, SPEEDS, args.seconds, seed=100 + s, conditions=conditions)["conditions"]
+              for s in range(args.seeds)]
+    for j, (name, overrides) in enumerate(CONDITIONS):
+        runs = [suite[j] for suite in suites]
         err = float(np.mean([r["tracking_error"] for r in runs]))
         falls = int(sum(r["falls"] for r in runs))
         rows.append({"condition": name, "overrides": overrides, "tracking_error": err, "falls": falls,
