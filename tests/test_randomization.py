@@ -214,3 +214,22 @@ def test_load_robot_applies_our_physics_to_another_mjcf_and_says_what_changed(tm
     assert ours.changes == ()
     np.testing.assert_allclose(r.model.dof_armature, ours.model.dof_armature)
     assert r.model.opt.integrator == ours.model.opt.integrator
+
+
+def test_free_cores_and_the_evaluation_physics_threads(monkeypatch):
+    import hopftrack.cores as cores
+    from hopftrack.evaluate import protocol
+
+    assert 1 <= cores.free_cores(0.01) <= len(cores.usable_cpus())
+    monkeypatch.setattr(cores, "free_cores", lambda: 2)
+    assert [protocol.physics_threads(n) for n in (6, 2 * protocol.ENVS_PER_THREAD - 1, 2 * protocol.ENVS_PER_THREAD, 500)] \
+        == [1, 1, 2, 2]
+    monkeypatch.setattr(cores, "free_cores", lambda: 1)  # one core busy: one thread, whatever the batch
+    assert protocol.physics_threads(500) == 1
+    monkeypatch.undo()
+
+    def no_proc(cpus):
+        raise OSError("no /proc/stat")
+
+    monkeypatch.setattr(cores, "_idle_and_total", no_proc)
+    assert cores.free_cores(0.0) == len(cores.usable_cpus())  # nothing to measure: the CPU count
