@@ -6,7 +6,8 @@ Each measurement is a fresh Python process running the suite's function (``robus
 the variant's source: ``after`` (this checkout), and with ``--baseline-src DIR`` (the ``src`` of
 an older checkout, e.g. ``git worktree add /tmp/base HEAD~3``) ``before`` (the environment as
 given: torch's default threads, as the CLI ran) and ``before-1thread`` (``OMP_NUM_THREADS=1``,
-which gives the same numbers as ``after`` where the code only batches). ``--load 0,1`` runs every
+which gives the same numbers as ``after`` where the code only batches); ``--variants`` picks
+some (``after`` always). ``--load 0,1`` runs every
 variant with no and with one competing process (``python -c "while True: pass"``, ended after
 each measurement), interleaved within each round. ``--threads-envs 16,32`` also times 300
 control steps of that many envs (the policy on one torch thread, friction randomised: per-env
@@ -103,6 +104,15 @@ def measure_threads(policy: str, n: int, nthread: int, load: int) -> float:
             h.wait()
 
 
+def summary(suite: str, r: dict) -> dict:
+    """The suite's headline numbers (what the docs quote)."""
+    if suite == "robust":
+        return {k: r[k] for k in ("tracking_error_mean", "tracking_error_max", "falls", "recovery_max_s")}
+    p = r["protocol"]
+    return {"tracking_error": p["tracking_error"], "yaw_deviation": p["yaw_deviation"], "falls": p["falls"],
+            "settle_max_s": r["settle_max_s"], "unsettled": r["unsettled"]}
+
+
 def main(argv=None) -> int:
     ap = BENCH.parser(policies="option")
     ap.add_argument("--suites", default="robust,range", help="comma-separated: robust, range")
@@ -110,6 +120,8 @@ def main(argv=None) -> int:
     ap.add_argument("--load", default="0", help="comma-separated numbers of competing CPU-bound processes")
     ap.add_argument("--rounds", type=int, default=1)
     ap.add_argument("--seconds", default="default", help="seconds per target (default: each suite's)")
+    ap.add_argument("--variants", default="after,before,before-1thread",
+                    help="comma-separated: after, before, before-1thread (the last two need --baseline-src)")
     ap.add_argument("--threads-envs", default="", help="comma-separated batch sizes for the thread check")
     args = BENCH.parse(ap, argv)
     suites = args.suites.split(",") if args.suites else []
@@ -135,9 +147,14 @@ def main(argv=None) -> int:
         check_seconds(args.seconds)
     if args.baseline_src is not None and not os.path.isdir(os.path.join(args.baseline_src, "hopftrack")):
         raise UsageError(f"--baseline-src {args.baseline_src!r}: no hopftrack package there")
-    variants = {"after": (os.path.join(ROOT, "src"), {})}
-    if args.baseline_src:
-        variants |= {"before": (args.baseline_src, {}), "before-1thread": (args.baseline_src, {"OMP_NUM_THREADS": "1"})}
+    known = {"after": (os.path.join(ROOT, "src"), {}), "before": (args.baseline_src, {}),
+             "before-1thread": (args.baseline_src, {"OMP_NUM_THREADS": "1"})}
+    names = [v for v in args.variants.split(",") if v]
+    if not names or any(v not in known for v in names) or "after" not in names:
+        raise UsageError(f"--variants {args.variants!r}: give after and any of before, before-1thread")
+    if len(names) > 1 and not args.baseline_src:
+        raise UsageError(f"--variants {args.variants}: before and before-1thread need --baseline-src DIR")
+    variants = {v: known[v] for v in names}
     policy = args.policy or "default"
     runs: dict[str, list] = {}
     results: dict[str, dict] = {}
@@ -163,7 +180,8 @@ def main(argv=None) -> int:
         suite, load, name = key.split("/")
         best = min(rs, key=lambda x: x["wall_s"])
         table[key] = {"wall_s": best["wall_s"], "cpu_s": best["cpu_s"], "runs": rs,
-                      "same_as_after": results[key] == results[f"{suite}/{load}/after"]}
+                      "same_as_after": results[key] == results[f"{suite}/{load}/after"],
+                      "summary": summary(suite, results[key])}
     data = {"policy": policy, "seconds": args.seconds, "cpus": os.cpu_count(), "loadavg_at_start": os.getloadavg(),
             "rounds": args.rounds, "variants": table, "threads": threads}
     BENCH.save(args, data)
