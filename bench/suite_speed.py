@@ -120,8 +120,9 @@ def main(argv=None) -> int:
     ap.add_argument("--load", default="0", help="comma-separated numbers of competing CPU-bound processes")
     ap.add_argument("--rounds", type=int, default=1)
     ap.add_argument("--seconds", default="default", help="seconds per target (default: each suite's)")
-    ap.add_argument("--variants", default="after,before,before-1thread",
-                    help="comma-separated: after, before, before-1thread (the last two need --baseline-src)")
+    ap.add_argument("--variants", default=None,
+                    help="comma-separated: after, before, before-1thread (the last two need --baseline-src; "
+                         "default: all three with it, after without)")
     ap.add_argument("--threads-envs", default="", help="comma-separated batch sizes for the thread check")
     args = BENCH.parse(ap, argv)
     suites = args.suites.split(",") if args.suites else []
@@ -149,6 +150,8 @@ def main(argv=None) -> int:
         raise UsageError(f"--baseline-src {args.baseline_src!r}: no hopftrack package there")
     known = {"after": (os.path.join(ROOT, "src"), {}), "before": (args.baseline_src, {}),
              "before-1thread": (args.baseline_src, {"OMP_NUM_THREADS": "1"})}
+    if args.variants is None:
+        args.variants = "after,before,before-1thread" if args.baseline_src else "after"
     names = [v for v in args.variants.split(",") if v]
     if not names or any(v not in known for v in names) or "after" not in names:
         raise UsageError(f"--variants {args.variants!r}: give after and any of before, before-1thread")

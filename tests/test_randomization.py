@@ -217,7 +217,7 @@ def test_load_robot_applies_our_physics_to_another_mjcf_and_says_what_changed(tm
 
 
 def test_free_cores_and_the_evaluation_physics_threads(monkeypatch):
-    import hopftrack.cores as cores
+    from hopftrack import cores
     from hopftrack.evaluate import protocol
 
     assert 1 <= cores.free_cores(0.01) <= len(cores.usable_cpus())

@@ -78,8 +78,8 @@ def parse_speeds(text, flag: str = "--speeds") -> np.ndarray:
 def torch_threads(n: int = 1):
     """Inference on a handful of envs: one torch thread. With torch's default (one per core) a
     small forward pass spins against the physics threads and any other job on the machine
-    (measured here: 8 s of profile 6.4 s with 2 threads vs 0.55 s with 1; under two competing
-    trainings, 200 steps of 6 envs 5.2 s with 2 threads vs 0.46 s with 1, bench/suite_speed.py).
+    (measured here: 8 s of profile 6.4 s with 2 threads vs 0.55 s with 1; the robustness suite
+    84.6 s vs 41.0 s beside a training, bench/suite_speed.py).
     One thread also gives a row the same actions whatever the batch size (two do not at 6 rows),
     so batching conditions keeps their numbers."""
     import torch
