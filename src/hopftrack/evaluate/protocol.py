@@ -12,6 +12,7 @@ and the TG parameters the policy chose: ``amplitude`` (A_h', rad), ``period`` (T
 
 from __future__ import annotations
 
+import contextlib
 import sys
 
 import numpy as np
@@ -30,6 +31,8 @@ MIN_SECONDS = 1.0 / CONTROL_HZ
 #: Most targets in one evaluation batch, and most simulated target-seconds (memory bound).
 MAX_TARGETS = 64
 MAX_TARGET_SECONDS = 6 * MAX_SECONDS
+#: Envs per MuJoCo thread of an evaluation, at least (physics_threads).
+ENVS_PER_THREAD = 16
 #: The start from rest that the "after the start" maxima of roll and pitch leave out (s).
 START_SECONDS = 2.0
 
@@ -71,6 +74,36 @@ def parse_speeds(text, flag: str = "--speeds") -> np.ndarray:
         raise UsageError(f"{flag}: {exc}") from None
 
 
+@contextlib.contextmanager
+def torch_threads(n: int = 1):
+    """Inference on a handful of envs: one torch thread. With torch's default (one per core) a
+    small forward pass spins against the physics threads and any other job on the machine
+    (measured here: 8 s of profile 6.4 s with 2 threads vs 0.55 s with 1; the robustness suite
+    84.6 s vs 41.0 s beside a training, bench/suite_speed.py).
+    One thread also gives a row the same actions whatever the batch size (two do not at 6 rows),
+    so batching conditions keeps their numbers."""
+    import torch
+
+    old = torch.get_num_threads()
+    torch.set_num_threads(n)
+    try:
+        yield
+    finally:
+        torch.set_num_threads(old)
+
+
+def physics_threads(num_envs: int) -> int:
+    """MuJoCo threads for an evaluation batch of ``num_envs``: one per core that other processes
+    leave free (:func:`hopftrack.cores.free_cores`, measured at the start), and at least
+    ENVS_PER_THREAD envs a thread; below 2 x ENVS_PER_THREAD envs, one (nothing measured). The
+    numbers do not depend on it (each env is stepped alone, on whichever thread)."""
+    if num_envs < 2 * ENVS_PER_THREAD:
+        return 1
+    from hopftrack.cores import free_cores
+
+    return max(1, min(free_cores(), num_envs // ENVS_PER_THREAD))
+
+
 def evaluation_env(policy, **changes) -> EnvConfig:
     """The env the policy was trained in, without the training's randomisation (evaluations set
     their own conditions), with ``changes`` (dotted paths) applied."""
@@ -78,16 +111,27 @@ def evaluation_env(policy, **changes) -> EnvConfig:
 
 
 def run_policy(policy, targets: np.ndarray, seconds: float, env_cfg: EnvConfig | None = None,
-               schedule=None, seed: int = 0, on_step=None, robot=None, reward_terms: tuple[str, ...] = ()):
+               schedule=None, seed: int = 0, on_step=None, robot=None, reward_terms: tuple[str, ...] = (),
+               setup=None):
     """Runs the policy on one env per row of ``targets``; ``schedule(t_seconds) -> speeds`` (optional)
     changes the command during the run; ``on_step(k, env)`` (optional) is called after each step
     (e.g. to record ``env.physics.qpos`` for a video); each name in ``reward_terms`` also records
-    that unweighted reward term as ``"reward_NAME"``. Returns the time series (dict of (steps, N) arrays)."""
+    that unweighted reward term as ``"reward_NAME"``; ``setup(env)`` (optional) is called on the
+    new env before its reset (e.g. to hold per-env randomisation values). The policy runs on one
+    torch thread (:func:`torch_threads`), the physics on :func:`physics_threads`. Returns the time series (dict of (steps, N) arrays)."""
+    with torch_threads(1):
+        return _run_policy(policy, targets, seconds, env_cfg, schedule, seed, on_step, robot, reward_terms, setup)
+
+
+def _run_policy(policy, targets, seconds, env_cfg, schedule, seed, on_step, robot, reward_terms, setup):
     n = len(targets)
     steps = int(round(seconds * CONTROL_HZ))
     base = env_cfg or evaluation_env(policy)
-    cfg = base.replace(**{"num_envs": n, "episode.length": steps + 1, "episode.init_joint_noise": 0.0})
+    cfg = base.replace(**{"num_envs": n, "episode.length": steps + 1, "episode.init_joint_noise": 0.0,
+                          "physics.nthread": physics_threads(n)})
     env = make_env(cfg, seed=seed, robot=robot)
+    if setup is not None:
+        setup(env)
     env.set_target_speed(targets)
     obs = env.reset_all()
     keys = ("v_robot", "v_target", "v_ref", "amplitude", "period", "yaw", "roll", "pitch", "tracking_error")
