@@ -205,3 +205,32 @@ def test_a_push_shows_on_the_accelerometer_and_in_the_estimate():
     true = env.true_state()["base_linvel"][:, 1]
     assert np.all(np.abs(jump) > 0.7)
     np.testing.assert_allclose(env.control.trunk["base_linvel"][:, 1], true, atol=0.15)
+
+
+@pytest.mark.slow
+def test_the_default_export_reads_the_robots_sensors_only(tmp_path):
+    """go1_sense's export: controller.json carries the estimator, the step reads exactly the
+    LowState's fields, a missing one is a ControllerError naming it, and a NaN one too."""
+    import json
+
+    from hopftrack.control import ROBOT_SENSORS, Controller, ControllerError
+    from hopftrack.deploy.export import export_controller, sensors
+    from hopftrack.learn.policy import load_policy
+
+    out = str(tmp_path / "ctl")
+    policy = load_policy(None)
+    export_controller(policy, out)
+    with open(tmp_path / "ctl" / "controller.json") as f:
+        spec = json.load(f)
+    assert spec["control"]["estimator"]["legs"]["foot_radius"] and set(spec["sensors"]) == set(ROBOT_SENSORS)
+    ctl = Controller(out)
+    assert ctl.sensor_sizes == ROBOT_SENSORS
+    env = policy.make_env(**{"num_envs": 1, "physics.nthread": 1})
+    env.reset_all()
+    s = sensors(env)
+    ctl.reset(s)
+    assert ctl.step(s, 0.6).shape == (12,)
+    with pytest.raises(ControllerError, match="foot_force"):
+        ctl.step({k: v for k, v in s.items() if k != "foot_force"}, 0.6)
+    with pytest.raises(ControllerError, match="NaN"):
+        ctl.step(s | {"imu_gyroscope": np.array([np.nan, 0.0, 0.0])}, 0.6)
