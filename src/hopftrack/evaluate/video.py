@@ -83,12 +83,14 @@ def frame_steps(steps: int, dt: float, fps: int) -> list[int]:
 
 
 def render_video(model, qpos, path: str, dt: float, fps: int = 30, width: int = 640, height: int = 360,
-                 camera: str = "track", shadows: bool = False) -> int:
+                 camera: str = "track", shadows: bool = False, progress: bool = True) -> int:
     """Renders the (steps, nq) qpos trajectory (one row per control step of ``dt``) and writes
-    an MP4 at ``fps``. Returns the number of frames written. The frames come from
+    an MP4 at ``fps``, with a progress bar on stderr (frames, frames/s) when ``progress``.
+    Returns the number of frames written. The frames come from
     :class:`hopftrack.render.FrameRenderer` (shadows off by default: with Mesa's software
     renderer they make a frame ~2.5x slower; floor reflections stay on)."""
     import imageio.v2 as imageio
+    from tqdm import tqdm
 
     from hopftrack.render import FrameRenderer
 
@@ -99,11 +101,16 @@ def render_video(model, qpos, path: str, dt: float, fps: int = 30, width: int = 
     try:
         writer = imageio.get_writer(tmp, format="FFMPEG", fps=fps, codec="libx264", quality=7,
                                     pixelformat="yuv420p", macro_block_size=8)
+        frames = frame_steps(len(qpos), dt, fps)
+        bar = tqdm(total=len(frames), unit="frame", desc=f"rendering {os.path.basename(path)}", leave=False,
+                   disable=not progress)
         try:
-            for k in frame_steps(len(qpos), dt, fps):
+            for k in frames:
                 writer.append_data(renderer.render(qpos[k]))
                 n += 1
+                bar.update(1)
         finally:
+            bar.close()
             writer.close()
         os.replace(tmp, path)
     except OSError as exc:  # no space left, a folder removed meanwhile, ...: one line (exit 2)
