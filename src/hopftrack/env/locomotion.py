@@ -10,6 +10,11 @@ all envs in MuJoCo's threads (``BatchedPhysics``). Everything else is vectorised
 * Reward: the registry ``hopftrack.env.rewards.REWARD_TERMS``, each term in
   ``info["reward_terms"]``; the table is generated into docs/env.md.
 * Metrics: ``hopftrack.env.metrics``.
+* Sensors: with ``env.sensors.estimator`` the controller reads the robot's sensors
+  (``hopftrack.env.sensors.SensorModel``: IMU, encoders, foot forces with their errors) and its
+  state estimator makes the trunk velocity and height of the actor's observation; the clean
+  observation (the critic's, ``info["critic_obs"]``), the rewards, falls and metrics use the
+  true state (:meth:`LocomotionEnv.true_state`).
 
 Episodes: v_T drawn uniformly from ``cfg.command.speed_range`` at reset (optionally redrawn every
 ``cfg.command.resample_steps``); ``cfg.episode.length`` steps; a fall (``cfg.episode.fall``:
