@@ -27,7 +27,7 @@ import numpy as np
 from _runner import Bench, check_positive
 from hopftrack.control.rotations import cross, world_z_in_trunk
 from hopftrack.env.config import CONTROL_HZ
-from hopftrack.evaluate.protocol import evaluation_env, run_policy
+from hopftrack.evaluate.protocol import evaluation_env, parse_speeds, run_policy
 from hopftrack.robot.model import LEGS
 
 BENCH = Bench(__file__, __doc__)
@@ -73,7 +73,7 @@ def main(argv=None) -> int:
     ap.add_argument("--seconds", type=float, default=6.0, help="seconds per run (default 6)")
     args = BENCH.parse(ap, argv)
     check_positive(args.seconds, "--seconds", "number of seconds, e.g. 6")
-    speeds = np.array([float(v) for v in args.speeds.split(",")])
+    speeds = parse_speeds(args.speeds)
     result = {"speeds": speeds.tolist(), "seconds": args.seconds, "policies": {}}
     for name, policy in BENCH.policies(args.policies):
         cfg = evaluation_env(policy, **{"sensors.estimator": True, "sensors.scale": 0.0, "physics.nthread": 1})

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from hopftrack.control.kinematics import LegKinematics
-from hopftrack.control.rotations import quat_to_matrix, quat_to_rpy
+from hopftrack.control.rotations import quat_to_rpy, world_z_in_trunk
 from hopftrack.env.sensors import rpy_to_quat
 
 LEGS = ("FR", "FL", "RR", "RL")
@@ -65,7 +65,7 @@ def test_the_lowest_point_of_a_foot_moves_with_its_calf(robot):
             np.testing.assert_allclose(vel[i, leg], expected, atol=1e-9)
 
 
-def test_quaternions_euler_angles_and_matrices_agree():
+def test_quaternions_euler_angles_and_the_rotation_matrix_agree():
     rng = np.random.default_rng(2)
     rpy = rng.uniform([-1.0, -1.2, -3.0], [1.0, 1.2, 3.0], (50, 3))
     q = rpy_to_quat(rpy)
@@ -75,7 +75,7 @@ def test_quaternions_euler_angles_and_matrices_agree():
     rx = np.array([[[1, 0, 0], [0, np.cos(a), -np.sin(a)], [0, np.sin(a), np.cos(a)]] for a in r])
     ry = np.array([[[np.cos(a), 0, np.sin(a)], [0, 1, 0], [-np.sin(a), 0, np.cos(a)]] for a in p])
     rz = np.array([[[np.cos(a), -np.sin(a), 0], [np.sin(a), np.cos(a), 0], [0, 0, 1]] for a in y])
-    np.testing.assert_allclose(quat_to_matrix(q), rz @ ry @ rx, atol=1e-12)
+    np.testing.assert_allclose(world_z_in_trunk(q), (rz @ ry @ rx)[:, 2, :], atol=1e-12)
 
 
 def _sensor_env(**changes):

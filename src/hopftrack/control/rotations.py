@@ -1,4 +1,4 @@
-"""Unit quaternions (w, x, y, z) as Euler angles and rotation matrices.
+"""Unit quaternions (w, x, y, z): Euler angles, the world's z axis in the trunk frame, and a cross product.
 
 Part of the controller core (``hopftrack.control``: NumPy only).
 """
@@ -18,18 +18,10 @@ def quat_to_rpy(q: np.ndarray) -> np.ndarray:
     return np.stack([roll, pitch, yaw], axis=-1)
 
 
-def quat_to_matrix(q: np.ndarray) -> np.ndarray:
-    """(..., 4) unit quaternions (w, x, y, z) -> (..., 3, 3) rotation matrices (trunk -> world)."""
-    w, x, y, z = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
-    return np.stack([
-        np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)], -1),
-        np.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)], -1),
-        np.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], -1)], -2)
-
-
 def world_z_in_trunk(q: np.ndarray) -> np.ndarray:
-    """(..., 4) unit quaternions -> (..., 3) the world's z axis in the trunk frame: R(q)^T e_z,
-    the third row of :func:`quat_to_matrix` (gravity is -9.81 times it)."""
+    """(..., 4) unit quaternions (w, x, y, z) -> (..., 3) the world's z axis in the trunk frame:
+    R(q)^T e_z, the third row of the rotation matrix R(q) (trunk -> world; gravity in the trunk
+    frame is -9.81 times it)."""
     w, x, y, z = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
     return np.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], -1)
 

@@ -15,8 +15,8 @@ files hopftrack itself runs, so every equation stays written once) into ``DIR/ho
 
 ``sensors`` is a mapping with the robot's measurements at the time of the step:
 :attr:`Controller.sensor_sizes` names them. A controller with the state estimator (controller.json
-``control.estimator``) reads what a Go1 measures (:data:`ROBOT_SENSORS`: IMU, joint encoders,
-foot forces); one without it, the trunk state (:data:`SENSORS`: velocity, height, ...).
+``control.estimator``) reads what a Go1 measures (``layout.ROBOT_SENSORS``: IMU, joint encoders,
+foot forces); one without it, the trunk state (``layout.SENSORS``: velocity, height, ...).
 docs/deploy.md gives the units and frames. Targets go to position servos with
 the ``robot.kp`` / ``robot.kd`` of the export. A step is :meth:`ControllerCore.observe`, the ONNX
 actor, :meth:`ControllerCore.act`: what ``hopftrack.env.LocomotionEnv`` runs in simulation.
@@ -31,7 +31,6 @@ import os
 import numpy as np
 
 from .core import ControllerCore, ControlParams
-from .layout import ROBOT_SENSORS, SENSORS  # noqa: F401 (ROBOT_SENSORS: named in the docs)
 from .rotations import quat_to_rpy
 
 FORMAT = "hopftrack-controller-v2"
