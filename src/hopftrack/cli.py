@@ -192,12 +192,12 @@ def cmd_eval(args) -> int:
     from hopftrack.learn.policy import load_policy
 
     speeds = parse_speeds(args.speeds)
-    seconds = check_seconds(args.seconds if args.seconds is not None else (20.0 if args.suite == "robust" else 50.0))
+    seconds = check_seconds(args.seconds if args.seconds is not None else (20.0 if args.suite in ("robust", "steer") else 50.0))
     for flag, suffix in (("json", None), ("markdown", None), ("plot", ".png")):
         if getattr(args, flag) is not None:  # --json '' is refused, not ignored
             writable_file(getattr(args, flag), f"--{flag}", suffix)
     if args.plot and not args.suite:
-        raise UsageError("--plot belongs to a suite: add --suite robust or --suite range")
+        raise UsageError("--plot belongs to a suite: add --suite robust, range or steer")
     check_robot_args(args)
     policy = load_policy(args.policy)
     from hopftrack.runinfo import mujoco_mismatch
@@ -210,7 +210,26 @@ def cmd_eval(args) -> int:
         robot = load_robot_from_args(args, policy.config.env.physics)
         for change in robot.changes:
             print(f"--robot: {change}", file=sys.stderr)
-    if args.suite == "range":
+    if args.suite == "steer":
+        from hopftrack.evaluate.steer import check_steering, plot_tracks, steer_suite, steer_table
+
+        check_steering(policy)
+        print(f"policy {policy.source} ({policy.config.method}): steer suite, {seconds:g} s per command",
+              file=sys.stderr)
+
+        def progress(part, rows):
+            worst = max((r.get("cross_track_max", r.get("yaw_rate_error", 0.0)) for r in rows), default=0.0)
+            print(f"  {part:<10} {len(rows)} runs, falls {sum(r['fell'] for r in rows)}, worst "
+                  f"{'cross-track' if 'cross_track_max' in rows[0] else 'yaw-rate error'} {worst:.3f}"
+                  + (f" ({rows[0]['condition']})" if "condition" in rows[0] else ""), file=sys.stderr, flush=True)
+
+        result = steer_suite(policy, seconds, robot=robot, progress=progress)
+        table = steer_table(result)
+        if args.plot:
+            plot_tracks(result["tracks"], args.plot, policy.source)
+        result["tracks"] = {k: {"path": v["path"].tolist(), "speeds": v["speeds"].tolist(),
+                                "xy": v["xy"][::10].tolist()} for k, v in result["tracks"].items()}
+    elif args.suite == "range":
         from hopftrack.evaluate.speed_range import plot_range, range_suite, range_table
 
         result = range_suite(policy, seconds, robot=robot)
@@ -316,6 +335,7 @@ def cmd_demo(args) -> int:
     from hopftrack.evaluate.protocol import MAX_SECONDS
 
     _demo.check_seconds(args.seconds_per_step, args.eval_seconds)
+    _demo.check_path(args.path)
     profile = None if args.profile is None else _demo.parse_profile(args.profile)
     n = len(_demo.DEFAULT_PROFILE) if profile is None else len(profile)
     if args.seconds_per_step * n > MAX_SECONDS:
@@ -326,7 +346,7 @@ def cmd_demo(args) -> int:
         check_video_path(args.video)
         select_gl_backend()  # before anything imports mujoco
     _demo.run_demo(args.policy, args.out, profile, args.seconds_per_step, args.eval_seconds, args.video,
-                   force=args.force)
+                   force=args.force, path=args.path)
     return 0
 
 
@@ -514,9 +534,11 @@ def _eval_parser(sub) -> None:
     ev.add_argument("--speeds", metavar="V,V,...", default="0.2,0.4,0.6,0.8,1.0,1.2", help="comma-separated target speeds (m/s)")
     ev.add_argument("--seconds", type=float, default=None, metavar="S", help="seconds per target (default: 50, the paper's; "
                                                                  "20 with --suite)")
-    ev.add_argument("--suite", choices=["robust", "range"], default=None,
+    ev.add_argument("--suite", choices=["robust", "range", "steer"], default=None,
                     help="robust: the protocol under friction, payload, servo gains, latency, noise and pushes; "
-                         "range: every target 0-1.5 m/s (the policy's range) and step responses")
+                         "range: every target 0-1.5 m/s (the policy's range) and step responses; "
+                         "steer: yaw rates and lateral speeds, step changes, turning on the spot, and following "
+                         "two paths (also under the robust conditions)")
     ev.add_argument("--json", default=None, metavar="FILE", help="write the results as JSON here")
     ev.add_argument("--markdown", default=None, metavar="FILE", help="write the table as Markdown here")
     ev.add_argument("--plot", default=None, metavar="PNG", help="with --suite: write the suite's plot (PNG) here")
@@ -571,6 +593,8 @@ def _demo_parser(sub) -> None:
     de.add_argument("--seconds-per-step", type=float, default=5.0, help="seconds each profile speed is held")
     de.add_argument("--eval-seconds", type=float, default=50.0, help="seconds per target in the evaluation (paper: 50)")
     de.add_argument("--video", default=None, metavar="MP4", help="also render the profile run to this MP4 (offscreen, 640x360, 30 fps)")
+    de.add_argument("--path", default=None, metavar="COURSE", help="also follow a path with a steering policy: course "
+                    "(20 m, two 90-degree turns and a U-turn) or circle (r 2 m); writes path.png and path.json")
     de.set_defaults(func=cmd_demo)
 
 

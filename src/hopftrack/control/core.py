@@ -48,7 +48,8 @@ def joint_targets(nominal, tg_offsets, residual, residual_scale, lower, upper):
 class RobotParams:
     """What the controller knows of the robot: joint order (per leg FR, FL, RR, RL: ab/ad, thigh,
     knee), nominal pose and joint range (rad), the TG's geometry (link length ``l``, ``theta0``,
-    joint signs) and the track width (m)."""
+    joint signs), the track width (m) and the feet's nominal positions in the trunk frame
+    (``foot_xy``: x, y per leg, m; what the steer term needs; empty in older exports)."""
 
     joint_order: tuple[str, ...]
     nominal: tuple[float, ...]
@@ -59,11 +60,13 @@ class RobotParams:
     thigh_sign: float
     knee_sign: float
     track_width: float
+    foot_xy: tuple[float, ...] = ()
 
     def __post_init__(self):
         legs = [name.split("_")[0] for name in self.joint_order[::3]]
         object.__setattr__(self, "abad", [i for i, n in enumerate(self.joint_order) if n.endswith("_hip")])
         object.__setattr__(self, "thigh", [i for i, n in enumerate(self.joint_order) if n.endswith("_thigh")])
+        object.__setattr__(self, "knee", [i for i, n in enumerate(self.joint_order) if n.endswith("_calf")])
         object.__setattr__(self, "left", tuple(leg[1] == "L" for leg in legs))
         object.__setattr__(self, "front", tuple(leg[0] == "F" for leg in legs))
 
@@ -101,7 +104,9 @@ class ControlParams:
     def from_dict(cls, d: dict) -> "ControlParams":
         """The inverse of :meth:`to_dict`; KeyError / TypeError / ValueError on a malformed dict."""
         robot = dict(d["robot"])
-        for k in ("joint_order", "nominal", "lower", "upper"):
+        for k in ("joint_order", "nominal", "lower", "upper", "foot_xy"):
+            if k not in robot:
+                continue
             robot[k] = tuple(robot[k])
         return cls(dt=float(d["dt"]), tg=TGParams.from_dict(d["tg"]), robot=RobotParams(**robot),
                    residual_scale=tuple(float(v) for v in d["residual_scale"]),
@@ -153,6 +158,7 @@ class ControllerCore:
                 self.state[name] = np.zeros((num_envs, *shape))
         self.trunk = None  # the trunk state of the last observation (the estimate, or the sensors')
         self.command = np.zeros(num_envs)  # v_c of the last observation
+        self.steer = np.zeros((num_envs, 2))  # the steering command (v_y,c, omega_c) of the last observation
 
     # ---------------------------------------------------------------------------- state
     @property
@@ -205,12 +211,15 @@ class ControllerCore:
         r = self.robot
         return reference_speed(self.amplitude, self.period, self.params.tg.beta, r.link_length, r.theta0)
 
-    def observation(self, sensors: dict, target) -> np.ndarray:
+    def observation(self, sensors: dict, target, steer=None) -> np.ndarray:
         """The observation (N, obs_dim) of ``sensors`` (name -> (N, size) arrays, absolute yaw;
         :data:`hopftrack.control.layout.SENSORS`) and the target speeds ``target`` (N,) (m/s),
         with the terms' channels as their state holds them; changes no state (``command``, the
-        v_c it observes, is kept for the terms of this step)."""
+        v_c it observes, and ``steer``, the steering command (N, 2) (v_y m/s, yaw rate rad/s;
+        None: the last one), are kept for the terms of this step)."""
         s = self.slices
+        if steer is not None:
+            self.steer[:] = steer
         target = self.shaped_target(target)
         self.command = target if self._command_term is None else self._command_term.command(self, target)
         obs = np.empty((self.n, self.obs_dim))
@@ -230,7 +239,7 @@ class ControllerCore:
             term.write(self, obs)
         return obs
 
-    def observe(self, sensors: dict, target, fresh, noise=None, truth=None) -> tuple[np.ndarray, np.ndarray]:
+    def observe(self, sensors: dict, target, fresh, noise=None, truth=None, steer=None) -> tuple[np.ndarray, np.ndarray]:
         """The observation stage of a control step: the state estimator's step (if the controller
         has one: ``sensors`` are then the robot's, :data:`ROBOT_SENSORS`), the terms' ``prepare``
         hooks (the state of those that shape the target), :meth:`observation`, then the terms'
@@ -238,9 +247,11 @@ class ControllerCore:
         ``fresh`` (N,) marks the robots whose episode starts with this measurement. Simulation
         only: ``noise``, obs -> the actor's noisy copy, which the terms measure from; ``truth``,
         the true trunk state (:data:`SENSORS`) the clean observation (the critic's) is made of.
+        ``steer`` (N, 2): the lateral-speed and yaw-rate commands (the steer term's; None: 0).
         Returns (clean, actor's)."""
         target = np.asarray(target, dtype=np.float64)
         fresh = np.asarray(fresh, bool)
+        self.steer[:] = 0.0 if steer is None else steer
         self.trunk = sensors if self.estimator is None else self.estimator.update(self.state, sensors, fresh)
         for term in self.terms:
             term.prepare(self, target, fresh)

@@ -22,6 +22,8 @@ OBS_LAYOUT = (
 #: Optional channels appended after OBS_LAYOUT (``env.observation``): name -> (meaning, mirror rule).
 EXTRA_CHANNELS = {
     "speed_error_ema": ("moving averages of the measured v_c - v_x (v_c: the target_speed channel), one per time constant [m/s]", "kept"),
+    "lateral_command": ("commanded lateral speed v_y,c, trunk frame, + = left [m/s]", "negated"),
+    "yaw_rate_command": ("commanded yaw rate omega_c, + = turning left [rad/s]", "negated"),
 }
 ACTION_LAYOUT = (
     ("residual", 12, "joint residuals, canonical joint order, x residual_scale [rad]", "legs swapped, ab/ad negated"),
@@ -68,18 +70,25 @@ def layout_slices(layout) -> dict[str, slice]:
     return out
 
 
-def obs_layout(speed_error_ema=()) -> tuple:
+def obs_layout(speed_error_ema=(), steer: bool = False) -> tuple:
     """The layout of an observation: OBS_LAYOUT plus the speed-error channels, one per time
-    constant in ``speed_error_ema`` (s)."""
+    constant in ``speed_error_ema`` (s), then (``steer``) the lateral-speed and yaw-rate
+    commands."""
     extra = ()
     if speed_error_ema:
         what, mirror = EXTRA_CHANNELS["speed_error_ema"]
         extra += (("speed_error_ema", len(speed_error_ema), what, mirror),)
+    if steer:
+        extra += tuple((name, 1, *EXTRA_CHANNELS[name]) for name in STEER_CHANNELS)
     return OBS_LAYOUT + extra
 
 
-def obs_dim(speed_error_ema=()) -> int:
-    return sum(row[1] for row in obs_layout(speed_error_ema))
+#: The steering commands' channels (``observation.steer``), in their order.
+STEER_CHANNELS = ("lateral_command", "yaw_rate_command")
+
+
+def obs_dim(speed_error_ema=(), steer: bool = False) -> int:
+    return sum(row[1] for row in obs_layout(speed_error_ema, steer))
 
 
 #: Slices of the action vector by name (``a[:, ACTION["tg_amplitude"]]``).

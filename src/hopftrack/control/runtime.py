@@ -12,6 +12,8 @@ files hopftrack itself runs, so every equation stays written once) into ``DIR/ho
     ctl.reset(sensors)                       # standing, right before the first step
     while running:                           # every 10 ms (controller.json: control.dt)
         q_target = ctl.step(sensors, 0.6)    # (12,) joint position targets [rad] for the servos
+        # a steering export (controller.json control.terms.steer) also takes (v_x, v_y, yaw rate):
+        q_target = ctl.step(sensors, (0.5, 0.0, 0.8))
 
 ``sensors`` is a mapping with the robot's measurements at the time of the step:
 :attr:`Controller.sensor_sizes` names them. A controller with the state estimator (controller.json
@@ -82,6 +84,9 @@ class Controller:
         self.sensor_sizes = self.params.sensors
         self.dt = self.params.dt
         self.speed_range = self.params.speed_range
+        steer = self.params.terms.get("steer")
+        #: the largest |lateral speed| (m/s) and |yaw rate| (rad/s) a command may have (0, 0: forward only)
+        self.steer_limits = (0.0, 0.0) if steer is None else (steer.lateral_limit, steer.yaw_rate_limit)
         if self.core.obs_dim != self.obs_dim or len(self.params.robot.nominal) != 12:
             raise ControllerError(f"{where!r}: layout sizes do not add up; export the policy again")
         if not os.path.isfile(model):
@@ -148,10 +153,12 @@ class Controller:
             raise ControllerError(f"sensor {name!r} has {a.size} values, expected {n}")
         return a.reshape(1, n)
 
-    def observation(self, sensors, target_speed: float) -> np.ndarray:
-        """The actor's input (obs_dim,) float64, assembled in the order of the export's layout."""
+    def observation(self, sensors, target_speed: float, steer=(0.0, 0.0)) -> np.ndarray:
+        """The actor's input (obs_dim,) float64, assembled in the order of the export's layout
+        (``steer``: lateral speed m/s and yaw rate rad/s, for a steering export)."""
         arrays = {name: self._sensor(sensors, name) for name in self.sensor_sizes}
-        obs = self.core.observe(arrays, np.array([float(target_speed)]), np.array([self.steps == 0]))[1][0]
+        obs = self.core.observe(arrays, np.array([float(target_speed)]), np.array([self.steps == 0]),
+                                steer=np.asarray(steer, dtype=np.float64).reshape(1, 2))[1][0]
         if not np.isfinite(obs).all():
             raise ControllerError("a sensor value is NaN or infinite")
         return obs
@@ -186,14 +193,30 @@ class Controller:
         self.steps += 1
         return q
 
-    def step(self, sensors, target_speed: float) -> np.ndarray:
-        """One control step: sensors now + target speed (m/s, clipped to the supported range)
-        -> the 12 joint position targets (rad) to hold until the next step."""
-        v = float(target_speed)
-        if not math.isfinite(v):
-            raise ControllerError(f"target speed {target_speed!r} is not a finite number")
-        v = min(max(v, self.speed_range[0]), self.speed_range[1])
-        action = self.policy(self.observation(sensors, v))
+    def command(self, command) -> tuple[float, tuple[float, float]]:
+        """A command as the controller takes it: a forward speed (m/s), or (v_x m/s, v_y m/s, yaw
+        rate rad/s) (v_y + = left, yaw rate + = turning left), each clipped to the supported range;
+        ControllerError if it is not finite, not 1 or 3 numbers, or steers a forward-only export."""
+        try:
+            c = [float(v) for v in (command if isinstance(command, (tuple, list, np.ndarray)) else (command,))]
+        except (TypeError, ValueError):
+            raise ControllerError(f"command {command!r:.60}: a speed or (v_x, v_y, yaw rate) expected") from None
+        if len(c) not in (1, 3) or not all(math.isfinite(v) for v in c):
+            raise ControllerError(f"command {command!r:.60}: a finite speed or (v_x, v_y, yaw rate) expected")
+        v = min(max(c[0], self.speed_range[0]), self.speed_range[1])
+        steer = (0.0, 0.0) if len(c) == 1 else (c[1], c[2])
+        if steer != (0.0, 0.0) and self.steer_limits == (0.0, 0.0):
+            raise ControllerError("this export takes forward-speed commands only (no steer term); "
+                                  "command (v_x, 0, 0) or export a steering policy")
+        lat, yaw = self.steer_limits
+        return v, (min(max(steer[0], -lat), lat), min(max(steer[1], -yaw), yaw))
+
+    def step(self, sensors, command) -> np.ndarray:
+        """One control step: sensors now + the command (a target speed m/s, or (v_x, v_y, yaw
+        rate) for a steering export; clipped to the supported ranges, :meth:`command`) -> the 12
+        joint position targets (rad) to hold until the next step."""
+        v, steer = self.command(command)
+        action = self.policy(self.observation(sensors, v, steer))
         if not np.isfinite(action).all():
             raise ControllerError("the policy's action is NaN or infinite (a broken actor.onnx?); stop the robot")
         return self.apply(action)

@@ -29,7 +29,8 @@ from typing import ClassVar
 
 import numpy as np
 
-from .layout import obs_layout
+from .hopf import lift_scale
+from .layout import STEER_CHANNELS, obs_layout
 from .params import clip
 
 
@@ -154,6 +155,37 @@ def heading_stride_scale(yaw_error, speed, time_constant: float, track_width: fl
     ke = clip(k * np.asarray(yaw_error, dtype=np.float64), -max_change, max_change)
     side = np.where(np.asarray(left, bool), 1.0, -1.0)
     return 1.0 + np.asarray(ke)[..., None] * side
+
+
+def twist_strides(lateral, yaw_rate, foot_xy, k):
+    """The TG's share of a commanded trunk twist (v_x, v_y, omega): per-leg stride amplitudes
+    (fore-aft, lateral) (..., 4) on top of the policy's A_h', from the kinematics of a rigid
+    trunk. A foot at ``(x_i, y_i)`` in the trunk frame moves with the twist at
+    ``(v_x - omega y_i, v_y + omega x_i)``; beyond the forward ``v_x`` (the policy's A_h') that is
+
+        ``dA_i = -k omega y_i``  (thigh, fore-aft)   and   ``L_i = k (v_y + omega x_i)``  (ab/ad, lateral),
+
+    ``k = beta T' / (4 l cos(theta0))`` (rad per m/s): a stance of ``beta T'`` covers
+    ``v beta T'`` of ground, and a thigh swing of ``+-A`` (knee at ``-2 theta0``) moves the foot
+    ``4 l cos(theta0) sin(A) ~ 4 l cos(theta0) A`` fore-aft (:func:`reference_speed`), an ab/ad
+    swing of ``+-L`` moves it ``2 h L`` sideways, ``h = 2 l cos(theta0)`` the hip-foot height.
+    Turning on the spot is then the front feet stepping one way and the rear feet the other;
+    turning while walking, the outer side striding longer. ``foot_xy`` (4, 2) the feet's
+    nominal positions (m); ``lateral`` m/s, ``yaw_rate`` rad/s, ``k`` (...,). Mirror-equivariant:
+    mirroring negates v_y, omega, y_i and the ab/ad angles and swaps the legs. Returns (dA, L)."""
+    xy = np.asarray(foot_xy, dtype=np.float64)
+    w = np.asarray(yaw_rate, dtype=np.float64)[..., None]
+    k = np.asarray(k, dtype=np.float64)[..., None]
+    fore = -k * w * xy[:, 1]
+    side = k * (np.asarray(lateral, dtype=np.float64)[..., None] + w * xy[:, 0])
+    return fore, side
+
+
+def heading_reference_step(yaw0, yaw_rate, dt: float):
+    """The heading the robot is to hold, moved by the yaw-rate command: ``psi_ref <- psi_ref + omega dt``
+    (wrapped to [-pi, pi)); the observation's yaw channel is the yaw minus ``psi_ref``, so the
+    heading terms and the policy hold the commanded heading, which turns at ``omega``."""
+    return (np.asarray(yaw0, dtype=np.float64) + np.asarray(yaw_rate, dtype=np.float64) * dt + np.pi) % (2 * np.pi) - np.pi
 
 
 # ------------------------------------------------------------------------------------ terms
@@ -420,7 +452,8 @@ class HeadingTurn(_Heading):
 @register
 class FootPlacement(Term):
     """The capture-point foot placement (:func:`lateral_foot_placement`,
-    :func:`foot_placement_offsets`) from the measured lateral speed, averaged over ``tau``."""
+    :func:`foot_placement_offsets`) from the measured lateral speed minus the commanded one
+    (0 without steering), averaged over ``tau``."""
 
     @dataclasses.dataclass(frozen=True)
     class Params:
@@ -441,7 +474,7 @@ class FootPlacement(Term):
     state = {"measured_lateral_speed": (), "foot_placement_held": (4,)}
 
     def observe(self, core, measured, target, fresh, outputs):
-        v_y = measured[:, core.slices["base_linvel"].start + 1]
+        v_y = measured[:, core.slices["base_linvel"].start + 1] - core.steer[:, 0]  # 0 without steering
         v = core.state["measured_lateral_speed"]
         if self.p.tau > 0.0:  # a moving average, restarted at an episode's first measurement
             v_y = np.where(fresh, v_y, ema_step(v[:, None], v_y, core.dt, (self.p.tau,))[:, 0])
@@ -452,3 +485,63 @@ class FootPlacement(Term):
         abad = lateral_foot_placement(core.state["measured_lateral_speed"], p.gain, p.deadband)[:, None]
         abad, held[:] = foot_placement_offsets(abad, core.tg.z, p.legs, held)
         offsets[:, core.robot.abad] += abad
+
+
+@register
+class Steer(Term):
+    """Steering: the lateral-speed and yaw-rate commands (``core.steer``: (N, 2) v_y,c, omega_c)
+    as observation channels; the heading reference moved by omega_c (:func:`heading_reference_step`;
+    the heading terms then hold the turning heading), kept within ``heading_limit`` of the
+    measured yaw (no wind-up when the robot cannot turn as fast, or is pushed round); and the
+    TG's stride for the twist (:func:`twist_strides`, times ``gain``), with the knee lift of the
+    largest per-leg stride, so a robot commanded to turn or side-step on the spot steps."""
+
+    @dataclasses.dataclass(frozen=True)
+    class Params:
+        gain: float = 1.0
+        """share of the kinematic twist stride the TG adds (0: the policy's residuals alone)"""
+        heading_limit: float = 0.5
+        """largest |yaw - heading reference| (rad) the reference lets build up"""
+        lateral_limit: float = 0.5
+        """largest |v_y,c| (m/s) the controller takes (a robot's command is clipped to it)"""
+        yaw_rate_limit: float = 2.0
+        """largest |omega_c| (rad/s) the controller takes"""
+
+        def __post_init__(self):
+            if not (0 <= self.gain <= 3 and 0 < self.heading_limit <= 3.2 and self.lateral_limit >= 0
+                    and self.yaw_rate_limit >= 0):
+                raise ValueError("term steer: need 0 <= gain <= 3, 0 < heading_limit <= 3.2, limits >= 0")
+
+    name = "steer"
+
+    def channels(self):
+        return obs_layout(steer=True)[-len(STEER_CHANNELS):]
+
+    def reset(self, core, envs):
+        core.steer[envs] = 0.0
+
+    def prepare(self, core, target, fresh):
+        moving = ~fresh  # an episode's first measurement holds the heading it starts with
+        core.state["yaw0"][moving] = heading_reference_step(core.yaw0[moving], core.steer[moving, 1], core.dt)
+
+    def write(self, core, obs):
+        s = core.slices
+        obs[:, s["lateral_command"]] = core.steer[:, :1]
+        obs[:, s["yaw_rate_command"]] = core.steer[:, 1:]
+
+    def observe(self, core, measured, target, fresh, outputs):
+        e = measured[:, core.slices["rpy"].start + 2]
+        lim = self.p.heading_limit
+        core.state["yaw0"][:] += e - clip(e, -lim, lim)  # the reference waits for the robot
+
+    def offsets(self, core, offsets):
+        r, tg = core.robot, core.params.tg
+        k = self.p.gain * tg.beta * core.period / (4.0 * r.link_length * np.cos(r.theta0))
+        fore, side = twist_strides(core.steer[:, 0], core.steer[:, 1], np.reshape(r.foot_xy, (4, 2)), k)
+        x = core.tg.x
+        offsets[:, r.thigh] += r.thigh_sign * fore * x
+        offsets[:, r.abad] += side * x
+        if tg.lift_ramp > 0:  # lift the feet for the largest stride of each leg, not only the policy's A_h'
+            amp = core.amplitude[:, None]
+            extra = lift_scale(np.hypot(amp + fore, side), tg.lift_ramp) - lift_scale(amp, tg.lift_ramp)
+            offsets[:, r.knee] += r.knee_sign * tg.knee_amplitude * np.maximum(extra, 0.0) * np.maximum(-core.tg.z, 0.0)

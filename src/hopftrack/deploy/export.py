@@ -51,6 +51,8 @@ ACTOR_FILE = "actor.onnx"
 REPLAY_TOLERANCE = 1e-4
 REPLAY_SECONDS = 2.0
 REPLAY_TARGET = 0.6
+#: the lateral speed (m/s) and yaw rate (rad/s) of the replay of a steering policy
+REPLAY_STEER = (0.1, 0.5)
 
 _PYPROJECT = """[build-system]
 requires = ["setuptools>=61"]
@@ -178,17 +180,22 @@ def sensors(env, i: int = 0) -> dict:
 
 def replay_difference(policy, controller, seconds: float = REPLAY_SECONDS, target: float = REPLAY_TARGET) -> float:
     """Max |runtime - env| joint target (rad) while the PyTorch policy runs in LocomotionEnv
-    (one env, standing start) and the runtime is fed that run's sensors step by step."""
+    (one env, standing start) and the runtime is fed that run's sensors step by step (a steering
+    policy also turns and side-steps: :data:`REPLAY_STEER`)."""
     # the nominal env (no training randomisation: the runtime is fed the true sensor values)
     env = make_env(evaluation_env(policy, **{"num_envs": 1, "episode.length": 10 ** 6,
                                              "episode.init_joint_noise": 0.0, "physics.nthread": 1}))
     try:
         env.set_target_speed([target])
+        command = target
+        if env.cfg.observation.steer:
+            env.set_steer(*REPLAY_STEER)
+            command = (target, *REPLAY_STEER)
         obs = env.reset_all()
         controller.reset(sensors(env))
         worst = 0.0
         for _ in range(int(round(seconds * CONTROL_HZ))):
-            mine = controller.step(sensors(env), target)
+            mine = controller.step(sensors(env), command)
             theirs = env.apply_action(policy(obs))  # the env's step stages, without rewards and resets
             worst = max(worst, float(np.max(np.abs(mine - theirs[0]))))
             env.simulate(theirs)

@@ -31,6 +31,10 @@ CONTROL_HZ = 100
 #: Target speeds the shipped tooling supports (m/s): the one place the range is written
 #: (0: stand still). The paper's range is 0.2-1.2.
 SPEED_RANGE = (0.0, 1.5)
+#: The steering commands the tooling supports (``observation.steer``): lateral speed (m/s, + = left)
+#: and yaw rate (rad/s, + = turning left).
+LATERAL_RANGE = (-0.5, 0.5)
+YAW_RATE_RANGE = (-2.0, 2.0)
 
 
 class PhysicsConfig(Section):
@@ -89,6 +93,10 @@ class ActionConfig(Section):
     swing of the legs on one side x (1 + k e), the other x (1 - k e), e the measured yaw error
     (``terms.heading_stride_scale``); 0: off (the paper's)"""
 
+    steer_stride_gain: float = Field(1.0, ge=0.0, le=3.0)
+    """with ``observation.steer``: share of the kinematic stride of the commanded twist that the TG
+    adds (``terms.twist_strides``: per-leg ab/ad and differential thigh swing); 0: the steering is
+    left to the policy's residuals"""
     heading_turn_gain: float = Field(0.0, ge=0.0, le=10.0)
     """rad of hip ab/ad per rad of measured yaw error on the swing legs, front legs against the
     rear ones, that steers the robot back to its heading by where its feet land
@@ -123,6 +131,15 @@ class CommandConfig(Section):
     """share of the moving draws that are uniform in slow_range instead (0: none, the old draw)"""
     slow_range: tuple[float, float] = (0.0, 0.2)
     """range (m/s) of the slow draws: slow walking is where a policy's gait changes"""
+    lateral_range: tuple[float, float] = (0.0, 0.0)
+    """range (m/s, + = left) of the lateral-speed command v_y,c, drawn uniformly (needs observation.steer)"""
+    lateral_probability: float = Field(0.0, ge=0.0, le=1.0)
+    """share of the draws with a lateral command from lateral_range (the others: v_y,c = 0)"""
+    yaw_rate_range: tuple[float, float] = (0.0, 0.0)
+    """range (rad/s, + = left) of the yaw-rate command omega_c, drawn uniformly (needs observation.steer)"""
+    yaw_rate_probability: float = Field(0.0, ge=0.0, le=1.0)
+    """share of the draws with a yaw-rate command from yaw_rate_range (the others: omega_c = 0); with
+    a v_T = 0 draw (zero_probability) that is turning on the spot"""
     speed_integral_gain: float = Field(0.0, ge=0.0, le=100.0)
     """1/s: integral correction of the command the policy sees, v_c = v_T + u,
     du/dt = gain (v_T - v_x) (``terms.speed_integral_step``; 0: off, the paper's)"""
@@ -134,10 +151,30 @@ class CommandConfig(Section):
     @field_validator("speed_range", "slow_range")
     @classmethod
     def _ordered(cls, v: tuple[float, float]) -> tuple[float, float]:
-        lo, hi = v
-        if not SPEED_RANGE[0] - 1e-9 <= lo <= hi <= SPEED_RANGE[1] + 1e-9:
-            raise ValueError(f"need {SPEED_RANGE[0]:g} <= low <= high <= {SPEED_RANGE[1]:g} m/s")
-        return v
+        return _ordered_range(v, SPEED_RANGE, "m/s")
+
+    @field_validator("lateral_range")
+    @classmethod
+    def _lateral(cls, v: tuple[float, float]) -> tuple[float, float]:
+        return _ordered_range(v, LATERAL_RANGE, "m/s")
+
+    @field_validator("yaw_rate_range")
+    @classmethod
+    def _yaw_rate(cls, v: tuple[float, float]) -> tuple[float, float]:
+        return _ordered_range(v, YAW_RATE_RANGE, "rad/s")
+
+    @property
+    def steers(self) -> bool:
+        """Whether the draws include steering commands."""
+        return (self.lateral_probability > 0 and self.lateral_range != (0.0, 0.0)) or \
+            (self.yaw_rate_probability > 0 and self.yaw_rate_range != (0.0, 0.0))
+
+
+def _ordered_range(v: tuple[float, float], limits: tuple[float, float], unit: str) -> tuple[float, float]:
+    lo, hi = v
+    if not limits[0] - 1e-9 <= lo <= hi <= limits[1] + 1e-9:
+        raise ValueError(f"need {limits[0]:g} <= low <= high <= {limits[1]:g} {unit}")
+    return v
 
 
 class ObservationConfig(Section):
@@ -146,6 +183,11 @@ class ObservationConfig(Section):
     speed_error_ema: tuple[float, ...] = Field((), max_length=4)
     """time constants (s) of moving averages of the measured speed error v_T - v_x, one channel each
     (e.g. [0.2, 1.0]: a filtered error and a persistent one); empty: none"""
+
+    steer: bool = False
+    """the steering commands: the lateral-speed and yaw-rate command channels, and the controller's
+    steer term (the heading reference turns with the yaw-rate command; the TG strides for the
+    commanded twist, ``action.steer_stride_gain``); false: forward speed only (the paper's task)"""
 
     @field_validator("speed_error_ema")
     @classmethod
@@ -190,6 +232,8 @@ TERM_CONFIG = {
     "amplitude_rate": ("tg.amplitude_rate", lambda c: {"rate": c.tg.amplitude_rate}),
     "heading_stride": ("action.heading_correction_tau", lambda c: {"tau": c.action.heading_correction_tau}),
     "heading_turn": ("action.heading_turn_gain", lambda c: {"gain": c.action.heading_turn_gain}),
+    "steer": ("observation.steer", lambda c: {"gain": c.action.steer_stride_gain, "lateral_limit": LATERAL_RANGE[1],
+                                              "yaw_rate_limit": YAW_RATE_RANGE[1]}),
     "foot_placement": ("action.foot_placement_gain", lambda c: {
         "gain": c.action.foot_placement_gain, "tau": c.action.foot_placement_tau,
         "deadband": c.action.foot_placement_deadband, "legs": c.action.foot_placement_legs}),
@@ -211,6 +255,13 @@ class EnvConfig(Section):
     control: ControlConfig = ControlConfig()
     episode: EpisodeConfig = EpisodeConfig()
     randomization: RandomizationConfig = RandomizationConfig()
+
+    @model_validator(mode="after")
+    def _steer_channels(self):
+        if self.command.steers and not self.observation.steer:
+            raise ValueError("command.lateral_range / yaw_rate_range draw steering commands the policy cannot see; "
+                             "set observation.steer true")
+        return self
 
     @model_validator(mode="after")
     def _each_term_once(self):

@@ -13,6 +13,7 @@ from hopftrack.control import ControlParams, EstimatorParams, RobotParams
 from hopftrack.control.terms import TERMS, make_params
 from hopftrack.env.config import CONTROL_HZ, TERM_CONFIG, EnvConfig
 from hopftrack.robot import JOINT_NAMES, Robot
+from hopftrack.robot.model import LEFT_LEGS, RobotError
 
 
 def term_params(cfg: EnvConfig) -> dict:
@@ -34,7 +35,20 @@ def robot_params(robot: Robot) -> RobotParams:
     return RobotParams(joint_order=tuple(JOINT_NAMES), nominal=fl(robot.nominal), lower=fl(lo), upper=fl(hi),
                        link_length=float(robot.link_length), theta0=float(robot.theta0),
                        thigh_sign=float(robot.thigh_sign), knee_sign=float(robot.knee_sign),
-                       track_width=float(robot.track_width))
+                       track_width=float(robot.track_width), foot_xy=foot_xy(robot))
+
+
+def foot_xy(robot: Robot) -> tuple[float, ...]:
+    """The feet's nominal positions in the trunk frame, (x, y) per leg FR, FL, RR, RL (m): the hip's
+    x, and half the track width to its side."""
+    try:
+        chain = robot.leg_chain()
+    except RobotError:  # not a chain of three bodies: no steer term on this robot
+        return ()
+    out = []
+    for (hip, *_), left in zip(chain["body_pos"], LEFT_LEGS):
+        out += [float(hip[0]), (0.5 if left else -0.5) * float(robot.track_width)]
+    return tuple(out)
 
 
 def control_params(cfg: EnvConfig, robot: Robot) -> ControlParams:

@@ -152,18 +152,23 @@ def _make_config(config: EnvConfig | None, num_envs: int, overrides: dict) -> En
     return cfg.replace(**changes)
 
 
+RESET_OPTIONS = ("target_speed", "lateral_speed", "yaw_rate")
+
+
 def _target_speed_option(env: LocomotionEnv, options: dict | None) -> None:
-    """Applies ``options["target_speed"]`` (scalar or one per env), or goes back to drawing v_T."""
+    """Applies ``options["target_speed"]`` and, for a steering config, ``"lateral_speed"`` (m/s) and
+    ``"yaw_rate"`` (rad/s) (each a scalar or one per env; a steering option without the other
+    is 0), or goes back to drawing the commands."""
     options = options or {}
-    unknown = sorted(set(options) - {"target_speed"})
+    unknown = sorted(set(options) - set(RESET_OPTIONS))
     if unknown:
-        raise UsageError(f"unknown reset option(s) {', '.join(unknown)}; supported: target_speed")
-    speed = options.get("target_speed")
-    if speed is None:
-        env.clear_target_speed()  # back to v_T drawn from speed_range at every reset
-    else:
-        env.clear_target_speed()
-        env.set_target_speed(np.broadcast_to(np.asarray(speed, float), (env.num_envs,)))
+        raise UsageError(f"unknown reset option(s) {', '.join(unknown)}; supported: {', '.join(RESET_OPTIONS)}")
+    env.clear_target_speed()  # back to commands drawn from env.command at every reset
+    per_env = lambda v: np.broadcast_to(np.asarray(v, float), (env.num_envs,))  # noqa: E731
+    if options.get("target_speed") is not None:
+        env.set_target_speed(per_env(options["target_speed"]))
+    if options.get("lateral_speed") is not None or options.get("yaw_rate") is not None:
+        env.set_steer(per_env(options.get("lateral_speed") or 0.0), per_env(options.get("yaw_rate") or 0.0))
 
 
 class Go1SpeedEnv(gymnasium.Env):
@@ -176,11 +181,14 @@ class Go1SpeedEnv(gymnasium.Env):
 
     ``reset(seed=None, options=None)``: ``seed`` seeds the env's generator (initial joint noise,
     target speeds); ``options={"target_speed": v}`` fixes v_T (m/s, inside ``speed_range``,
-    else :class:`~hopftrack.errors.UsageError`) for the episode, without it v_T is drawn.
+    else :class:`~hopftrack.errors.UsageError`) for the episode, without it v_T is drawn; with
+    ``observation.steer``, ``"lateral_speed"`` (m/s) and ``"yaw_rate"`` (rad/s) fix the steering
+    command too.
 
     ``step(action)`` returns ``(obs, reward, terminated, truncated, info)``; on the step that
     ends an episode ``obs`` is that episode's last observation. ``info``: ``reward_terms``
-    (dict of the nine unweighted terms above), ``v_robot``, ``v_target``, ``v_ref``,
+    (dict of the ten unweighted terms above), ``v_robot``, ``v_target``, ``v_ref``, ``v_lateral``,
+    ``yaw_rate``, ``steer_target`` (v_y,c, omega_c),
     ``amplitude`` (A_h', rad), ``period`` (T', s), ``tracking_error`` (|v_R - v_T|), ``yaw``,
     ``roll``, ``pitch``, ``foot_contact`` (4,), ``fell``, ``time_outs``, ``nan_reset``.
     The layout, action and reward tables are in the module docstring and ``docs/env.md``.

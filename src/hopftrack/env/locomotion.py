@@ -33,7 +33,7 @@ import mujoco
 import numpy as np
 
 from hopftrack.control import ACTION_DIM, ControllerCore, wrap_angle
-from hopftrack.env.config import CONTROL_HZ, EnvConfig
+from hopftrack.env.config import CONTROL_HZ, LATERAL_RANGE, YAW_RATE_RANGE, EnvConfig
 from hopftrack.env.control import control_params
 from hopftrack.env.metrics import tracking_error
 from hopftrack.env.mirror import MirrorMaps
@@ -68,10 +68,23 @@ def check_target_speeds(speed, speed_range) -> np.ndarray:
     return speed
 
 
+def check_steer(lateral, yaw_rate) -> tuple[np.ndarray, np.ndarray]:
+    """Lateral speeds (m/s) and yaw rates (rad/s) as arrays, or a UsageError naming the supported range."""
+    out = []
+    for name, v, (lo, hi), unit in (("lateral speed", lateral, LATERAL_RANGE, "m/s"),
+                                    ("yaw rate", yaw_rate, YAW_RATE_RANGE, "rad/s")):
+        v = np.asarray(v, dtype=float)
+        if np.any(~np.isfinite(v)) or np.any(v < lo - 1e-9) or np.any(v > hi + 1e-9):
+            raise UsageError(f"{name} {v.tolist()} {unit} is outside the supported range {lo:g} to {hi:g} {unit}")
+        out.append(v)
+    return out[0], out[1]
+
+
 class LocomotionEnv:
     action_dim = ACTION_DIM
     #: per-env episode arrays that, with the physics, the controller's state and the generator, are the state
-    STATE_ARRAYS = ("episode_length", "target_speed", "prev_actions", "prev_prev_actions", "obs", "actor_obs")
+    STATE_ARRAYS = ("episode_length", "target_speed", "target_steer", "prev_actions", "prev_prev_actions", "obs",
+                    "actor_obs")
 
     def __init__(self, config: EnvConfig = EnvConfig(), robot: Robot | None = None, seed: int = 0):
         self.cfg = config
@@ -89,12 +102,14 @@ class LocomotionEnv:
         # per-env episode state (the controller's is self.control.state)
         self.episode_length = np.zeros(n, dtype=np.int64)
         self.target_speed = np.zeros(n)
+        self.target_steer = np.zeros((n, 2))  # (v_y,c m/s, omega_c rad/s): 0 without observation.steer
         self.prev_actions = np.zeros((n, ACTION_DIM))
         self.prev_prev_actions = np.zeros((n, ACTION_DIM))
         self.obs = np.zeros((n, self.obs_dim))  # the last observation: clean (the critic's)
         self.actor_obs = np.zeros((n, self.obs_dim))  # and as the actor saw it (sensor noise)
         self.nan_resets = 0
         self._target_override: np.ndarray | None = None
+        self._steer_override: np.ndarray | None = None
         rc = config.randomization
         self.randomizer = Randomizer(rc, self.physics, self.robot, self.dt) if rc.active else None
         self.sensor_model = SensorModel(config.sensors, self.physics, self.state, self.dt) if config.sensors.estimator else None
@@ -120,9 +135,24 @@ class LocomotionEnv:
         self._target_override[envs] = speed
         self.target_speed[envs] = speed
 
+    def set_steer(self, lateral, yaw_rate, envs=None) -> None:
+        """Commands a lateral speed (m/s, + = left) and a yaw rate (rad/s, + = left) for the given
+        envs (default all), now and at resets; needs ``observation.steer`` unless both are 0."""
+        lateral, yaw_rate = check_steer(lateral, yaw_rate)
+        if not self.cfg.observation.steer and (np.any(lateral != 0) or np.any(yaw_rate != 0)):
+            raise UsageError("this policy takes forward-speed commands only (observation.steer is off); "
+                             "command a lateral speed and yaw rate of 0, or use a steering policy")
+        envs = np.arange(self.num_envs) if envs is None else np.asarray(envs)
+        if self._steer_override is None:
+            self._steer_override = np.full((self.num_envs, 2), np.nan)
+        self._steer_override[envs, 0] = lateral
+        self._steer_override[envs, 1] = yaw_rate
+        self.target_steer[envs] = self._steer_override[envs]
+
     def clear_target_speed(self) -> None:
-        """Back to target speeds drawn from ``command.speed_range`` at every reset."""
+        """Back to commands drawn from ``env.command`` at every reset."""
         self._target_override = None
+        self._steer_override = None
 
     def draw_targets(self, envs: np.ndarray) -> np.ndarray:
         """Target speeds for ``envs`` from the env's generator (``env.command``), or the ones
@@ -140,6 +170,23 @@ class LocomotionEnv:
             v = np.where(np.isnan(fixed), v, fixed)
         return v
 
+    def draw_steer(self, envs: np.ndarray) -> np.ndarray:
+        """Steering commands (envs, 2) (v_y,c, omega_c) from the env's generator (``env.command``:
+        each drawn with its probability from its range, else 0), or the ones :meth:`set_steer`
+        fixed. Draws nothing from the generator when the config does not steer (the forward-only
+        draws stay as they were)."""
+        c = self.cfg.command
+        out = np.zeros((envs.size, 2))
+        if c.steers:
+            for j, (rng, p) in enumerate(((c.lateral_range, c.lateral_probability),
+                                          (c.yaw_rate_range, c.yaw_rate_probability))):
+                v = self.rng.uniform(*rng, size=envs.size)
+                out[:, j] = np.where(self.rng.uniform(size=envs.size) < p, v, 0.0)
+        if self._steer_override is not None:
+            fixed = self._steer_override[envs]
+            out = np.where(np.isnan(fixed), out, fixed)
+        return out
+
     def reset_envs(self, envs: np.ndarray) -> None:
         """Starts a new episode in ``envs`` (indices): pose, target speed, controller, randomisation."""
         self._reset(np.asarray(envs))
@@ -152,6 +199,7 @@ class LocomotionEnv:
         qpos[:, r.qpos_adr] += self.rng.uniform(-1, 1, (envs.size, 12)) * self.cfg.episode.init_joint_noise
         self.physics.set_state(envs, qpos, np.zeros((envs.size, r.model.nv)))
         self.target_speed[envs] = self.draw_targets(envs)
+        self.target_steer[envs] = self.draw_steer(envs)
         self.episode_length[envs] = 0
         self.prev_actions[envs] = 0.0
         self.prev_prev_actions[envs] = 0.0
@@ -238,7 +286,7 @@ class LocomotionEnv:
 
     def observation(self) -> np.ndarray:
         """The clean observation of the current state, from the true state (changes nothing)."""
-        return self.control.observation(self.true_state(), self.target_speed)
+        return self.control.observation(self.true_state(), self.target_speed, self.target_steer)
 
     def observe(self, fresh: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """The observation stage of a step: the controller's observation of the sensors,
@@ -249,11 +297,12 @@ class LocomotionEnv:
         noise = None if self.randomizer is None else (lambda o: self.randomizer.noisy(o, self.rng))
         truth = self.true_state()
         if self.sensor_model is None:
-            obs, actor = self.control.observe(truth, self.target_speed, fresh, noise)
+            obs, actor = self.control.observe(truth, self.target_speed, fresh, noise, steer=self.target_steer)
         else:
             impulse = None if self.randomizer is None or self.unstepped else self.randomizer.impulse
             self._readings = self.sensor_model.read(self.rng, advance=not self.unstepped, impulse=impulse)
-            obs, actor = self.control.observe(self._readings, self.target_speed, fresh, noise, truth=truth)
+            obs, actor = self.control.observe(self._readings, self.target_speed, fresh, noise, truth=truth,
+                                              steer=self.target_steer)
         self.obs[:], self.actor_obs[:] = obs, actor
         return obs, actor
 
@@ -294,6 +343,8 @@ class LocomotionEnv:
         st = self.state
         inputs = RewardInputs(
             v_robot=v_r, v_target=self.target_speed, v_ref=v_ref, yaw_error=yaw_error, roll=rpy[:, 0],
+            v_lateral=st.base_linvel[:, 1], lateral_command=self.target_steer[:, 0],
+            yaw_rate_command=self.target_steer[:, 1],
             pitch=rpy[:, 1], angvel=st.base_angvel,
             phase_stance=self.control.tg.stance(), foot_contact=st.foot_contact, action=self.actions,
             prev_action=self.prev_actions, prev_prev_action=self.prev_prev_actions, torque=st.torque)
@@ -307,6 +358,7 @@ class LocomotionEnv:
             idx = np.flatnonzero((self.episode_length % k == 0) & ~ended)
             if idx.size:
                 self.target_speed[idx] = self.draw_targets(idx)
+                self.target_steer[idx] = self.draw_steer(idx)
 
     def _auto_reset(self, ended: np.ndarray, info: dict) -> None:
         done = np.flatnonzero(ended)
@@ -332,6 +384,9 @@ class LocomotionEnv:
             "reward_terms": terms,
             "v_robot": v_r.copy(),
             "v_target": self.target_speed.copy(),
+            "v_lateral": st.base_linvel[:, 1].copy(),
+            "yaw_rate": st.base_angvel[:, 2].copy(),
+            "steer_target": self.target_steer.copy(),
             "v_ref": v_ref,
             "amplitude": self.amplitude.copy(),
             "period": self.period.copy(),

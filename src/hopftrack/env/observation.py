@@ -18,7 +18,9 @@ __all__ = ["ACTION", "ACTION_DIM", "ACTION_LAYOUT", "EXTRA_CHANNELS", "OBS_DIM",
 def obs_layout(observation=None) -> tuple:
     """The layout of an env's observation: OBS_LAYOUT plus the channels ``observation``
     (an ``ObservationConfig``) switches on."""
-    return layout.obs_layout(observation.speed_error_ema if observation is not None else ())
+    if observation is None:
+        return layout.obs_layout()
+    return layout.obs_layout(observation.speed_error_ema, observation.steer)
 
 
 def obs_dim(observation=None) -> int:
@@ -41,7 +43,8 @@ def action_mirror_map(robot: Robot) -> tuple[np.ndarray, np.ndarray]:
 
 def observation_mirror_map(robot: Robot, layout=OBS_LAYOUT) -> tuple[np.ndarray, np.ndarray]:
     """(perm, sign) with ``psi_o(o) = o[perm] * sign``, built from the layout and the robot
-    (the optional channels are forward-speed errors: kept)."""
+    (a row whose mirror rule is "negated", as the steering commands, changes sign; the other
+    optional channels, forward-speed errors, are kept)."""
     s = obs_slices(layout)
     n = sum(row[1] for row in layout)
     perm = np.arange(n)
@@ -53,6 +56,9 @@ def observation_mirror_map(robot: Robot, layout=OBS_LAYOUT) -> tuple[np.ndarray,
     for name in ("joint_pos", "joint_vel"):
         perm[s[name]] = s[name].start + robot.joint_mirror
         sign[s[name]] = robot.joint_mirror_sign
+    for name, size, _, rule in layout:
+        if rule == "negated":
+            sign[s[name]] = -1.0
     ap, asg = action_mirror_map(robot)
     perm[s["prev_action"]] = s["prev_action"].start + ap
     sign[s["prev_action"]] = asg

@@ -3,8 +3,9 @@
 ``R = sum_k w_k r_k`` over the registry :data:`REWARD_TERMS` (name, formula, function), with
 the signed weights of :class:`RewardWeights` (penalties negative); the defaults are the paper's:
 ``R = R_vel + 0.5 R_ori + 0.2 R_motion - 0.001 R_smooth - 0.2 R_balance - 0.00002 R_torque``
-(and ours, off by default: ``R_roll`` and ``R_pitch``, the trunk's angles, and ``R_yaw``, the
-heading error).
+(and ours, off by default: ``R_roll`` and ``R_pitch``, the trunk's angles, ``R_yaw``, the
+heading error, and ``R_lateral``, the lateral-speed tracking of a steering command; with a
+yaw-rate command, ``R_ori`` tracks it).
 Vectors are reduced with the L1 norm (sum of absolute values). The reward table of the docs
 and docstrings is generated from the registry (:func:`reward_table`).
 """
@@ -44,6 +45,8 @@ class RewardWeights(Section):
     """weight of R_pitch (trunk pitch angle; ours, 0 = the paper's reward)"""
     yaw: float = Field(0.0, ge=-1e3, le=1e3)
     """weight of R_yaw (heading error yaw - yaw0; ours, 0 = the paper's reward)"""
+    lateral: float = Field(0.0, ge=-1e3, le=1e3)
+    """weight of R_lateral (lateral-speed tracking; ours, for steering: 0 = the paper's reward)"""
 
 
 #: Which speed sets C: "robot" is the paper's C = 1 / (2 |v_R|); "target" uses C = 1 / (2 |v_T|).
@@ -102,10 +105,18 @@ def orientation_reward(yaw_rate, yaw_rate_command=0.0):
     return np.exp(-24.0 * np.abs(yaw_rate - yaw_rate_command))
 
 
-def heading_yaw_rate_command(yaw_error, gain: float, limit: float = 1.0):
-    """Yaw-rate command that holds the episode's initial heading:
-    ``omega_cmd_z = clip(-gain * (yaw - yaw0), -limit, limit)`` (gain 0: the paper's 0)."""
-    return np.clip(-gain * yaw_error, -limit, limit)
+def heading_yaw_rate_command(yaw_error, gain: float, limit: float = 1.0, yaw_rate=0.0):
+    """Yaw-rate command that holds the heading reference (the episode's initial heading, turned by
+    the steering command's yaw rate ``omega_c``):
+    ``omega_cmd_z = omega_c + clip(-gain * (yaw - yaw0), -limit, limit)`` (gain 0 and no steering:
+    the paper's 0)."""
+    return yaw_rate + np.clip(-gain * yaw_error, -limit, limit)
+
+
+def lateral_reward(v_lateral, lateral_command, scale: float = 10.0):
+    """``R_lateral = exp(-k |v_y - v_y,c|)`` (``k`` 1/(m/s); 10: e^-1 at 0.1 m/s off): the lateral
+    twin of R_vel's kernel, without its speed-dependent C (the lateral command crosses 0)."""
+    return np.exp(-scale * np.abs(np.asarray(v_lateral) - lateral_command))
 
 
 def motion_reward(phase_stance, foot_contact):
@@ -152,7 +163,7 @@ class RewardInputs:
     v_robot: np.ndarray  # trunk-frame forward speed v_R (m/s)
     v_target: np.ndarray  # v_T (m/s)
     v_ref: np.ndarray  # the TG's reference speed (m/s)
-    yaw_error: np.ndarray  # yaw - yaw0 (rad)
+    yaw_error: np.ndarray  # yaw - yaw0 (rad; yaw0 the heading reference)
     roll: np.ndarray  # trunk roll (rad)
     pitch: np.ndarray  # trunk pitch (rad)
     angvel: np.ndarray  # (N, 3) trunk-frame angular velocity (rad/s)
@@ -162,6 +173,9 @@ class RewardInputs:
     prev_action: np.ndarray
     prev_prev_action: np.ndarray
     torque: np.ndarray  # (N, 12) joint torques (N m)
+    v_lateral: np.ndarray | float = 0.0  # trunk-frame lateral speed v_y (m/s)
+    lateral_command: np.ndarray | float = 0.0  # v_y,c (m/s)
+    yaw_rate_command: np.ndarray | float = 0.0  # omega_c (rad/s)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -175,8 +189,10 @@ REWARD_TERMS: tuple[RewardTerm, ...] = (
     RewardTerm("vel", "(1 - abs(v_ref - v_R)) exp(-C abs(v_R - v_T)); original PMTG: exp(-C abs(v_R - v_T)); "
                "C = c_gain / (2 max(abs(v), 0.1)), v = v_T (c_from target) or v_R (robot, paper)",
                lambda i, c: velocity_reward(i.v_robot, i.v_target, i.v_ref, c.shaping, c_from=c.c_from, c_gain=c.c_gain)),
-    RewardTerm("ori", "exp(-24 abs(omega_z - omega_cmd)), omega_cmd = clip(-heading_gain (yaw - yaw0), -1, 1)",
-               lambda i, c: orientation_reward(i.angvel[:, 2], heading_yaw_rate_command(i.yaw_error, c.heading_gain))),
+    RewardTerm("ori", "exp(-24 abs(omega_z - omega_cmd)), omega_cmd = omega_c + clip(-heading_gain (yaw - yaw0), -1, 1) "
+               "(omega_c: the yaw-rate command, 0 without steering)",
+               lambda i, c: orientation_reward(i.angvel[:, 2], heading_yaw_rate_command(
+                   i.yaw_error, c.heading_gain, yaw_rate=i.yaw_rate_command))),
     RewardTerm("motion", "exp(-sum_legs abs(I_phase - I_contact))",
                lambda i, c: motion_reward(i.phase_stance, i.foot_contact)),
     RewardTerm("smooth", "sum abs(a_{t-2} - 2 a_{t-1} + a_t)",
@@ -190,6 +206,8 @@ REWARD_TERMS: tuple[RewardTerm, ...] = (
                lambda i, c: tilt_penalty(i.pitch, c.tilt_limit)),
     RewardTerm("yaw", "abs(yaw - yaw0) (heading error; ours, weight 0 = the paper's reward)",
                lambda i, c: heading_penalty(i.yaw_error)),
+    RewardTerm("lateral", "exp(-10 abs(v_y - v_y,c)) (lateral-speed tracking; ours, for steering, weight 0 = the paper's)",
+               lambda i, c: lateral_reward(i.v_lateral, i.lateral_command)),
 )
 
 

@@ -14,6 +14,7 @@ from hopftrack.control.layout import ROBOT_SENSOR_DOC, ROBOT_SENSORS, SENSOR_DOC
 from hopftrack.control.terms import TERMS
 from hopftrack.env.config import TERM_CONFIG, EnvConfig
 from hopftrack.env.observation import ACTION_LAYOUT, EXTRA_CHANNELS, OBS_LAYOUT
+from hopftrack.control.layout import STEER_CHANNELS
 from hopftrack.env.rewards import reward_table
 
 
@@ -35,7 +36,8 @@ def optional_channels_table() -> str:
     """The channels ``env.observation`` can append after the base layout (in this order)."""
     rows = ["", "Optional channels, appended in this order when `env.observation` switches them on:", "",
             "| name | size | quantity | under left/right mirror |", "|---|---|---|---|"]
-    rows += [f"| `{name}` | one per `env.observation.{name}` entry | {_md(what)} | {_md(mirror)} |"
+    rows += [f"| `{name}` | " + ("1, with `env.observation.steer`" if name in STEER_CHANNELS
+                                 else f"one per `env.observation.{name}` entry") + f" | {_md(what)} | {_md(mirror)} |"
              for name, (what, mirror) in EXTRA_CHANNELS.items()]
     return "\n".join(rows) + "\n"
 

@@ -8,6 +8,9 @@
    in one batch of six envs.
 3. Into ``out``: speed.png, attitude.png, gait.png (profile run), tg_params.png (evaluation),
    eval.json, eval.md, profile.json; optionally an MP4 of the profile run (``video``).
+4. With ``path`` (a course of :data:`hopftrack.evaluate.path.COURSES`, a steering policy): the
+   pure-pursuit follower on it at 0.5 and 1.0 m/s, path.png (the path and the tracks) and
+   path.json.
 
 Imports of mujoco / torch happen inside the functions, so the CLI can choose the OpenGL backend
 (``video.select_gl_backend``) before mujoco is loaded.
@@ -136,13 +139,20 @@ def _gait_window(profile, seconds_per_step: float):
 
 def run_demo(policy_path: str | None, out: str, profile=None,
              seconds_per_step: float = DEFAULT_SECONDS_PER_STEP, eval_seconds: float = DEFAULT_EVAL_SECONDS,
-             video: str | None = None, echo=print, force: bool = False) -> dict:
+             video: str | None = None, echo=print, force: bool = False, path: str | None = None) -> dict:
     """The whole demo (inputs already validated by the caller or validated here)."""
     with torch_threads(1):
-        return _run_demo(policy_path, out, profile, seconds_per_step, eval_seconds, video, echo, force)
+        return _run_demo(policy_path, out, profile, seconds_per_step, eval_seconds, video, echo, force, path)
 
 
-def _run_demo(policy_path, out, profile, seconds_per_step, eval_seconds, video, echo, force) -> dict:
+def check_path(path: str | None) -> None:
+    from hopftrack.evaluate.path import COURSES
+
+    if path is not None and path not in COURSES:
+        raise UsageError(f"--path {path!r}: unknown course; choose one of {', '.join(COURSES)}")
+
+
+def _run_demo(policy_path, out, profile, seconds_per_step, eval_seconds, video, echo, force, path=None) -> dict:
     import time
 
     from hopftrack.learn.policy import load_policy
@@ -150,9 +160,14 @@ def _run_demo(policy_path, out, profile, seconds_per_step, eval_seconds, video, 
     if profile is not None:
         profile = parse_profile(profile)
     check_seconds(seconds_per_step, eval_seconds)
+    check_path(path)
     check_out(out, force)
     t0 = time.perf_counter()
     policy = load_policy(policy_path)
+    if path is not None:
+        from hopftrack.evaluate.steer import check_steering
+
+        check_steering(policy)
     lo, hi = policy.config.env.command.speed_range
     if profile is None:
         profile = [v for v in DEFAULT_PROFILE if lo - 1e-9 <= v <= hi + 1e-9]
@@ -164,12 +179,30 @@ def _run_demo(policy_path, out, profile, seconds_per_step, eval_seconds, video, 
         raise UsageError(f"--profile: {exc} (this policy's range)") from None
     lock = take(out, "demo", policy.config.to_dict())  # created only once the inputs are known to be good
     try:
-        return _demo(policy, out, profile, seconds_per_step, eval_seconds, video, echo, t0)
+        return _demo(policy, out, profile, seconds_per_step, eval_seconds, video, echo, t0, path)
     finally:
         lock.release()
 
 
-def _demo(policy, out, profile, seconds_per_step, eval_seconds, video, echo, t0) -> dict:
+def _path_demo(policy, course: str, out: str, echo) -> tuple[list[dict], list[str]]:
+    from hopftrack.evaluate.steer import follow, plot_tracks
+    from hopftrack.files import atomic_write_text
+
+    rows, series = follow(policy, course)
+    echo(f"\npath {course!r}: pure pursuit on the robot's odometry, scored on the true pose:")
+    lines = ["| speed (m/s) | cross-track RMS (m) | max (m) | finish (s) | fell |", "|---|---|---|---|---|"]
+    lines += [f"| {r['speed']:g} | {r['cross_track_rms']:.3f} | {r['cross_track_max']:.3f} | "
+              f"{'-' if r['finish_s'] is None else format(r['finish_s'], '.1f')} | {'yes' if r['fell'] else 'no'} |"
+              for r in rows]
+    echo("\n".join(lines))
+    png = plot_tracks({course: series}, os.path.join(out, "path.png"), policy.source)
+    js = os.path.join(out, "path.json")
+    atomic_write_text(js, json.dumps({"course": course, "rows": rows, "path": series["path"][::5].tolist(),
+                                      "xy": series["xy"][::10].tolist()}, indent=0))
+    return rows, [png, js]
+
+
+def _demo(policy, out, profile, seconds_per_step, eval_seconds, video, echo, t0, path=None) -> dict:
     import time
 
     from hopftrack.evaluate import plots
@@ -210,6 +243,11 @@ def _demo(policy, out, profile, seconds_per_step, eval_seconds, video, echo, t0)
         atomic_write_text(p, text)
         written.append(p)
 
+    path_rows = None
+    if path is not None:
+        path_rows, files = _path_demo(policy, path, out, echo)
+        written += files
+
     frames = None
     if video is not None:
         from hopftrack.evaluate.video import render_video
@@ -220,4 +258,5 @@ def _demo(policy, out, profile, seconds_per_step, eval_seconds, video, echo, t0)
     elapsed = time.perf_counter() - t0
     echo(f"\nwrote {', '.join(written)}" + (f" ({frames} frames at {VIDEO_FPS} fps)" if frames else ""))
     echo(f"time: profile {t_profile:.1f} s, evaluation {t_eval:.1f} s, total {elapsed:.1f} s")
-    return {"segments": rows, "eval": result, "files": written, "frames": frames, "seconds": elapsed}
+    return {"segments": rows, "eval": result, "files": written, "frames": frames, "seconds": elapsed,
+            "path": path_rows}

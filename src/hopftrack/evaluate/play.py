@@ -1,7 +1,9 @@
 """``hopftrack play``: the policy walking in MuJoCo's interactive viewer, speed set from the keyboard.
 
 Keys (in the viewer window): up / down arrow: target speed +- 0.1 m/s (clipped to the policy's
-speed range: the default policy 0-1.5, go1_full 0.2-1.2); R: reset the robot. The simulation runs
+speed range: the default policy 0-1.5, go1_full 0.2-1.2); with a steering policy
+(``observation.steer``) left / right arrow: yaw rate +- 0.25 rad/s (left turns left), A / D:
+lateral speed +- 0.1 m/s (A: to the left), space: steering back to 0; R: reset the robot. The simulation runs
 in real time (100 Hz control), one env; a fall resets it. The top-left overlay shows the target
 speed, the measured forward speed (mean over the last second) and the TG's reference speed; both
 side panels start closed (the viewer's own keys open them again). Closing the window ends it (exit
@@ -22,7 +24,10 @@ from hopftrack.errors import UsageError
 from hopftrack.render import display_problem
 
 KEY_UP, KEY_DOWN, KEY_R = 265, 264, 82  # GLFW key codes
+KEY_LEFT, KEY_RIGHT, KEY_A, KEY_D, KEY_SPACE = 263, 262, 65, 68, 32
 SPEED_STEP = 0.1
+YAW_RATE_STEP = 0.25
+LATERAL_STEP = 0.1
 MEAN_SECONDS = 1.0  # the measured speed on screen is the mean over this window
 
 
@@ -38,11 +43,30 @@ def _speed(v: float | None) -> str:
     return "-" if v is None or not math.isfinite(v) else f"{v:.2f} m/s"
 
 
-def overlay_text(target: float, measured: float | None, v_ref: float | None = None) -> tuple[str, str]:
-    """The viewer's overlay: (left column: labels, right column: values), lines matched."""
-    labels = ["target speed", f"measured ({MEAN_SECONDS:g} s mean)", "TG v_ref", "", "up/down: speed, R: reset"]
-    values = [_speed(target), _speed(measured), _speed(v_ref), "", ""]
-    return "\n".join(labels), "\n".join(values)
+def overlay_text(target: float, measured: float | None, v_ref: float | None = None,
+                 steer: tuple[float, float] | None = None) -> tuple[str, str]:
+    """The viewer's overlay: (left column: labels, right column: values), lines matched;
+    ``steer`` (lateral m/s, yaw rate rad/s) for a steering policy."""
+    labels = ["target speed", f"measured ({MEAN_SECONDS:g} s mean)", "TG v_ref"]
+    values = [_speed(target), _speed(measured), _speed(v_ref)]
+    if steer is not None:
+        labels += ["lateral speed", "yaw rate"]
+        values += [_speed(steer[0]), f"{steer[1]:.2f} rad/s"]
+    keys = "up/down: speed, left/right: turn, A/D: side, space: straight, R: reset" if steer is not None \
+        else "up/down: speed, R: reset"
+    return "\n".join(labels + ["", keys]), "\n".join(values + ["", ""])
+
+
+def steer_key(key: int, lateral: float, yaw_rate: float, limits: tuple[float, float]) -> tuple[float, float]:
+    """The steering command after ``key`` (left/right: yaw rate, A/D: lateral, space: 0), clipped to ``limits``."""
+    lat_max, yaw_max = limits
+    if key in (KEY_LEFT, KEY_RIGHT):
+        yaw_rate = yaw_rate + (YAW_RATE_STEP if key == KEY_LEFT else -YAW_RATE_STEP)
+    elif key in (KEY_A, KEY_D):
+        lateral = lateral + (LATERAL_STEP if key == KEY_A else -LATERAL_STEP)
+    elif key == KEY_SPACE:
+        lateral, yaw_rate = 0.0, 0.0
+    return round(min(max(lateral, -lat_max), lat_max), 6), round(min(max(yaw_rate, -yaw_max), yaw_max), 6)
 
 
 class SpeedMeter:
@@ -99,7 +123,10 @@ def play(policy_path: str | None, speed: float = 0.6, seconds: float | None = No
     torch.set_num_threads(1)  # batch-1 inference (see demo.torch_threads)
     policy = load_policy(policy_path)
     lo, hi = policy.config.env.command.speed_range
-    state = {"speed": float(check_speeds([speed])[0]), "reset": False}
+    state = {"speed": float(check_speeds([speed])[0]), "reset": False, "steer": (0.0, 0.0)}
+    steers = policy.config.env.observation.steer
+    c = policy.config.env.command
+    limits = (max(abs(v) for v in c.lateral_range), max(abs(v) for v in c.yaw_rate_range))
     from hopftrack.env.locomotion import make_env
     from hopftrack.evaluate.protocol import evaluation_env
 
@@ -114,6 +141,8 @@ def play(policy_path: str | None, speed: float = 0.6, seconds: float | None = No
             state["speed"] = float(np.clip(state["speed"] + (SPEED_STEP if key == KEY_UP else -SPEED_STEP), lo, hi))
         elif key == KEY_R:
             state["reset"] = True
+        elif steers:
+            state["steer"] = steer_key(key, *state["steer"], limits)
 
     meter = SpeedMeter(round(MEAN_SECONDS / env.dt))
     t_end = None if seconds is None else time.monotonic() + seconds
@@ -123,19 +152,23 @@ def play(policy_path: str | None, speed: float = 0.6, seconds: float | None = No
         with stop:
             viewer = Viewer(model, key_callback=key_callback)
             print(f"policy {policy.source}: up/down arrows change the target speed (now {state['speed']:.1f} m/s), "
-                  "R resets; close the window or press Ctrl-C to quit", flush=True)
+                  + ("left/right the yaw rate, A/D the lateral speed, space straightens, " if steers else "")
+                  + "R resets; close the window or press Ctrl-C to quit", flush=True)
             while viewer.is_running() and not stop.requested and (t_end is None or time.monotonic() < t_end):
                 if state["reset"]:
                     state["reset"] = False
                     obs = env.reset_all()
                     meter.clear()
                 env.set_target_speed([state["speed"]])
+                if steers:
+                    env.set_steer(*state["steer"])
                 obs, _, terminated, _, info = env.step(policy(obs))
                 if terminated[0]:  # a fall: the env has reset the robot
                     meter.clear()
                 else:
                     meter.add(info["v_robot"][0])
-                viewer.show(env.physics.qpos[0], overlay_text(state["speed"], meter.mean, float(info["v_ref"][0])))
+                viewer.show(env.physics.qpos[0], overlay_text(state["speed"], meter.mean, float(info["v_ref"][0]),
+                                                              state["steer"] if steers else None))
                 viewer.pace(env.dt)
     finally:
         if viewer is not None:

@@ -42,3 +42,38 @@ def build_actor(net: PolicyNetConfig, obs_dim: int, action_dim: int) -> torch.nn
     cls = spec.pop("class_name")
     with contextlib.redirect_stdout(io.StringIO()):
         return cls(observation_td(torch.zeros(1, obs_dim)), OBS_GROUPS, "actor", action_dim, **spec)
+
+
+def grow_inputs(state: dict, old_layout, new_layout) -> dict:
+    """An actor's weights (``state_dict``) for an observation with more channels: the columns of
+    the first layer and of the observation normaliser moved to where ``new_layout`` (name, size,
+    ...) puts the channels of ``old_layout``; a new channel starts with weight 0 (the actor acts
+    as before on it), normaliser mean 0 and std 1. Fine-tuning a forward-only policy into a
+    steering one keeps its gait. ValueError if a channel of the old layout is missing or resized."""
+    old = {row[0]: row[1] for row in old_layout}
+    new_dim = sum(row[1] for row in new_layout)
+    old_dim = sum(old.values())
+    src, dst, i, j = [], [], 0, 0
+    starts = {}
+    for name, n, *_ in old_layout:
+        starts[name] = i
+        i += n
+    for name, n, *_ in new_layout:
+        if name in old:
+            if old[name] != n:
+                raise ValueError(f"channel {name} has {old[name]} values in the source, {n} here")
+            src += range(starts[name], starts[name] + n)
+            dst += range(j, j + n)
+        j += n
+    if len(src) != old_dim:
+        raise ValueError("the source observation has channels this one lacks")
+    out = {}
+    for key, t in state.items():
+        if t.ndim >= 1 and t.shape[-1] == old_dim and ("obs_normalizer" in key or key.endswith("0.weight")):
+            fill = 1.0 if key.endswith(("_std", "_var")) else 0.0
+            g = torch.full((*t.shape[:-1], new_dim), fill, dtype=t.dtype)
+            g[..., dst] = t[..., src]
+            out[key] = g
+        else:
+            out[key] = t
+    return out

@@ -21,7 +21,7 @@ import torch
 
 from hopftrack.config import get_path, leaf_fields
 from hopftrack.env.locomotion import make_env
-from hopftrack.env.observation import ACTION_DIM, obs_dim
+from hopftrack.env.observation import ACTION_DIM, obs_dim, obs_layout
 from hopftrack.env.physics import default_threads
 from hopftrack.errors import UsageError
 from hopftrack.files import atomic_write_text
@@ -29,7 +29,7 @@ from hopftrack.learn.checkpoint import (
     load_run_checkpoint, policy_metadata, previous_generation, save_checkpoint, save_policy,
 )
 from hopftrack.learn.config import TrainConfig, changed_fields, from_saved
-from hopftrack.learn.network import OBS_GROUPS, actor_spec, build_actor, mlp_spec
+from hopftrack.learn.network import OBS_GROUPS, actor_spec, build_actor, grow_inputs, mlp_spec
 from hopftrack.learn.policy import Policy, load_policy
 from hopftrack.learn.ppo import PMTGPPO
 from hopftrack.outdir import abandon, check_owned, take
@@ -262,6 +262,14 @@ class Trainer:
             if getattr(policy, "actor", None) is None:  # ExportedPolicy (ONNX) is a Policy without torch weights
                 raise UsageError(f"init_from {source!r} is an export (ONNX); pass the policy or run folder it came from")
             actor, critic = policy.actor.state_dict(), None
+            old, new = obs_layout(policy.config.env.observation), obs_layout(self.cfg.env.observation)
+            if old != new:
+                try:
+                    actor = grow_inputs(actor, old, new)
+                except ValueError as exc:
+                    raise UsageError(f"init_from {source!r}: its observation does not fit this run's ({exc})") from None
+                self.notes.append(f"init_from: the new observation channels start with weight 0 "
+                                  f"({', '.join(r[0] for r in new if r[0] not in {o[0] for o in old})})")
         try:
             self.alg.actor.load_state_dict(actor)
             if critic is not None:

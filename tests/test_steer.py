@@ -1,0 +1,209 @@
+"""Steering: the lateral-speed and yaw-rate commands through the controller (the twist stride of
+the TG, the turning heading reference), the env (draws, checks, rewards), the mirror maps, the
+weights of a forward-only actor grown to the steering channels, and the runtime's command."""
+
+import numpy as np
+import pytest
+
+from hopftrack.control.layout import STEER_CHANNELS, obs_layout
+from hopftrack.control.terms import heading_reference_step, twist_strides
+from hopftrack.env import rewards as R
+from hopftrack.env.config import EnvConfig
+from hopftrack.env.locomotion import LocomotionEnv
+from hopftrack.env.mirror import mirror_state
+from hopftrack.errors import UsageError
+
+STEER = {"observation.steer": True, "num_envs": 2, "physics.nthread": 1, "episode.init_joint_noise": 0.0,
+         "episode.length": 10 ** 6}
+
+
+def steer_env(robot, seed=0, **kw):
+    return LocomotionEnv(EnvConfig().replace(**(STEER | kw)), robot=robot, seed=seed)
+
+
+# ------------------------------------------------------------------------------- equations
+def test_twist_strides_are_the_rigid_trunk_s_foot_velocities():
+    """dA_i, L_i = k (foot velocity of the twist - v_x): (v + omega x r_i) minus the forward part."""
+    rng = np.random.default_rng(0)
+    xy = rng.uniform(-0.3, 0.3, (4, 2))
+    for _ in range(5):
+        vy, w, k = rng.uniform(-0.5, 0.5), rng.uniform(-2, 2), rng.uniform(0.1, 0.5)
+        fore, side = twist_strides(np.array([vy]), np.array([w]), xy, np.array([k]))
+        for i in range(4):
+            foot_v = np.array([0.0, vy, 0.0]) + np.cross([0.0, 0.0, w], [xy[i, 0], xy[i, 1], 0.0])
+            assert fore[0, i] == pytest.approx(k * foot_v[0]) and side[0, i] == pytest.approx(k * foot_v[1])
+
+
+def test_twist_strides_turn_on_the_spot_front_against_rear_and_mirror():
+    xy = np.array([[0.19, -0.1], [0.19, 0.1], [-0.19, -0.1], [-0.19, 0.1]])  # FR FL RR RL
+    fore, side = twist_strides(np.array([0.0]), np.array([1.0]), xy, np.array([0.3]))
+    assert side[0, 0] > 0 and side[0, 2] < 0 and side[0, 0] == pytest.approx(-side[0, 2])  # front left, rear right
+    assert fore[0, 1] < 0 < fore[0, 0]  # the right side strides forward, the left back
+    # mirror: negated command, legs swapped (FR<->FL, RR<->RL): fore kept, side negated
+    fm, sm = twist_strides(np.array([-0.2]), np.array([-1.0]), xy, np.array([0.3]))
+    f0, s0 = twist_strides(np.array([0.2]), np.array([1.0]), xy, np.array([0.3]))
+    swap = [1, 0, 3, 2]
+    np.testing.assert_allclose(fm, f0[:, swap])
+    np.testing.assert_allclose(sm, -s0[:, swap])
+
+
+def test_heading_reference_turns_at_the_command_and_wraps():
+    ref = np.array([3.1])
+    for _ in range(10):
+        ref = heading_reference_step(ref, np.array([1.0]), 0.01)
+    assert ref[0] == pytest.approx(3.2 - 2 * np.pi)
+
+
+def test_orientation_reward_tracks_the_yaw_rate_command_and_lateral_reward():
+    w = np.linspace(-2, 2, 401)
+    r = R.orientation_reward(w, R.heading_yaw_rate_command(np.zeros_like(w), 1.0, yaw_rate=0.8))
+    assert w[np.argmax(r)] == pytest.approx(0.8)
+    assert R.heading_yaw_rate_command(np.array([0.3]), 1.0, yaw_rate=0.5)[0] == pytest.approx(0.2)
+    assert R.lateral_reward(0.3, 0.3) == 1.0 and R.lateral_reward(0.2, 0.3) == pytest.approx(np.exp(-1.0))
+
+
+# ------------------------------------------------------------------------------- layout, mirror
+def test_steer_layout_adds_two_negated_channels_and_mirror_is_an_involution(robot):
+    base, steer = obs_layout(), obs_layout(steer=True)
+    assert [r[0] for r in steer[len(base):]] == list(STEER_CHANNELS)
+    env = steer_env(robot, num_envs=1)
+    assert env.obs_dim == sum(r[1] for r in base) + 2
+    m = env.mirror
+    x = np.random.default_rng(0).normal(size=(5, env.obs_dim))
+    np.testing.assert_array_equal(m.mirror_observation(m.mirror_observation(x)), x)
+    np.testing.assert_array_equal(m.mirror_observation(x)[:, -2:], -x[:, -2:])
+    env.close()
+
+
+def test_mirrored_state_and_command_give_the_mirrored_trajectory(robot):
+    """Row 1 is row 0 mirrored (state, TG, heading reference, command); the mirrored actions then
+    keep it the mirror image while the twist stride turns and side-steps both (~1e-14)."""
+    env = steer_env(robot, seed=3)
+    env.set_target_speed(0.4)
+    env.set_steer([0.2, -0.2], [0.8, -0.8])
+    rng = np.random.default_rng(1)
+    acts = rng.uniform(-0.3, 0.3, (160, 14))
+    acts[:, 12], acts[:, 13] = 0.4, 0.3
+    for a in acts[:40]:
+        env.step(np.stack([a, env.mirror.mirror_action(a)]))
+    r, p, st = env.robot, env.physics, env.state
+    qm, vm = mirror_state(r, p.qpos[0], p.qvel[0], st.free_q, st.free_v)
+    p.set_state(np.array([0, 1]), np.stack([p.qpos[0].copy(), qm]), np.stack([p.qvel[0].copy(), vm]))
+    lm = r.leg_mirror
+    env.tg.x[1], env.tg.z[1] = env.tg.x[0][lm], env.tg.z[0][lm]
+    env.tg.amplitude[1] = env.tg.amplitude[0]
+    c = env.control.state
+    for k, v in c.items():
+        if k == "yaw0":
+            v[1] = -v[0]
+        elif k == "actions":
+            v[1] = env.mirror.mirror_action(v[0])
+        elif v.ndim == 1:
+            v[1] = -v[0] if k in ("measured_yaw_error", "measured_lateral_speed") else v[0]
+    for name in ("prev_actions", "prev_prev_actions"):
+        getattr(env, name)[1] = env.mirror.mirror_action(getattr(env, name)[0])
+    worst = 0.0
+    for a in acts[40:]:
+        obs, reward, *_ = env.step(np.stack([a, env.mirror.mirror_action(a)]))
+        worst = max(worst, abs(st.rpy[1, 2] + st.rpy[0, 2]), abs(st.base_pos[1, 1] + st.base_pos[0, 1]),
+                    np.abs(obs[1] - env.mirror.mirror_observation(obs[0])).max(), abs(reward[1] - reward[0]))
+    assert worst < 1e-6, worst
+    assert abs(st.rpy[0, 2]) > 0.3  # it did turn (the test has teeth)
+    env.close()
+
+
+# ------------------------------------------------------------------------------- the TG turns
+def test_tg_alone_turns_on_the_spot_at_the_commanded_rate(robot):
+    """The zero action (A_h' = 0: the TG stands) with a yaw-rate command: the twist stride steps
+    the feet, front against rear, and the robot turns at about the command; without the stride
+    (gain 0) it stands still."""
+    rates = {}
+    for gain in (1.0, 0.0):
+        env = steer_env(robot, **{"action.steer_stride_gain": gain})
+        env.set_target_speed(0.0)
+        env.set_steer([0.0, 0.0], [1.0, -1.0])
+        env.reset_all(0)
+        w = []
+        for t in range(400):
+            info = env.step(np.zeros((2, 14)))[4]
+            assert not info["fell"].any()
+            if t >= 100:
+                w.append(info["yaw_rate"])
+        rates[gain] = np.mean(w, axis=0)
+        env.close()
+    assert rates[1.0][0] == pytest.approx(1.0, abs=0.15) and rates[1.0][1] == pytest.approx(-1.0, abs=0.15)
+    assert np.abs(rates[0.0]).max() < 0.02
+
+
+def test_heading_reference_follows_the_command_within_its_limit(robot):
+    env = steer_env(robot, num_envs=1)
+    env.set_target_speed(0.0)
+    env.set_steer(0.0, 1.5)
+    env.reset_all(0)
+    yaw_ref = env.yaw0.copy()  # the reset's measurement held the start heading
+    env.step(np.zeros((1, 14)))
+    assert env.yaw0[0] == pytest.approx(yaw_ref[0] + 0.015, abs=1e-12)  # omega_c dt
+    for _ in range(300):  # the TG turns at ~1 rad/s: the reference waits at 0.5 rad ahead
+        obs = env.step(np.zeros((1, 14)))[0]
+        assert abs(obs[0, env.control.slices["rpy"].start + 2]) <= 0.5 + 1.5 * 0.01 + 1e-9
+    env.close()
+
+
+# ------------------------------------------------------------------------------- env inputs
+def test_steer_commands_are_checked(robot):
+    env = steer_env(robot, num_envs=1)
+    with pytest.raises(UsageError, match="yaw rate"):
+        env.set_steer(0.0, 5.0)
+    with pytest.raises(UsageError, match="lateral speed"):
+        env.set_steer(float("nan"), 0.0)
+    env.close()
+    flat = LocomotionEnv(EnvConfig().replace(**{"num_envs": 1, "physics.nthread": 1}), robot=robot)
+    with pytest.raises(UsageError, match="forward-speed commands only"):
+        flat.set_steer(0.1, 0.0)
+    flat.set_steer(0.0, 0.0)  # no steering is fine
+    flat.close()
+    with pytest.raises(ValueError, match="observation.steer"):
+        EnvConfig().replace(**{"command.yaw_rate_range": (-1.0, 1.0), "command.yaw_rate_probability": 0.5})
+    with pytest.raises(ValueError):
+        EnvConfig().replace(**{"observation.steer": True, "command.lateral_range": (-3.0, 1.0)})
+
+
+def test_steer_draws_cover_turning_on_the_spot_and_leave_forward_draws_alone(robot):
+    kw = {"num_envs": 64, "command.zero_probability": 0.5}
+    flat = LocomotionEnv(EnvConfig().replace(**(kw | {"physics.nthread": 1})), robot=robot, seed=5)
+    steer = steer_env(robot, seed=5, **kw)  # steers with probability 0: the same forward draws
+    np.testing.assert_array_equal(flat.target_speed, steer.target_speed)
+    assert not steer.target_steer.any()
+    flat.close(), steer.close()
+    env = steer_env(robot, seed=5, **(kw | {"command.yaw_rate_range": (-1.5, 1.5), "command.yaw_rate_probability": 0.5,
+                                          "command.lateral_range": (-0.4, 0.4), "command.lateral_probability": 0.5}))
+    w, vy, vx = env.target_steer[:, 1], env.target_steer[:, 0], env.target_speed
+    assert np.any((vx == 0) & (w != 0)) and np.any((vx == 0) & (vy != 0) & (w == 0)) and np.any((w != 0) & (vx > 0))
+    assert np.abs(w).max() <= 1.5 and np.abs(vy).max() <= 0.4
+    env.close()
+
+
+# ------------------------------------------------------------------------------- fine-tuning
+def test_grown_actor_acts_as_the_forward_only_one_whatever_the_new_channels():
+    import torch
+
+    from hopftrack.learn.config import PolicyNetConfig
+    from hopftrack.learn.network import build_actor, grow_inputs
+
+    old, new = obs_layout((0.2, 1.0)), obs_layout((0.2, 1.0), steer=True)
+    torch.manual_seed(0)
+    a0 = build_actor(PolicyNetConfig(), sum(r[1] for r in old), 14)
+    a1 = build_actor(PolicyNetConfig(), sum(r[1] for r in new), 14)
+    a0.obs_normalizer.train()
+    x = torch.randn(64, sum(r[1] for r in old)) * 3 + 1
+    a0.obs_normalizer(x)  # some running statistics
+    a1.load_state_dict(grow_inputs(a0.state_dict(), old, new))
+    a0.eval(), a1.eval()
+    from hopftrack.learn.network import observation_td
+
+    y = torch.randn(8, sum(r[1] for r in old))
+    grown = torch.cat([y, torch.randn(8, 2)], dim=1)
+    with torch.no_grad():
+        np.testing.assert_allclose(a1(observation_td(grown)).numpy(), a0(observation_td(y)).numpy(), atol=1e-6)
+    with pytest.raises(ValueError):
+        grow_inputs(a0.state_dict(), new, old)
