@@ -207,3 +207,78 @@ def test_grown_actor_acts_as_the_forward_only_one_whatever_the_new_channels():
         np.testing.assert_allclose(a1(observation_td(grown)).numpy(), a0(observation_td(y)).numpy(), atol=1e-6)
     with pytest.raises(ValueError):
         grow_inputs(a0.state_dict(), new, old)
+
+
+# ------------------------------------------------------------------------------- CLI, export
+@pytest.fixture(scope="module")
+def steer_policy(tmp_path_factory):
+    """A tiny steering policy (two iterations, the steering draws on)."""
+    from conftest import tiny_config
+    from hopftrack.learn.trainer import Trainer
+
+    out = tmp_path_factory.mktemp("steer")
+    cfg = tiny_config(**{"env.observation.steer": True, "env.command.yaw_rate_range": (-1.0, 1.0),
+                         "env.command.yaw_rate_probability": 0.5, "env.command.lateral_range": (-0.3, 0.3),
+                         "env.command.lateral_probability": 0.5, "env.reward.weights.lateral": 0.5})
+    t = Trainer(cfg, str(out), quiet=True)
+    try:
+        t.train()
+    finally:
+        t.close()
+    return str(out / "policy")
+
+
+def _one_line(r):
+    lines = r.stderr.strip().splitlines()
+    assert r.returncode == 2 and len(lines) == 1, (r.returncode, r.stderr)
+    return lines[0]
+
+
+def test_steer_suite_and_path_demo_refuse_a_forward_only_policy(cli, tmp_path, tiny_policy):
+    assert "forward-speed commands only" in _one_line(cli("eval", "--policy", tiny_policy, "--suite", "steer"))
+    out = tmp_path / "demo"
+    assert "forward-speed commands only" in _one_line(cli("demo", "--policy", tiny_policy, "--out", out, "--path", "course"))
+    assert "unknown course" in _one_line(cli("demo", "--policy", tiny_policy, "--out", out, "--path", "maze"))
+    assert not out.exists()  # nothing written
+
+
+def test_export_of_a_steering_policy_replays_its_turning_run_and_checks_commands(steer_policy, tmp_path, cli):
+    """The export's replay check runs the steering command (turning and side-stepping) through the
+    runtime against the env; the runtime clips a command to the supported ranges and refuses a
+    malformed one, and a forward-only export refuses to steer."""
+    import sys
+
+    out = tmp_path / "export"
+    r = cli("export", "--policy", steer_policy, "--out", out)
+    assert r.returncode == 0, r.stderr
+    sys.path.insert(0, str(out))
+    try:
+        from hopftrack_runtime import Controller
+        from hopftrack_runtime.runtime import ControllerError
+    finally:
+        sys.path.remove(str(out))
+    ctl = Controller(str(out))
+    assert ctl.command((0.5, 0.1, 9.0)) == (0.5, (0.1, 2.0)) and ctl.command(0.7) == (0.7, (0.0, 0.0))
+    for bad in ((0.5, 0.1), (0.5, float("nan"), 0.0), "fast"):
+        with pytest.raises(ControllerError):
+            ctl.command(bad)
+    ctl.core.params.terms.pop("steer")
+    ctl.steer_limits = (0.0, 0.0)
+    with pytest.raises(ControllerError, match="forward-speed commands only"):
+        ctl.command((0.5, 0.0, 0.5))
+
+
+@pytest.mark.slow
+def test_steer_suite_runs_and_scores(steer_policy, tmp_path):
+    """The suite on a tiny policy with one of the robust conditions (it does not steer well: the
+    numbers are not checked, the structure, the table and the plot are)."""
+    from hopftrack.evaluate.robustness import CONDITIONS
+    from hopftrack.evaluate.steer import plot_tracks, steer_suite, steer_table
+    from hopftrack.learn.policy import load_policy
+
+    res = steer_suite(load_policy(steer_policy), seconds=4.0, conditions=[CONDITIONS[3]])
+    assert len(res["grid"]) == 29 and len(res["paths"]) == 4 and len(res["conditions"]) == 4
+    assert {"yaw_rate_error", "lateral_error", "cross_track_rms", "spot_drift", "conditions_falls"} <= set(res["summary"])
+    assert "payload +3 kg" in steer_table(res)
+    png = plot_tracks(res["tracks"], str(tmp_path / "s.png"))
+    assert (tmp_path / "s.png").stat().st_size > 10_000 and png.endswith("s.png")

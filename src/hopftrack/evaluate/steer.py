@@ -54,17 +54,19 @@ def check_steering(policy) -> None:
                          "the steer suite needs a steering policy (the default go1_steer)")
 
 
-def run_commands(policy, n: int, seconds: float, command, env_cfg=None, seed: int = 0, robot=None, setup=None):
-    """Runs the policy on ``n`` envs for ``seconds``; before each step ``command(k, odometry)``
+def run_commands(policy, n: int, seconds: float, command, env_cfg=None, seed: int = 0, robot=None, setup=None,
+                 until=None):
+    """Runs the policy on ``n`` envs for ``seconds`` (or until ``until(alive)`` says so after a
+    step: the series end there); before each step ``command(k, odometry)``
     gives (v_x (n,), v_y (n,), yaw rate (n,)), ``odometry`` (xy (n, 2), yaw (n,)) the pose the
     robots would estimate (see the module docstring). Returns the time series: the true
     ``xy``, ``yaw`` (unwrapped, from the start), ``v_robot``, ``v_lateral``, ``yaw_rate``, the
     commands ``cmd`` (steps, n, 3), ``alive``, and the odometry ``odom_xy``."""
     with torch_threads(1):
-        return _run(policy, n, seconds, command, env_cfg, seed, robot, setup)
+        return _run(policy, n, seconds, command, env_cfg, seed, robot, setup, until)
 
 
-def _run(policy, n, seconds, command, env_cfg, seed, robot, setup):
+def _run(policy, n, seconds, command, env_cfg, seed, robot, setup, until):
     steps = int(round(seconds * CONTROL_HZ))
     base = env_cfg or evaluation_env(policy)
     cfg = base.replace(**{"num_envs": n, "episode.length": steps + 1, "episode.init_joint_noise": 0.0,
@@ -105,6 +107,9 @@ def _run(policy, n, seconds, command, env_cfg, seed, robot, setup):
         out["v_robot"][k], out["v_lateral"][k], out["yaw_rate"][k] = info["v_robot"], info["v_lateral"], info["yaw_rate"]
         out["cmd"][k] = np.stack([vx, vy, w], axis=1)
         out["alive"][k] = alive
+        if until is not None and until(alive):
+            out = {key: v[:k + 1] for key, v in out.items()}
+            break
     env.close()
     return out
 
@@ -167,7 +172,8 @@ def follow(policy, course: str, speeds=PATH_SPEEDS, env_cfg=None, seed: int = 0,
         finish[newly] = k / CONTROL_HZ
         return v, 0.0, w
 
-    s = run_commands(policy, len(speeds), seconds, command, env_cfg=env_cfg, seed=seed, robot=robot, setup=setup)
+    s = run_commands(policy, len(speeds), seconds, command, env_cfg=env_cfg, seed=seed, robot=robot, setup=setup,
+                     until=lambda alive: bool(np.all(follower.finished | ~alive)))
     rows = []
     for i, v in enumerate(speeds):
         end = int(finish[i] * CONTROL_HZ) if np.isfinite(finish[i]) else len(s["xy"])
