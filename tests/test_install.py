@@ -48,3 +48,15 @@ def test_ablate_and_sweep_without_the_extra_are_one_line(monkeypatch, cli, tmp_p
         assert r.returncode == 1 and len(r.stderr.strip().splitlines()) == 1, r.stderr
         assert "hopftrack[sweep]" in r.stderr and "ray" in r.stderr
     assert not os.path.exists(tmp_path / "a") and not os.path.exists(tmp_path / "s")
+
+
+def test_help_imports_neither_torch_nor_ray():
+    """``hopftrack --help`` and a command's ``--help`` build the parser only: no torch, no Ray
+    (torch alone costs seconds to import)."""
+    r = _run("from hopftrack.cli import main\n"
+             "for argv in (['--help'], ['train', '--help'], ['sweep', '--help-all'], ['ablate', '--help'],\n"
+             "             ['eval', '--help'], ['demo', '--help'], ['run', '--help']):\n"
+             "    assert main(argv) == 0, argv\n"
+             "heavy = ('torch', 'ray', 'optuna', 'rsl_rl', 'tensordict', 'onnxruntime')\n"
+             "assert not [m for m in heavy if sys.modules.get(m) is not None]\n")
+    assert r.returncode == 0, r.stderr[-2000:]

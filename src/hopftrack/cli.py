@@ -550,7 +550,7 @@ def _ablate_parser(sub) -> None:
 
 def _sweep_parser(sub) -> None:
     """``hopftrack sweep``."""
-    from hopftrack.experiments.sweep import add_arguments as sweep_arguments
+    from hopftrack.experiments.sweep_args import add_arguments as sweep_arguments
     from hopftrack.learn.config import TrainConfig
 
     sw = sub.add_parser("sweep", help="hyperparameter search on Ray Tune + Optuna, objective = tracking error "
