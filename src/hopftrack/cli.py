@@ -21,11 +21,13 @@ from hopftrack.cli_flags import (  # noqa: F401  (CFG, normalise_flags: re-expor
 )
 from hopftrack.errors import UsageError
 from hopftrack.extras import require
+from hopftrack.manual import add_parser as _docs_parser
 
 DESCRIPTION = ("Speed tracking for a Go1-class quadruped: a policy-modulated Hopf trajectory generator (PMTG) "
                "in MuJoCo, trained with PPO (rsl_rl).")
-EPILOG = ("`hopftrack COMMAND --help` shows a command's flags. Exit codes: 0 done, 2 bad input (one line), "
-          "1 an environment failure (one line), 130 interrupted.")
+EPILOG = ("`hopftrack COMMAND --help` shows a command's flags; `hopftrack docs NAME` prints docs/NAME.md, which "
+          "a help text points to. Exit codes: 0 done, 2 bad input (one line), 1 an environment failure (one line), "
+          "130 interrupted.")
 
 
 class _Parser(argparse.ArgumentParser):
@@ -684,6 +686,7 @@ def build_parser() -> argparse.ArgumentParser:
     _configure_parser(sub)
     _recipe_parser(sub)
     _robot_io_parsers(sub)
+    _docs_parser(sub)
     return p
 
 
