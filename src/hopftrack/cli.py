@@ -21,6 +21,7 @@ from hopftrack.cli_flags import (  # noqa: F401  (CFG, normalise_flags: re-expor
 )
 from hopftrack.errors import UsageError
 from hopftrack.extras import require
+from hopftrack.learn.writers import LOGGERS
 from hopftrack.manual import add_parser as _docs_parser
 
 DESCRIPTION = ("Speed tracking for a Go1-class quadruped: a policy-modulated Hopf trajectory generator (PMTG) "
@@ -163,7 +164,9 @@ def cmd_train(args) -> int:
     from hopftrack.evaluate.protocol import evaluate
     from hopftrack.files import check_out_dir
     from hopftrack.learn.trainer import Trainer
+    from hopftrack.learn.writers import check_logger
 
+    check_logger(args.logger)  # wandb not installed: one line, before any work
     if args.out is None:
         from hopftrack.learn.config import TrainConfig
 
@@ -172,7 +175,7 @@ def cmd_train(args) -> int:
         args.out = f"runs/{probe.method}-{probe.seed}"
     check_out_dir(args.out)
     cfg, changes = train_config(args)
-    trainer = Trainer(cfg, args.out, resume=args.resume, evaluate=evaluate, force=args.force)
+    trainer = Trainer(cfg, args.out, resume=args.resume, evaluate=evaluate, force=args.force, logger=args.logger)
     if changes:
         print("resume: changed " + ", ".join(f"{p} {a!r} -> {b!r}" for p, a, b in changes), file=sys.stderr)
     for note in trainer.notes:
@@ -505,6 +508,9 @@ def _train_parser(sub) -> None:
                                                     'like config.json: \'{"env": {"reward": {"c_gain": 1}}}\'')
     tr.add_argument("--paper-reward", action="store_true",
                     help="the paper's literal velocity kernel C = 1/(2|v_R|) and yaw-rate command 0")
+    tr.add_argument("--logger", choices=LOGGERS, default="tensorboard",
+                    help="tensorboard (OUT/tb), or wandb: Weights & Biases beside it through rsl_rl's writer (the "
+                         "wandb extra; WANDB_MODE=offline keeps the run on disk) (default: tensorboard)")
     add_config_flags(tr, TrainConfig, aliases={"env.num_envs": ["--num-envs"]})
     tr.set_defaults(func=cmd_train)
 

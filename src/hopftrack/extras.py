@@ -1,7 +1,8 @@
 """Optional dependencies (pyproject's extras): checked before a command that needs one starts.
 
 ``demo``, ``eval``, ``train``, ``export`` and the rest need only the core dependencies; ``ablate``
-(Ray) and ``sweep`` (Ray Tune + Optuna) need the ``sweep`` extra, imported only inside them.
+(Ray) and ``sweep`` (Ray Tune + Optuna) need the ``sweep`` extra, imported only inside them;
+``train --logger wandb`` needs the ``wandb`` extra.
 """
 
 from __future__ import annotations
@@ -11,7 +12,7 @@ from importlib.util import find_spec
 from hopftrack.errors import EnvironmentFailure
 
 #: extra -> the modules it provides (pyproject.toml's [project.optional-dependencies])
-EXTRAS = {"sweep": ("ray", "optuna")}
+EXTRAS = {"sweep": ("ray", "optuna"), "wandb": ("wandb",)}
 
 
 def require(extra: str, command: str, modules: tuple[str, ...] | None = None) -> None:

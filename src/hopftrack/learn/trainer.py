@@ -35,6 +35,7 @@ from hopftrack.learn.ppo import PMTGPPO
 from hopftrack.outdir import abandon, check_owned, take
 from hopftrack.runinfo import record_start
 from hopftrack.learn.vecenv import RslRlVecEnv, mirror_augmentation
+from hopftrack.learn.writers import check_logger, make_writer
 
 CHECKPOINT = "checkpoint.pt"
 
@@ -148,12 +149,14 @@ def fast_optimizer(optimizer: torch.optim.Optimizer) -> None:
 
 class Trainer:
     def __init__(self, cfg: TrainConfig, out_dir: str, resume: bool = False, quiet: bool = False, evaluate=None,
-                 force: bool = False):
+                 force: bool = False, logger: str = "tensorboard"):
         """A new run of ``cfg`` in ``out_dir``, or (``resume``) the run there continued: its own
         settings are kept, and ``cfg`` may differ from them only in ``steps`` and ``runner.*``.
         ``evaluate(policy, speeds=..., seconds=...) -> result`` runs the periodic evaluation
         (``runner.eval_every``): the evaluation protocol (``hopftrack.evaluate.protocol.evaluate``),
-        handed in by the caller since evaluation sits downstream of learning."""
+        handed in by the caller since evaluation sits downstream of learning. ``logger``: the log's
+        writer (``hopftrack.learn.writers``: tensorboard, or wandb beside it)."""
+        self.logger = check_logger(logger)
         if cfg.runner.eval_every and evaluate is None:
             raise UsageError("runner.eval_every needs the evaluation protocol: Trainer(..., evaluate=protocol.evaluate)")
         self.evaluate = evaluate
@@ -336,11 +339,10 @@ class Trainer:
             self._episode_steps[done] = 0
 
     def train(self) -> dict:
-        from torch.utils.tensorboard import SummaryWriter
         from tqdm import tqdm
 
         cfg = self.cfg
-        writer = SummaryWriter(os.path.join(self.out_dir, "tb"), purge_step=self.iteration)
+        writer = make_writer(self.logger, os.path.join(self.out_dir, "tb"), purge_step=self.iteration, config=cfg)
         total = cfg.iterations
         bar = tqdm(total=total * cfg.samples_per_iteration, initial=self.iteration * cfg.samples_per_iteration,
                    unit="step", unit_scale=True, disable=self.quiet, dynamic_ncols=True,
