@@ -1,7 +1,10 @@
 #!/usr/bin/env bash
 # Sets up hopftrack on a fresh machine: Debian rendering libraries, a virtualenv in .venv,
 # the CPU build of torch pinned to 2.13.0, and the package itself (editable, with the test and
-# sweep extras: the tests cover ablate and sweep too).
+# sweep extras: the tests cover ablate and sweep too), every package at the version of
+# requirements.lock (the versions CI tested; `bash scripts/lock.sh` remakes it).
+# torch: scripts/torch_build.py asks pip which wheel it would take; where that is a CUDA build
+# (PyPI's Linux wheels), the CPU build comes from the PyTorch CPU index instead.
 # Idempotent: a second run only checks.
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -25,11 +28,21 @@ fi
 py=.venv/bin/python
 # pip's notes about this machine's local package mirrors are noise; real errors still show
 quiet() { grep -v -e '^WARNING: Location' -e 'BuildBackendWarning' -e "^    return '" || true; }
-if ! $py -c "import torch, sys; sys.exit(torch.__version__.split('+')[0] != '2.13.0')" 2>/dev/null; then
+torch_version=2.13.0
+lock=(-c requirements.lock)
+if ! $py -c "import torch, sys; sys.exit(torch.__version__.split('+')[0] != '$torch_version')" 2>/dev/null; then
   $py -m pip install -q --upgrade pip 2>&1 | quiet
-  $py -m pip install -q torch==2.13.0 2>&1 | quiet
+  why=$(mktemp)
+  if ! torch_args=$($py scripts/torch_build.py "$torch_version" 2>"$why"); then
+    torch_args="torch==$torch_version"
+    echo "setup: warning: could not tell which torch build pip would take; installing torch==$torch_version as pip chooses"
+  fi
+  sed 's/^torch_build: /setup: /' "$why"
+  rm -f "$why"
+  # shellcheck disable=SC2086  # one argument a line
+  $py -m pip install -q "${lock[@]}" $torch_args 2>&1 | quiet
 fi
-$py -m pip install -q -e ".[dev,sweep]" 2>&1 | quiet
+$py -m pip install -q "${lock[@]}" -e ".[dev,sweep]" 2>&1 | quiet
 # optional: the Go1 SDK (robot_interface) for `hopftrack run`; only a cp311 x86_64 wheel exists, and its
 # declared requirements (twine, auditwheel, ...) are packaging tools it does not import: --no-deps
 if ! $py -c "from unitree_legged_sdk import robot_interface" 2>/dev/null; then

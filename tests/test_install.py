@@ -1,10 +1,13 @@
 """The install's shape: Ray and Optuna are the 'sweep' extra, so the core commands never import
-them, and ablate / sweep without them are one line naming the extra (exit 1)."""
+them, and ablate / sweep without them are one line naming the extra (exit 1); --help imports no
+torch; the wheel ships the docs the help texts name; requirements.lock and setup.sh's torch build."""
 
 import os
 import subprocess
 import sys
 import tomllib
+
+import pytest
 
 ROOT = os.path.join(os.path.dirname(__file__), "..")
 
@@ -136,3 +139,125 @@ def test_the_wheel_ships_the_docs_the_help_points_to(tmp_path):
     assert r.stdout.startswith(str(tmp_path / "site" / "hopftrack" / "docs_files" / "sweep.md"))
     with open(os.path.join(ROOT, "docs", "sweep.md")) as f:
         assert r.stdout.split("\n", 1)[1] == f.read()
+
+
+# ------------------------------------------------------------------ the lockfile and torch's build
+def _lock() -> dict[str, str]:
+    pins = {}
+    with open(os.path.join(ROOT, "requirements.lock")) as f:
+        for line in f:
+            line = line.split("#", 1)[0].strip()
+            if line:
+                name, _, version = line.partition("==")
+                assert version, f"requirements.lock: {line!r} is not NAME==VERSION"
+                pins[name.lower().replace("_", "-")] = version
+    return pins
+
+
+def _requirement_name(req: str) -> str:
+    import re
+
+    return re.match(r"[A-Za-z0-9._-]+", req).group(0).lower().replace("_", "-")
+
+
+def test_the_lock_pins_every_dependency_and_agrees_with_pyproject_s_pins():
+    with open(os.path.join(ROOT, "pyproject.toml"), "rb") as f:
+        project = tomllib.load(f)["project"]
+    lock = _lock()
+    extras = project["optional-dependencies"]
+    for req in project["dependencies"] + extras["dev"] + extras["sweep"] + extras["wandb"]:
+        name = _requirement_name(req)
+        assert name in lock, f"requirements.lock lacks {name} (run bash scripts/lock.sh)"
+        if "==" in req:
+            assert lock[name] == req.split("==")[1].split(";")[0].strip(), req
+    assert "+" not in lock["torch"]  # torch==2.13.0: the CPU build (2.13.0+cpu) satisfies it
+    assert not [n for n in lock if n.startswith("nvidia-") or n == "triton"]  # what CI tested: the CPU build
+
+
+def test_setup_installs_with_the_lock_and_the_policies_torch():
+    import re
+
+    from hopftrack.runinfo import TRAINED_WITH
+
+    with open(os.path.join(ROOT, "scripts", "setup.sh")) as f:
+        setup = f.read()
+    assert re.search(rf"^torch_version={re.escape(TRAINED_WITH['torch'])}$", setup, re.M)
+    assert "lock=(-c requirements.lock)" in setup and setup.count('"${lock[@]}"') == 2
+    assert "scripts/torch_build.py" in setup
+
+
+def _torch_build():
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("torch_build", os.path.join(ROOT, "scripts", "torch_build.py"))
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+LINUX = {"platform_system": "Linux", "sys_platform": "linux", "platform_machine": "x86_64", "python_version": "3.11"}
+CUDA_DEPS = ['filelock', 'nvidia-cudnn-cu13==9.20.0.48; platform_system == "Linux"',
+             'triton==3.7.0; platform_system == "Linux"', 'optree>=0.13.0; extra == "optree"']
+
+
+def _report(version: str, url: str, requires: list[str], environment: dict = LINUX) -> dict:
+    return {"environment": environment,
+            "install": [{"metadata": {"name": "torch", "version": version, "requires_dist": requires},
+                         "download_info": {"url": url}}]}
+
+
+def test_torch_build_takes_a_cpu_wheel_as_it_is_and_the_cpu_index_for_a_cuda_one():
+    tb = _torch_build()
+    local = _report("2.13.0+cpu", "file:///opt/wheels/torch-2.13.0%2Bcpu-cp311-cp311-manylinux_2_28_x86_64.whl",
+                    ["filelock", "sympy>=1.13.3"])
+    args, why = tb.decide(local, "2.13.0")
+    assert args == ["torch==2.13.0"] and "torch-2.13.0+cpu-cp311" in why and "CPU build" in why
+    pypi = _report("2.13.0", "https://example.invalid/torch-2.13.0-cp311-cp311-manylinux_2_28_x86_64.whl", CUDA_DEPS)
+    args, why = tb.decide(pypi, "2.13.0")
+    assert args == ["torch==2.13.0+cpu", "--extra-index-url", tb.CPU_INDEX] and "CUDA build" in why
+    mac = dict(LINUX, platform_system="Darwin", sys_platform="darwin", platform_machine="arm64")
+    args, why = tb.decide(_report("2.13.0", "https://example.invalid/torch-2.13.0-cp311-none-macosx_11_0_arm64.whl",
+                                  CUDA_DEPS, mac), "2.13.0")
+    assert args == ["torch==2.13.0"] and "no CUDA dependencies" in why  # the markers say Linux only
+    args, _ = tb.decide(_report("2.13.0+cu130", "https://example.invalid/torch-2.13.0%2Bcu130-cp311.whl", []), "2.13.0")
+    assert args[0] == "torch==2.13.0+cpu"
+    with pytest.raises(ValueError, match="installs no torch"):
+        tb.decide({"install": []}, "2.13.0")
+
+
+def test_torch_build_cli(tmp_path, capsys):
+    import json
+
+    tb = _torch_build()
+    report = tmp_path / "r.json"
+    report.write_text(json.dumps(_report("2.13.0", "https://example.invalid/torch-2.13.0-cp311.whl", CUDA_DEPS)))
+    assert tb.main(["--report", str(report), "2.13.0"]) == 0
+    out, err = capsys.readouterr()
+    assert out.split() == ["torch==2.13.0+cpu", "--extra-index-url", tb.CPU_INDEX] and err.startswith("torch_build: ")
+    assert tb.main(["--dry-run", "--report", str(report), "2.13.0"]) == 0
+    assert capsys.readouterr().out.startswith("pip install torch==2.13.0+cpu --extra-index-url ")
+    for bad in ([], ["2.13.0+cpu"], ["--report"], ["-x"], ["1", "2"]):
+        assert tb.main(bad) == 2, bad
+        assert len(capsys.readouterr().err.strip().splitlines()) == 1
+    assert tb.main(["--report", str(tmp_path / "missing.json"), "2.13.0"]) == 1
+
+
+@pytest.mark.slow
+def test_torch_build_asks_pip_here(tmp_path):
+    """The real question to this machine's pip (its configuration: here a local +cpu wheel) and
+    to PyPI alone (no configuration: on Linux x86_64 a CUDA build, so the CPU index). Metadata
+    only; skipped where PyPI cannot be reached."""
+    import platform
+
+    script = os.path.join(ROOT, "scripts", "torch_build.py")
+    r = subprocess.run([sys.executable, script, "2.13.0"], capture_output=True, text=True, timeout=600)
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.split()[0] in ("torch==2.13.0", "torch==2.13.0+cpu") and "torch_build: pip" in r.stderr
+    env = {k: v for k, v in os.environ.items() if not k.startswith("PIP_")}
+    env["PIP_CONFIG_FILE"] = os.devnull  # PyPI alone: no find-links, no mirrors, no constraints
+    r = subprocess.run([sys.executable, script, "2.13.0"], capture_output=True, text=True, timeout=600, env=env)
+    if r.returncode == 1 and "could not resolve" in r.stderr:
+        pytest.skip(f"PyPI not reachable: {r.stderr.strip()}")
+    assert r.returncode == 0, r.stderr
+    if platform.system() == "Linux" and platform.machine() == "x86_64":
+        assert r.stdout.split()[0] == "torch==2.13.0+cpu" and "CUDA build" in r.stderr, r.stderr
