@@ -270,7 +270,7 @@ def test_dotted_flags_and_config_file_set_fields(cli, tmp_path, monkeypatch):
     seen = {}
 
     class FakeTrainer:  # stop before training: we only check the tree the CLI builds
-        def __init__(self, cfg, out, resume=False, evaluate=None, force=False):
+        def __init__(self, cfg, out, resume=False, evaluate=None, force=False, logger="tensorboard"):
             seen["cfg"] = cfg
             raise cli_mod.UsageError("stop")
 

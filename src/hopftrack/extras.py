@@ -13,6 +13,8 @@ from hopftrack.errors import EnvironmentFailure
 
 #: extra -> the modules it provides (pyproject.toml's [project.optional-dependencies])
 EXTRAS = {"sweep": ("ray", "optuna"), "wandb": ("wandb",)}
+#: the extras scripts/setup.sh installs (beside dev)
+SETUP_INSTALLS = ("sweep",)
 
 
 def require(extra: str, command: str, modules: tuple[str, ...] | None = None) -> None:
@@ -20,5 +22,6 @@ def require(extra: str, command: str, modules: tuple[str, ...] | None = None) ->
     ``modules``) is not installed."""
     missing = [m for m in (modules or EXTRAS[extra]) if find_spec(m) is None]
     if missing:
+        setup = " (scripts/setup.sh installs it)" if extra in SETUP_INSTALLS else ""
         raise EnvironmentFailure(f"{command} needs {' and '.join(missing)}, which the '{extra}' extra installs: "
-                                 f"pip install 'hopftrack[{extra}]' (scripts/setup.sh installs it)")
+                                 f"pip install 'hopftrack[{extra}]'{setup}")
