@@ -21,11 +21,14 @@ from hopftrack.cli_flags import (  # noqa: F401  (CFG, normalise_flags: re-expor
 )
 from hopftrack.errors import UsageError
 from hopftrack.extras import require
+from hopftrack.learn.writers import LOGGERS
+from hopftrack.manual import add_parser as _docs_parser
 
 DESCRIPTION = ("Speed tracking for a Go1-class quadruped: a policy-modulated Hopf trajectory generator (PMTG) "
                "in MuJoCo, trained with PPO (rsl_rl).")
-EPILOG = ("`hopftrack COMMAND --help` shows a command's flags. Exit codes: 0 done, 2 bad input (one line), "
-          "1 an environment failure (one line), 130 interrupted.")
+EPILOG = ("`hopftrack COMMAND --help` shows a command's flags; `hopftrack docs NAME` prints docs/NAME.md, which "
+          "a help text points to. Exit codes: 0 done, 2 bad input (one line), 1 an environment failure (one line), "
+          "130 interrupted.")
 
 
 class _Parser(argparse.ArgumentParser):
@@ -161,7 +164,9 @@ def cmd_train(args) -> int:
     from hopftrack.evaluate.protocol import evaluate
     from hopftrack.files import check_out_dir
     from hopftrack.learn.trainer import Trainer
+    from hopftrack.learn.writers import check_logger
 
+    check_logger(args.logger)  # wandb not installed: one line, before any work
     if args.out is None:
         from hopftrack.learn.config import TrainConfig
 
@@ -170,7 +175,7 @@ def cmd_train(args) -> int:
         args.out = f"runs/{probe.method}-{probe.seed}"
     check_out_dir(args.out)
     cfg, changes = train_config(args)
-    trainer = Trainer(cfg, args.out, resume=args.resume, evaluate=evaluate, force=args.force)
+    trainer = Trainer(cfg, args.out, resume=args.resume, evaluate=evaluate, force=args.force, logger=args.logger)
     if changes:
         print("resume: changed " + ", ".join(f"{p} {a!r} -> {b!r}" for p, a, b in changes), file=sys.stderr)
     for note in trainer.notes:
@@ -523,6 +528,9 @@ def _train_parser(sub) -> None:
                                                     'like config.json: \'{"env": {"reward": {"c_gain": 1}}}\'')
     tr.add_argument("--paper-reward", action="store_true",
                     help="the paper's literal velocity kernel C = 1/(2|v_R|) and yaw-rate command 0")
+    tr.add_argument("--logger", choices=LOGGERS, default="tensorboard",
+                    help="tensorboard (OUT/tb), or wandb: Weights & Biases beside it through rsl_rl's writer (the "
+                         "wandb extra; WANDB_MODE=offline keeps the run on disk) (default: tensorboard)")
     add_config_flags(tr, TrainConfig, aliases={"env.num_envs": ["--num-envs"]})
     tr.set_defaults(func=cmd_train)
 
@@ -572,7 +580,7 @@ def _ablate_parser(sub) -> None:
 
 def _sweep_parser(sub) -> None:
     """``hopftrack sweep``."""
-    from hopftrack.experiments.sweep import add_arguments as sweep_arguments
+    from hopftrack.experiments.sweep_args import add_arguments as sweep_arguments
     from hopftrack.learn.config import TrainConfig
 
     sw = sub.add_parser("sweep", help="hyperparameter search on Ray Tune + Optuna, objective = tracking error "
@@ -708,6 +716,7 @@ def build_parser() -> argparse.ArgumentParser:
     _configure_parser(sub)
     _recipe_parser(sub)
     _robot_io_parsers(sub)
+    _docs_parser(sub)
     return p
 
 
