@@ -122,6 +122,26 @@ def test_init_from_starts_from_a_run_or_a_policy_and_refuses_what_does_not_fit(t
     assert not (tmp_path / "bad2").exists()
 
 
+def test_critic_warmup_holds_the_actor_and_trains_the_critic(tmp_path, tiny_policy):
+    """``ppo.critic_warmup_iterations``: in those first iterations the actor's weights (not its
+    observation statistics, which the rollouts move) stay those it started with; the critic
+    learns; after them the actor learns again."""
+    from hopftrack.learn.policy import load_policy
+
+    want = {k: v for k, v in load_policy(tiny_policy).actor.state_dict().items() if "normalizer" not in k}
+    for warmup, held in ((2, True), (1, False)):
+        t = Trainer(tiny_config(init_from=tiny_policy, **{"ppo.critic_warmup_iterations": warmup}),
+                    str(tmp_path / f"w{warmup}"), quiet=True)
+        critic0 = {k: v.clone() for k, v in t.alg.critic.state_dict().items()}
+        try:
+            t.train()  # two iterations
+            got = t.alg.actor.state_dict()
+            assert all(torch.equal(got[k], v) for k, v in want.items()) == held
+            assert not all(torch.equal(t.alg.critic.state_dict()[k], v) for k, v in critic0.items())
+        finally:
+            t.close()
+
+
 def test_symmetry_loss_zero_for_symmetric_policy_positive_otherwise(robot):
     from hopftrack.env.mirror import MirrorMaps
     from hopftrack.learn.ppo import symmetry_loss

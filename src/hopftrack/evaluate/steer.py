@@ -177,9 +177,13 @@ def follow(policy, course: str, speeds=PATH_SPEEDS, env_cfg=None, seed: int = 0,
     rows = []
     for i, v in enumerate(speeds):
         end = int(finish[i] * CONTROL_HZ) if np.isfinite(finish[i]) else len(s["xy"])
+        end = max(min(end, int(np.sum(s["alive"][:, i]))), 1)  # a fall ends the score (the env resets the robot)
         e = cross_track(path, s["xy"][:end, i])
+        eo = cross_track(path, s["odom_xy"][:end, i])  # the follower's own error: the path vs where it thinks it is
         rows.append({"course": course, "speed": float(v), "cross_track_rms": float(np.sqrt(np.mean(e * e))),
                      "cross_track_max": float(e.max()), "finish_s": None if np.isnan(finish[i]) else float(finish[i]),
+                     "odometry_cross_track_rms": float(np.sqrt(np.mean(eo * eo))),
+                     "odometry_cross_track_max": float(eo.max()),
                      "odometry_error_end": float(np.linalg.norm(s["odom_xy"][end - 1, i] - s["xy"][end - 1, i])),
                      "fell": bool(not s["alive"][-1, i])})
     return rows, {"path": path, "xy": s["xy"], "odom_xy": s["odom_xy"], "alive": s["alive"], "speeds": speeds}
@@ -234,11 +238,14 @@ def summary(r: dict) -> dict:
            "spot_drift": float(max(x["drift"] for x in r["spot"])),
            "cross_track_rms": float(max(x["cross_track_rms"] for x in r["paths"])),
            "cross_track_max": float(max(x["cross_track_max"] for x in r["paths"])),
+           "odometry_cross_track_rms": float(max(x["odometry_cross_track_rms"] for x in r["paths"])),
+           "odometry_cross_track_max": float(max(x["odometry_cross_track_max"] for x in r["paths"])),
            "path_falls": int(sum(x["fell"] for x in r["paths"])),
            "unfinished": int(sum(x["finish_s"] is None for x in r["paths"]))}
     if r.get("conditions"):
         c = r["conditions"]
         out |= {"conditions_cross_track_rms": float(max(x["cross_track_rms"] for x in c)),
+                "conditions_odometry_cross_track_max": float(max(x["odometry_cross_track_max"] for x in c)),
                 "conditions_cross_track_max": float(max(x["cross_track_max"] for x in c)),
                 "conditions_falls": int(sum(x["fell"] for x in c)),
                 "conditions_unfinished": int(sum(x["finish_s"] is None for x in c))}
@@ -258,19 +265,20 @@ def steer_table(r: dict) -> str:
         lines.append(f"| {vx:g}, {vy:g}, {w:g} | {x['yaw_rate_error']:.3f} | {x['yaw_rate_error_per_step']:.3f} "
                      f"| {x['lateral_error']:.3f} | {x['lateral_error_per_step']:.3f} | {x['forward_error']:.3f} "
                      f"| {'yes' if x['fell'] else 'no'} |")
-    lines += ["", "| path | speed (m/s) | condition | cross-track RMS (m) | max (m) | finish (s) | odometry error at the end (m) | fell |",
-              "|---|---|---|---|---|---|---|---|"]
+    lines += ["", "| path | speed (m/s) | condition | cross-track RMS (m) | max (m) | on its odometry: RMS | max "
+              "| finish (s) | odometry error at the end (m) | fell |", "|---|---|---|---|---|---|---|---|---|---|"]
     for x in r["paths"] + r.get("conditions", []):
         lines.append(f"| {x['course']} | {x['speed']:g} | {x.get('condition', 'nominal')} | {x['cross_track_rms']:.3f} "
-                     f"| {x['cross_track_max']:.3f} | {_f(x['finish_s'], '{:.1f}')} | {x['odometry_error_end']:.2f} "
-                     f"| {'yes' if x['fell'] else 'no'} |")
+                     f"| {x['cross_track_max']:.3f} | {x['odometry_cross_track_rms']:.3f} | {x['odometry_cross_track_max']:.3f} "
+                     f"| {_f(x['finish_s'], '{:.1f}')} | {x['odometry_error_end']:.2f} | {'yes' if x['fell'] else 'no'} |")
     s = r["summary"]
     lines += ["", f"spot turn at +-1 rad/s for {SPOT_SECONDS:g} s: drift {s['spot_drift']:.2f} m (goal <= {g['spot_drift']:g})",
               f"yaw-rate error at v_x <= 1.0 m/s: mean {s['yaw_rate_error']:.3f}, max {s['yaw_rate_error_max']:.3f} rad/s "
               f"(goal mean <= {g['yaw_rate_error']:g}); lateral error: mean {s['lateral_error']:.3f}, max "
               f"{s['lateral_error_max']:.3f} m/s (goal <= {g['lateral_error']:g})",
               f"paths: cross-track RMS <= {s['cross_track_rms']:.3f} m, max {s['cross_track_max']:.3f} m (goals "
-              f"{g['cross_track_rms']:g}, {g['cross_track_max']:g}), falls {s['path_falls']}, unfinished {s['unfinished']}"]
+              f"{g['cross_track_rms']:g}, {g['cross_track_max']:g}), falls {s['path_falls']}, unfinished {s['unfinished']}; "
+              f"from its own odometry RMS <= {s['odometry_cross_track_rms']:.3f}, max {s['odometry_cross_track_max']:.3f} m"]
     if "conditions_falls" in s:
         lines.append(f"paths under the robustness conditions: cross-track RMS <= {s['conditions_cross_track_rms']:.3f} m, "
                      f"max {s['conditions_cross_track_max']:.3f} m, falls {s['conditions_falls']}, unfinished "

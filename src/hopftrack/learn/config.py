@@ -60,6 +60,10 @@ class PPOConfig(Section):
     """gradient-norm clip"""
     symmetry_alpha: float = Field(0.001, ge=0.0, le=100.0)
     """alpha of L = L_PPO + alpha L_sym (methods symmetry and full)"""
+    critic_warmup_iterations: int = Field(0, ge=0, le=10 ** 6)
+    """iterations at a run's start in which only the critic learns (the actor's weights held):
+    a fine-tuning run whose critic starts fresh (--init-from a policy) then does not steer the
+    actor by a random value function; 0: none"""
 
     @model_validator(mode="after")
     def _lr_bounds_ordered(self):

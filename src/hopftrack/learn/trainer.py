@@ -385,6 +385,9 @@ class Trainer:
                 alg.compute_returns(obs)
             t1 = time.perf_counter()
             torch.set_num_threads(self.threads[1])
+            warmup = self.iteration < cfg.ppo.critic_warmup_iterations  # only the critic learns
+            for param in alg.actor.parameters():
+                param.requires_grad_(not warmup)
             losses = alg.update()
             t2 = time.perf_counter()
             self.iteration += 1
