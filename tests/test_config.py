@@ -382,7 +382,7 @@ def test_every_shipped_policy_has_a_recipe():
 
 
 @pytest.mark.parametrize("name", ["go1_full", "go1_robust", "go1_robust_fp", "go1_track", "go1_level", "go1_range",
-                                  "go1_sense"])
+                                  "go1_sense", "go1_steer"])
 def test_recipe_builds_the_shipped_policys_tree(name):
     """The recipe's last train step's tree (preset + method, seed, steps, overrides), with its
     configure step's env overrides applied, is the shipped config.json's tree, leaf for leaf,
