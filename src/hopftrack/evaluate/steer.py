@@ -54,19 +54,26 @@ def check_steering(policy) -> None:
                          "the steer suite needs a steering policy (the default go1_steer)")
 
 
+ODOMETRY = ("robot", "true")
+
+
 def run_commands(policy, n: int, seconds: float, command, env_cfg=None, seed: int = 0, robot=None, setup=None,
-                 until=None):
+                 until=None, odometry: str = "robot"):
     """Runs the policy on ``n`` envs for ``seconds`` (or until ``until(alive)`` says so after a
     step: the series end there); before each step ``command(k, odometry)``
     gives (v_x (n,), v_y (n,), yaw rate (n,)), ``odometry`` (xy (n, 2), yaw (n,)) the pose the
     robots would estimate (see the module docstring). Returns the time series: the true
     ``xy``, ``yaw`` (unwrapped, from the start), ``v_robot``, ``v_lateral``, ``yaw_rate``, the
-    commands ``cmd`` (steps, n, 3), ``alive``, and the odometry ``odom_xy``."""
+    commands ``cmd`` (steps, n, 3), ``alive``, and the odometry ``odom_xy``. ``odometry="true"``
+    integrates the simulator's true trunk velocity and yaw instead (an external localisation, as a
+    motion-capture system would give: what the follower does without the odometry's drift)."""
+    if odometry not in ODOMETRY:
+        raise UsageError(f"odometry {odometry!r}: choose {' or '.join(ODOMETRY)}")
     with torch_threads(1):
-        return _run(policy, n, seconds, command, env_cfg, seed, robot, setup, until)
+        return _run(policy, n, seconds, command, env_cfg, seed, robot, setup, until, odometry)
 
 
-def _run(policy, n, seconds, command, env_cfg, seed, robot, setup, until):
+def _run(policy, n, seconds, command, env_cfg, seed, robot, setup, until, odometry="robot"):
     steps = int(round(seconds * CONTROL_HZ))
     base = env_cfg or evaluation_env(policy)
     cfg = base.replace(**{"num_envs": n, "episode.length": steps + 1, "episode.init_joint_noise": 0.0,
@@ -77,13 +84,14 @@ def _run(policy, n, seconds, command, env_cfg, seed, robot, setup, until):
     obs = env.reset_all()
     st, dt = env.state, env.dt
     start_xy, start_yaw = st.base_pos[:, :2].copy(), st.rpy[:, 2].copy()
-    odom_xy, odom_yaw0 = np.zeros((n, 2)), env.control.trunk["rpy"][:, 2].copy()
+    trunk = (lambda: env.control.trunk) if odometry == "robot" else env.true_state
+    odom_xy, odom_yaw0 = np.zeros((n, 2)), trunk()["rpy"][:, 2].copy()
     out = {k: np.zeros((steps, n)) for k in ("yaw", "v_robot", "v_lateral", "yaw_rate")}
     out |= {"xy": np.zeros((steps, n, 2)), "odom_xy": np.zeros((steps, n, 2)), "cmd": np.zeros((steps, n, 3)),
             "alive": np.zeros((steps, n), bool)}
     alive, yaw_prev, yaw_acc = np.ones(n, bool), start_yaw.copy(), np.zeros(n)
     for k in range(steps):
-        odom_yaw = env.control.trunk["rpy"][:, 2] - odom_yaw0
+        odom_yaw = trunk()["rpy"][:, 2] - odom_yaw0
         vx, vy, w = (np.broadcast_to(np.asarray(c, float), (n,)) for c in command(k, (odom_xy, odom_yaw)))
         env.set_target_speed(np.clip(vx, *cfg.command.speed_range))
         env.set_steer(vy, w)
@@ -96,7 +104,7 @@ def _run(policy, n, seconds, command, env_cfg, seed, robot, setup, until):
         yaw_acc += (yaw - yaw_prev + np.pi) % (2 * np.pi) - np.pi
         yaw_prev = yaw.copy()
         # odometry: the controller's trunk velocity (the estimate, or the sensors') along its yaw
-        v = env.control.trunk["base_linvel"]
+        v = trunk()["base_linvel"]
         c, s = np.cos(odom_yaw), np.sin(odom_yaw)
         odom_xy += dt * np.stack([c * v[:, 0] - s * v[:, 1], s * v[:, 0] + c * v[:, 1]], axis=1)
         rel = st.base_pos[:, :2] - start_xy
@@ -157,8 +165,9 @@ def spot_turn(policy, seed: int = 0, robot=None) -> list[dict]:
 
 
 def follow(policy, course: str, speeds=PATH_SPEEDS, env_cfg=None, seed: int = 0, robot=None, setup=None,
-           lookahead: float = LOOKAHEAD) -> tuple[list[dict], dict]:
-    """The follower on ``course`` at ``speeds`` (one env each); returns the rows and the series."""
+           lookahead: float = LOOKAHEAD, odometry: str = "robot") -> tuple[list[dict], dict]:
+    """The follower on ``course`` at ``speeds`` (one env each), reading ``odometry``
+    (:func:`run_commands`); returns the rows and the series."""
     path = build_path(COURSES[course])
     speeds = np.asarray(speeds, float)
     seconds = path_length(path) / speeds.min() * 1.6 + 4.0
@@ -173,7 +182,7 @@ def follow(policy, course: str, speeds=PATH_SPEEDS, env_cfg=None, seed: int = 0,
         return v, 0.0, w
 
     s = run_commands(policy, len(speeds), seconds, command, env_cfg=env_cfg, seed=seed, robot=robot, setup=setup,
-                     until=lambda alive: bool(np.all(follower.finished | ~alive)))
+                     until=lambda alive: bool(np.all(follower.finished | ~alive)), odometry=odometry)
     rows = []
     for i, v in enumerate(speeds):
         end = int(finish[i] * CONTROL_HZ) if np.isfinite(finish[i]) else len(s["xy"])
