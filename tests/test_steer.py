@@ -10,7 +10,6 @@ from hopftrack.control.terms import heading_reference_step, twist_strides
 from hopftrack.env import rewards as R
 from hopftrack.env.config import EnvConfig
 from hopftrack.env.locomotion import LocomotionEnv
-from hopftrack.env.mirror import mirror_state
 from hopftrack.errors import UsageError
 
 STEER = {"observation.steer": True, "num_envs": 2, "physics.nthread": 1, "episode.init_joint_noise": 0.0,
@@ -86,22 +85,10 @@ def test_mirrored_state_and_command_give_the_mirrored_trajectory(robot):
     acts[:, 12], acts[:, 13] = 0.4, 0.3
     for a in acts[:40]:
         env.step(np.stack([a, env.mirror.mirror_action(a)]))
-    r, p, st = env.robot, env.physics, env.state
-    qm, vm = mirror_state(r, p.qpos[0], p.qvel[0], st.free_q, st.free_v)
-    p.set_state(np.array([0, 1]), np.stack([p.qpos[0].copy(), qm]), np.stack([p.qvel[0].copy(), vm]))
-    lm = r.leg_mirror
-    env.tg.x[1], env.tg.z[1] = env.tg.x[0][lm], env.tg.z[0][lm]
-    env.tg.amplitude[1] = env.tg.amplitude[0]
-    c = env.control.state
-    for k, v in c.items():
-        if k == "yaw0":
-            v[1] = -v[0]
-        elif k == "actions":
-            v[1] = env.mirror.mirror_action(v[0])
-        elif v.ndim == 1:
-            v[1] = -v[0] if k in ("measured_yaw_error", "measured_lateral_speed") else v[0]
-    for name in ("prev_actions", "prev_prev_actions"):
-        getattr(env, name)[1] = env.mirror.mirror_action(getattr(env, name)[0])
+    from test_env import _mirror_env_into_row1
+
+    _mirror_env_into_row1(env)  # state, TG, heading reference, actions (the steer env has no other terms)
+    st = env.state
     worst = 0.0
     for a in acts[40:]:
         obs, reward, *_ = env.step(np.stack([a, env.mirror.mirror_action(a)]))
@@ -282,3 +269,39 @@ def test_steer_suite_runs_and_scores(steer_policy, tmp_path):
     assert "payload +3 kg" in steer_table(res)
     png = plot_tracks(res["tracks"], str(tmp_path / "s.png"))
     assert (tmp_path / "s.png").stat().st_size > 10_000 and png.endswith("s.png")
+
+
+def test_play_steering_keys_and_overlay():
+    from hopftrack.evaluate.play import KEY_A, KEY_D, KEY_LEFT, KEY_RIGHT, KEY_SPACE, overlay_text, steer_key
+
+    lat, w = 0.0, 0.0
+    for key in (KEY_LEFT, KEY_LEFT, KEY_A):
+        lat, w = steer_key(key, lat, w, (0.4, 1.5))
+    assert (lat, w) == (0.1, 0.5)
+    for _ in range(10):
+        lat, w = steer_key(KEY_RIGHT, lat, w, (0.4, 1.5))
+        lat, w = steer_key(KEY_D, lat, w, (0.4, 1.5))
+    assert (lat, w) == (-0.4, -1.5)  # clipped to the policy's ranges
+    assert steer_key(KEY_SPACE, lat, w, (0.4, 1.5)) == (0.0, 0.0)
+    left, right = overlay_text(0.5, 0.49, 0.52, (0.1, -0.5))
+    assert len(left.split("\n")) == len(right.split("\n")) and "-0.50 rad/s" in right and "left/right" in left
+    assert "left/right" not in overlay_text(0.5, 0.49, 0.52)[0]
+
+
+def test_gym_env_takes_the_steering_command_as_reset_options():
+    import gymnasium
+
+    import hopftrack.env  # noqa: F401  (registers the env)
+
+    env = gymnasium.make("hopftrack/Go1Speed-v0", **{"observation.steer": True}, episode_length=5)
+    obs, _ = env.reset(seed=1, options={"target_speed": 0.3, "yaw_rate": -0.7})
+    assert obs.shape == (60,) and obs[-2] == 0.0 and obs[-1] == -0.7
+    obs, *_, info = env.step(np.zeros(14, dtype=np.float32))
+    assert info["steer_target"].tolist() == [0.0, -0.7]
+    with pytest.raises(UsageError, match="yaw rate"):
+        env.reset(options={"yaw_rate": 9.0})
+    env.close()
+    flat = gymnasium.make("hopftrack/Go1Speed-v0", episode_length=5)
+    with pytest.raises(UsageError, match="forward-speed commands only"):
+        flat.reset(options={"lateral_speed": 0.2})
+    flat.close()

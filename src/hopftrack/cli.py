@@ -204,6 +204,10 @@ def cmd_eval(args) -> int:
     if args.plot and not args.suite:
         raise UsageError("--plot belongs to a suite: add --suite robust, range or steer")
     check_robot_args(args)
+    if args.suite == "steer" and args.policy is None:
+        from hopftrack.evaluate.steer import STEER_POLICY
+
+        args.policy = STEER_POLICY  # the default policy does not steer
     policy = load_policy(args.policy)
     from hopftrack.runinfo import mujoco_mismatch
 
@@ -350,6 +354,10 @@ def cmd_demo(args) -> int:
     if args.video is not None:
         check_video_path(args.video)
         select_gl_backend()  # before anything imports mujoco
+    if args.path is not None and args.policy is None:
+        from hopftrack.evaluate.steer import STEER_POLICY
+
+        args.policy = STEER_POLICY  # the default policy does not steer
     _demo.run_demo(args.policy, args.out, profile, args.seconds_per_step, args.eval_seconds, args.video,
                    force=args.force, path=args.path)
     return 0
@@ -546,7 +554,7 @@ def _eval_parser(sub) -> None:
                     help="robust: the protocol under friction, payload, servo gains, latency, noise and pushes; "
                          "range: every target 0-1.5 m/s (the policy's range) and step responses; "
                          "steer: yaw rates and lateral speeds, step changes, turning on the spot, and following "
-                         "two paths (also under the robust conditions)")
+                         "two paths (also under the robust conditions); its default policy is go1_steer")
     ev.add_argument("--json", default=None, metavar="FILE", help="write the results as JSON here")
     ev.add_argument("--markdown", default=None, metavar="FILE", help="write the table as Markdown here")
     ev.add_argument("--plot", default=None, metavar="PNG", help="with --suite: write the suite's plot (PNG) here")
@@ -601,8 +609,9 @@ def _demo_parser(sub) -> None:
     de.add_argument("--seconds-per-step", type=float, default=5.0, help="seconds each profile speed is held")
     de.add_argument("--eval-seconds", type=float, default=50.0, help="seconds per target in the evaluation (paper: 50)")
     de.add_argument("--video", default=None, metavar="MP4", help="also render the profile run to this MP4 (offscreen, 640x360, 30 fps)")
-    de.add_argument("--path", default=None, metavar="COURSE", help="also follow a path with a steering policy: course "
-                    "(20 m, two 90-degree turns and a U-turn) or circle (r 2 m); writes path.png and path.json")
+    de.add_argument("--path", default=None, metavar="COURSE", help="also follow a path with a steering policy (default "
+                    "go1_steer): course (20 m, two 90-degree turns and a U-turn) or circle (r 2 m); writes path.png "
+                    "and path.json")
     de.set_defaults(func=cmd_demo)
 
 

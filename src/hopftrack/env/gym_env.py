@@ -65,7 +65,7 @@ except ImportError:  # pragma: no cover - older gymnasium
 
 #: Per-env scalar entries of ``LocomotionEnv.step``'s info passed through to the gym infos.
 _SCALAR_INFO = ("v_robot", "v_target", "v_ref", "amplitude", "period", "tracking_error",
-                "yaw", "roll", "pitch", "fell", "time_outs")
+                "yaw", "roll", "pitch", "fell", "time_outs", "v_lateral", "yaw_rate")
 
 
 #: One rendered frame per control step (100 Hz): RecordVideo's videos play in real time.
@@ -270,6 +270,7 @@ class Go1SpeedEnv(gymnasium.Env):
         for k in _SCALAR_INFO:
             out[k] = info[k][0].item()
         out["foot_contact"] = info["foot_contact"][0].copy()
+        out["steer_target"] = info["steer_target"][0].copy()
         out["nan_reset"] = bool(info["nan_resets"] > 0)
         if self.render_mode == "human":
             self.render()
@@ -369,7 +370,7 @@ class Go1SpeedVectorEnv(gymnasium.vector.VectorEnv):
             "_reward_terms": self._all.copy(),
         }
         infos["reward_terms"].update({f"_{k}": self._all.copy() for k in info["reward_terms"]})
-        for k in (*_SCALAR_INFO, "foot_contact"):
+        for k in (*_SCALAR_INFO, "foot_contact", "steer_target"):
             infos[k], infos[f"_{k}"] = info[k], self._all.copy()
         infos["nan_reset"], infos["_nan_reset"] = terminated & ~info["fell"], self._all.copy()
         if "final_obs" in info:

@@ -123,15 +123,24 @@ def run_policy(policy, targets: np.ndarray, seconds: float, env_cfg: EnvConfig |
         return _run_policy(policy, targets, seconds, env_cfg, schedule, seed, on_step, robot, reward_terms, setup)
 
 
-def _run_policy(policy, targets, seconds, env_cfg, schedule, seed, on_step, robot, reward_terms, setup):
-    n = len(targets)
-    steps = int(round(seconds * CONTROL_HZ))
+def evaluation_run_env(policy, n: int, steps: int, env_cfg: EnvConfig | None = None, seed: int = 0, robot=None,
+                       setup=None):
+    """The env of an evaluation run: ``n`` envs of ``env_cfg`` (default: the policy's evaluation
+    env) whose episodes outlast ``steps``, no initial joint noise, :func:`physics_threads`;
+    ``setup(env)`` (optional) called on it before its reset."""
     base = env_cfg or evaluation_env(policy)
     cfg = base.replace(**{"num_envs": n, "episode.length": steps + 1, "episode.init_joint_noise": 0.0,
                           "physics.nthread": physics_threads(n)})
     env = make_env(cfg, seed=seed, robot=robot)
     if setup is not None:
         setup(env)
+    return env
+
+
+def _run_policy(policy, targets, seconds, env_cfg, schedule, seed, on_step, robot, reward_terms, setup):
+    n = len(targets)
+    steps = int(round(seconds * CONTROL_HZ))
+    env = evaluation_run_env(policy, n, steps, env_cfg, seed, robot, setup)
     env.set_target_speed(targets)
     obs = env.reset_all()
     keys = ("v_robot", "v_target", "v_ref", "amplitude", "period", "yaw", "roll", "pitch", "tracking_error")

@@ -26,9 +26,8 @@ from __future__ import annotations
 import numpy as np
 
 from hopftrack.env.config import CONTROL_HZ
-from hopftrack.env.locomotion import make_env
 from hopftrack.evaluate.path import COURSES, PurePursuit, build_path, cross_track, path_length
-from hopftrack.evaluate.protocol import START_SECONDS, check_seconds, evaluation_env, physics_threads, torch_threads
+from hopftrack.evaluate.protocol import START_SECONDS, check_seconds, evaluation_env, evaluation_run_env, torch_threads
 from hopftrack.learn.policy import non_finite_rows
 from hopftrack.errors import UsageError
 from hopftrack.files import atomic_savefig
@@ -48,10 +47,14 @@ GOALS = {"yaw_rate_error": 0.08, "lateral_error": 0.04, "cross_track_rms": 0.10,
          "spot_drift": 0.3}
 
 
+#: The policy the steer suite and ``demo --path`` run when none is given.
+STEER_POLICY = "go1_steer"
+
+
 def check_steering(policy) -> None:
     if not policy.config.env.observation.steer:
         raise UsageError(f"policy {policy.source!r} takes forward-speed commands only (observation.steer is off); "
-                         "the steer suite needs a steering policy (the default go1_steer)")
+                         "the steer suite needs a steering policy (go1_steer, the steer suite's and demo --path's default)")
 
 
 ODOMETRY = ("robot", "true")
@@ -75,12 +78,8 @@ def run_commands(policy, n: int, seconds: float, command, env_cfg=None, seed: in
 
 def _run(policy, n, seconds, command, env_cfg, seed, robot, setup, until, odometry="robot"):
     steps = int(round(seconds * CONTROL_HZ))
-    base = env_cfg or evaluation_env(policy)
-    cfg = base.replace(**{"num_envs": n, "episode.length": steps + 1, "episode.init_joint_noise": 0.0,
-                          "physics.nthread": physics_threads(n)})
-    env = make_env(cfg, seed=seed, robot=robot)
-    if setup is not None:
-        setup(env)
+    env = evaluation_run_env(policy, n, steps, env_cfg, seed, robot, setup)
+    cfg = env.cfg
     obs = env.reset_all()
     st, dt = env.state, env.dt
     start_xy, start_yaw = st.base_pos[:, :2].copy(), st.rpy[:, 2].copy()
