@@ -1,13 +1,22 @@
 #!/usr/bin/env bash
 # Sets up hopftrack on a fresh machine: Debian rendering libraries, a virtualenv in .venv,
-# the CPU build of torch pinned to 2.13.0, and the package itself (editable, with the test and
-# sweep extras: the tests cover ablate and sweep too), every package at the version of
-# requirements.lock (the versions CI tested; `bash scripts/lock.sh` remakes it).
+# the CPU build of torch pinned to 2.13.0, and the package itself (editable: the core, what demo,
+# eval, train and export need; with --tests also the test and sweep extras, since the tests
+# cover ablate and sweep too), every package at the version of requirements.lock (the versions
+# CI tested; `bash scripts/lock.sh` remakes it).
+#   bash scripts/setup.sh            # the core (the README's first command)
+#   bash scripts/setup.sh --tests    # + dev and sweep (the README's test command, CI)
 # torch: scripts/torch_build.py asks pip which wheel it would take; where that is a CUDA build
 # (PyPI's Linux wheels), the CPU build comes from the PyTorch CPU index instead.
 # Idempotent: a second run only checks.
 set -euo pipefail
 cd "$(dirname "$0")/.."
+package="."
+case "${1:-}" in
+  "") ;;
+  --tests) package=".[dev,sweep]" ;;
+  *) echo "setup: unknown option ${1}; use no option (the core) or --tests (the core and what the tests need)" >&2; exit 2 ;;
+esac
 
 debs=(libegl1 libgl1-mesa-dri libosmesa6)
 missing=()
@@ -42,7 +51,7 @@ if ! $py -c "import torch, sys; sys.exit(torch.__version__.split('+')[0] != '$to
   # shellcheck disable=SC2086  # one argument a line
   $py -m pip install -q "${lock[@]}" $torch_args 2>&1 | quiet
 fi
-$py -m pip install -q "${lock[@]}" -e ".[dev,sweep]" 2>&1 | quiet
+$py -m pip install -q "${lock[@]}" -e "$package" 2>&1 | quiet
 # optional: the Go1 SDK (robot_interface) for `hopftrack run`; only a cp311 x86_64 wheel exists, and its
 # declared requirements (twine, auditwheel, ...) are packaging tools it does not import: --no-deps
 if ! $py -c "from unitree_legged_sdk import robot_interface" 2>/dev/null; then

@@ -23,7 +23,10 @@ def test_ray_and_optuna_are_the_sweep_extra_not_core_dependencies():
     for name, v in TRAINED_WITH.items():  # pinned to what the shipped policies were trained with
         assert f"{name}=={v}" in project["dependencies"][[d.split("=")[0] for d in project["dependencies"]].index(name)]
     with open(os.path.join(ROOT, "scripts", "setup.sh")) as f:
-        assert '".[dev,sweep]"' in f.read()  # CI's venv has what the tests need
+        setup = f.read()
+    assert 'package=".[dev,sweep]"' in setup  # with --tests (CI) the venv has what the tests need
+    with open(os.path.join(ROOT, ".ci", "run")) as f:
+        assert "bash scripts/setup.sh --tests && .venv/bin/python -m pytest" in f.read()
 
 
 BLOCK = "import sys; sys.modules['ray'] = None; sys.modules['optuna'] = None\n"  # import ray -> ImportError
