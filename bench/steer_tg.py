@@ -26,7 +26,7 @@ from hopftrack.env.config import CONTROL_HZ, EnvConfig
 from hopftrack.env.locomotion import make_env
 from hopftrack.errors import UsageError
 from hopftrack.evaluate.protocol import evaluation_env
-from hopftrack.evaluate.steer import run_commands
+from hopftrack.evaluate.steer import run_commands, window_metrics
 
 BENCH = Bench(__file__, __doc__)
 COMMANDS = ((0.0, 0.0, 1.0), (0.0, 0.0, -0.5), (0.5, 0.0, 1.0), (0.5, 0.0, -1.5), (1.0, 0.0, 0.5),
@@ -55,14 +55,9 @@ class TGAlone:
 def measure(policy, commands, seconds: float, env_cfg=None) -> list[dict]:
     cmds = np.array(commands, float)
     s = run_commands(policy, len(cmds), seconds, lambda k, odo: cmds.T, env_cfg=env_cfg)
-    lo = 2 * CONTROL_HZ
-    out = []
-    for i, c in enumerate(cmds):
-        t = (len(s["yaw"]) - 1 - lo) / CONTROL_HZ
-        out.append({"command": c.tolist(), "yaw_rate": float((s["yaw"][-1, i] - s["yaw"][lo, i]) / t),
-                    "lateral": float(np.mean(s["v_lateral"][lo:, i])), "forward": float(np.mean(s["v_robot"][lo:, i])),
-                    "fell": bool(not s["alive"][-1, i])})
-    return out
+    rows = [window_metrics(s, i, 2 * CONTROL_HZ, len(s["yaw"]), c) for i, c in enumerate(cmds)]
+    return [{"command": r["command"], "yaw_rate": r["mean_yaw_rate"], "lateral": r["mean_lateral"],
+             "forward": r["mean_forward"], "fell": r["fell"]} for r in rows]
 
 
 def main(argv=None) -> int:

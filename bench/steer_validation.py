@@ -14,7 +14,7 @@ import numpy as np
 from _runner import Bench, check_positive
 from hopftrack.env.config import CONTROL_HZ
 from hopftrack.errors import UsageError
-from hopftrack.evaluate.steer import check_steering, run_commands
+from hopftrack.evaluate.steer import check_steering, run_commands, window_metrics
 
 BENCH = Bench(__file__, __doc__)
 VALIDATION = ((0.25, 0.0, 0.7), (0.75, 0.0, -1.2), (0.0, 0.0, 0.9), (0.0, -0.3, 0.0), (0.6, 0.25, 0.0),
@@ -24,15 +24,10 @@ VALIDATION = ((0.25, 0.0, 0.7), (0.75, 0.0, -1.2), (0.0, 0.0, 0.9), (0.0, -0.3, 
 def score(policy, seconds: float) -> dict:
     cmds = np.array(VALIDATION)
     s = run_commands(policy, len(cmds), seconds, lambda k, odo: cmds.T, seed=11)
-    lo = 2 * CONTROL_HZ
-    t = (len(s["yaw"]) - 1 - lo) / CONTROL_HZ
     rows = []
-    for i, (vx, vy, w) in enumerate(cmds):
-        if not s["alive"][-1, i]:
-            rows.append(1.0)
-            continue
-        rows.append(abs((s["yaw"][-1, i] - s["yaw"][lo, i]) / t - w) + abs(np.mean(s["v_lateral"][lo:, i]) - vy)
-                    + abs(np.mean(s["v_robot"][lo:, i]) - vx))
+    for i, c in enumerate(cmds):
+        m = window_metrics(s, i, 2 * CONTROL_HZ, len(s["yaw"]), c)
+        rows.append(1.0 if m["fell"] else m["yaw_rate_error"] + m["lateral_error"] + m["forward_error"])
     return {"score": float(np.mean(rows)), "per_command": [float(r) for r in rows]}
 
 

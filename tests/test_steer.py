@@ -305,3 +305,10 @@ def test_gym_env_takes_the_steering_command_as_reset_options():
     with pytest.raises(UsageError, match="forward-speed commands only"):
         flat.reset(options={"lateral_speed": 0.2})
     flat.close()
+
+
+def test_steer_inputs_of_the_wrong_type_are_one_usage_error(robot):
+    env = steer_env(robot, num_envs=1)
+    with pytest.raises(UsageError, match="a number"):
+        env.set_steer("left", 0.0)
+    env.close()

@@ -30,12 +30,8 @@ from .estimator import EstimatorParams, StateEstimator
 from .layout import ACTION, ACTION_DIM, OBS_LAYOUT, ROBOT_SENSORS, SENSORS, layout_slices
 from .oscillator import Oscillators
 from .params import TGParams, clip, reference_speed
+from .rotations import wrap_angle
 from .terms import TERMS, make_params
-
-
-def wrap_angle(a):
-    """Angle(s) wrapped to [-pi, pi)."""
-    return (a + np.pi) % (2 * np.pi) - np.pi
 
 
 def joint_targets(nominal, tg_offsets, residual, residual_scale, lower, upper):

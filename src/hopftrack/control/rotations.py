@@ -8,6 +8,11 @@ from __future__ import annotations
 import numpy as np
 
 
+def wrap_angle(a):
+    """Angle(s) wrapped to [-pi, pi)."""
+    return (a + np.pi) % (2 * np.pi) - np.pi
+
+
 def quat_to_rpy(q: np.ndarray) -> np.ndarray:
     """(..., 4) unit quaternions (w, x, y, z) -> (..., 3) roll, pitch, yaw (ZYX Euler:
     R = Rz(yaw) Ry(pitch) Rx(roll))."""

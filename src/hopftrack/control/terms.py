@@ -32,6 +32,7 @@ import numpy as np
 from .hopf import lift_scale
 from .layout import STEER_CHANNELS, obs_layout
 from .params import clip
+from .rotations import wrap_angle
 
 
 # ------------------------------------------------------------------------------------ equations
@@ -185,7 +186,7 @@ def heading_reference_step(yaw0, yaw_rate, dt: float):
     """The heading the robot is to hold, moved by the yaw-rate command: ``psi_ref <- psi_ref + omega dt``
     (wrapped to [-pi, pi)); the observation's yaw channel is the yaw minus ``psi_ref``, so the
     heading terms and the policy hold the commanded heading, which turns at ``omega``."""
-    return (np.asarray(yaw0, dtype=np.float64) + np.asarray(yaw_rate, dtype=np.float64) * dt + np.pi) % (2 * np.pi) - np.pi
+    return wrap_angle(np.asarray(yaw0, dtype=np.float64) + np.asarray(yaw_rate, dtype=np.float64) * dt)
 
 
 # ------------------------------------------------------------------------------------ terms
@@ -514,6 +515,10 @@ class Steer(Term):
 
     name = "steer"
 
+    def __init__(self, params):
+        super().__init__(params)
+        self._xy = None  # the feet's nominal (x, y) (4, 2), from the robot at the first step
+
     def channels(self):
         return obs_layout(steer=True)[-len(STEER_CHANNELS):]
 
@@ -537,7 +542,9 @@ class Steer(Term):
     def offsets(self, core, offsets):
         r, tg = core.robot, core.params.tg
         k = self.p.gain * tg.beta * core.period / (4.0 * r.link_length * np.cos(r.theta0))
-        fore, side = twist_strides(core.steer[:, 0], core.steer[:, 1], np.reshape(r.foot_xy, (4, 2)), k)
+        if self._xy is None:
+            self._xy = np.reshape(np.asarray(r.foot_xy, dtype=np.float64), (4, 2))
+        fore, side = twist_strides(core.steer[:, 0], core.steer[:, 1], self._xy, k)
         x = core.tg.x
         offsets[:, r.thigh] += r.thigh_sign * fore * x
         offsets[:, r.abad] += side * x

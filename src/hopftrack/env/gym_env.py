@@ -155,7 +155,7 @@ def _make_config(config: EnvConfig | None, num_envs: int, overrides: dict) -> En
 RESET_OPTIONS = ("target_speed", "lateral_speed", "yaw_rate")
 
 
-def _target_speed_option(env: LocomotionEnv, options: dict | None) -> None:
+def _command_options(env: LocomotionEnv, options: dict | None) -> None:
     """Applies ``options["target_speed"]`` and, for a steering config, ``"lateral_speed"`` (m/s) and
     ``"yaw_rate"`` (rad/s) (each a scalar or one per env; a steering option without the other
     is 0), or goes back to drawing the commands."""
@@ -164,7 +164,12 @@ def _target_speed_option(env: LocomotionEnv, options: dict | None) -> None:
     if unknown:
         raise UsageError(f"unknown reset option(s) {', '.join(unknown)}; supported: {', '.join(RESET_OPTIONS)}")
     env.clear_target_speed()  # back to commands drawn from env.command at every reset
-    per_env = lambda v: np.broadcast_to(np.asarray(v, float), (env.num_envs,))  # noqa: E731
+
+    def per_env(v):
+        try:
+            return np.broadcast_to(np.asarray(v, float), (env.num_envs,))
+        except (TypeError, ValueError):
+            raise UsageError(f"reset option {v!r:.40}: a number or one per env expected") from None
     if options.get("target_speed") is not None:
         env.set_target_speed(per_env(options["target_speed"]))
     if options.get("lateral_speed") is not None or options.get("yaw_rate") is not None:
@@ -251,7 +256,7 @@ class Go1SpeedEnv(gymnasium.Env):
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         super().reset(seed=seed)
         self.env.rng = self.np_random  # one generator: gymnasium's seeding drives the env
-        _target_speed_option(self.env, options)
+        _command_options(self.env, options)
         obs = self.env.reset_all()
         self._shown_qpos = None
         if self.render_mode == "human":
@@ -359,7 +364,7 @@ class Go1SpeedVectorEnv(gymnasium.vector.VectorEnv):
             raise UsageError("Go1SpeedVectorEnv.reset: seed must be one int (the envs share a generator)")
         super().reset(seed=seed)
         self.env.rng = self.np_random
-        _target_speed_option(self.env, options)
+        _command_options(self.env, options)
         obs = self.env.reset_all()
         return obs, {"v_target": self.env.target_speed.copy(), "_v_target": self._all.copy()}
 

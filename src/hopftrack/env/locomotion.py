@@ -73,7 +73,10 @@ def check_steer(lateral, yaw_rate) -> tuple[np.ndarray, np.ndarray]:
     out = []
     for name, v, (lo, hi), unit in (("lateral speed", lateral, LATERAL_RANGE, "m/s"),
                                     ("yaw rate", yaw_rate, YAW_RATE_RANGE, "rad/s")):
-        v = np.asarray(v, dtype=float)
+        try:
+            v = np.asarray(v, dtype=float)
+        except (TypeError, ValueError):
+            raise UsageError(f"{name} {v!r:.40}: a number ({unit}) expected") from None
         if np.any(~np.isfinite(v)) or np.any(v < lo - 1e-9) or np.any(v > hi + 1e-9):
             raise UsageError(f"{name} {v.tolist()} {unit} is outside the supported range {lo:g} to {hi:g} {unit}")
         out.append(v)

@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from hopftrack.control import wrap_angle
 from hopftrack.env.config import CONTROL_HZ
 from hopftrack.evaluate.path import COURSES, PurePursuit, build_path, cross_track, path_length
 from hopftrack.evaluate.protocol import START_SECONDS, check_seconds, evaluation_env, evaluation_run_env, torch_threads
@@ -100,7 +101,7 @@ def _run(policy, n, seconds, command, env_cfg, seed, robot, setup, until, odomet
         obs, _, terminated, _, info = env.step(actions)
         alive &= ~terminated & ~bad
         yaw = st.rpy[:, 2]
-        yaw_acc += (yaw - yaw_prev + np.pi) % (2 * np.pi) - np.pi
+        yaw_acc += wrap_angle(yaw - yaw_prev)
         yaw_prev = yaw.copy()
         # odometry: the controller's trunk velocity (the estimate, or the sensors') along its yaw
         v = trunk()["base_linvel"]
@@ -121,16 +122,20 @@ def _run(policy, n, seconds, command, env_cfg, seed, robot, setup, until, odomet
     return out
 
 
-def _window_metrics(s: dict, i: int, lo: int, hi: int, cmd) -> dict:
+def window_metrics(s: dict, i: int, lo: int, hi: int, cmd) -> dict:
+    """Env ``i``'s means over the steps ``lo:hi`` of :func:`run_commands`' series (the yaw rate as the
+    heading change over the window / its length) and their errors against ``cmd`` (v_x, v_y, yaw rate)."""
     vx, vy, w = cmd
     t = (hi - lo) / CONTROL_HZ
     mean_w = (s["yaw"][hi - 1, i] - s["yaw"][lo, i]) / max(t - 1.0 / CONTROL_HZ, 1e-9)
+    mean_vy, mean_vx = float(np.mean(s["v_lateral"][lo:hi, i])), float(np.mean(s["v_robot"][lo:hi, i]))
     return {"command": [float(vx), float(vy), float(w)],
+            "mean_yaw_rate": float(mean_w), "mean_lateral": mean_vy, "mean_forward": mean_vx,
             "yaw_rate_error": float(abs(mean_w - w)),
             "yaw_rate_error_per_step": float(np.mean(np.abs(s["yaw_rate"][lo:hi, i] - w))),
-            "lateral_error": float(abs(np.mean(s["v_lateral"][lo:hi, i]) - vy)),
+            "lateral_error": float(abs(mean_vy - vy)),
             "lateral_error_per_step": float(np.mean(np.abs(s["v_lateral"][lo:hi, i] - vy))),
-            "forward_error": float(abs(np.mean(s["v_robot"][lo:hi, i]) - vx)),
+            "forward_error": float(abs(mean_vx - vx)),
             "fell": bool(not s["alive"][hi - 1, i])}
 
 
@@ -144,7 +149,7 @@ def grid(policy, seconds: float = 20.0, seed: int = 0, robot=None) -> list[dict]
     cmds = np.array(grid_commands())
     s = run_commands(policy, len(cmds), seconds, lambda k, odo: cmds.T, seed=seed, robot=robot)
     lo, hi = int(round(START_SECONDS * CONTROL_HZ)), int(round(seconds * CONTROL_HZ))
-    return [_window_metrics(s, i, lo, hi, c) for i, c in enumerate(cmds)]
+    return [window_metrics(s, i, lo, hi, c) for i, c in enumerate(cmds)]
 
 
 def step_changes(policy, seed: int = 0, robot=None) -> list[dict]:
@@ -152,14 +157,14 @@ def step_changes(policy, seed: int = 0, robot=None) -> list[dict]:
     seq = np.array(STEP_SEQUENCE)
     s = run_commands(policy, 1, STEP_SECONDS * len(seq), lambda k, odo: seq[min(k // per, len(seq) - 1)][:, None],
                      seed=seed, robot=robot)
-    return [_window_metrics(s, 0, j * per + CONTROL_HZ, (j + 1) * per, c) for j, c in enumerate(seq)]
+    return [window_metrics(s, 0, j * per + CONTROL_HZ, (j + 1) * per, c) for j, c in enumerate(seq)]
 
 
 def spot_turn(policy, seed: int = 0, robot=None) -> list[dict]:
     rates = np.array([1.0, -1.0])
     s = run_commands(policy, 2, SPOT_SECONDS, lambda k, odo: (0.0, 0.0, rates), seed=seed, robot=robot)
     lo, hi = int(round(START_SECONDS * CONTROL_HZ)), int(round(SPOT_SECONDS * CONTROL_HZ))
-    return [_window_metrics(s, i, lo, hi, (0.0, 0.0, w))
+    return [window_metrics(s, i, lo, hi, (0.0, 0.0, w))
             | {"drift": float(np.max(np.linalg.norm(s["xy"][:, i], axis=1)))} for i, w in enumerate(rates)]
 
 
