@@ -6,7 +6,7 @@ generator, ``hopftrack.tg``) -> ``action`` (residuals) -> ``command`` (target sp
 ``reward`` (``hopftrack.env.rewards``) -> ``observation`` (optional channels) -> ``control`` (the
 controller's terms by name) -> ``episode`` (length, resets, falls), and
 ``randomization`` (``hopftrack.env.randomization``: dynamics, latency, noise, pushes; off by
-default). Every field's default, bounds and help are written once, here or in the section's
+default) and ``terrain`` (``hopftrack.env.terrain``: uneven ground and its curriculum; off by default). Every field's default, bounds and help are written once, here or in the section's
 own module; docs/env.md's table of them is generated (``python -m hopftrack.docs``).
 """
 
@@ -22,6 +22,7 @@ from hopftrack.control.terms import make_params
 from hopftrack.env.randomization import RandomizationConfig
 from hopftrack.env.rewards import RewardConfig
 from hopftrack.env.sensors import SensorConfig
+from hopftrack.env.terrain import TerrainConfig
 from hopftrack.env.termination import FallCriteria
 from hopftrack.robot.model import ABAD_JOINTS, DEFAULT_KD, DEFAULT_KP, DEFAULT_TIMESTEP
 from hopftrack.tg import TGConfig
@@ -255,6 +256,7 @@ class EnvConfig(Section):
     control: ControlConfig = ControlConfig()
     episode: EpisodeConfig = EpisodeConfig()
     randomization: RandomizationConfig = RandomizationConfig()
+    terrain: TerrainConfig = TerrainConfig()
 
     @model_validator(mode="after")
     def _steer_channels(self):

@@ -42,18 +42,21 @@ from hopftrack.env.randomization import Randomizer
 from hopftrack.env.rewards import RewardInputs, reward_terms, total_reward
 from hopftrack.env.sensors import SensorModel
 from hopftrack.env.state import RobotState
+from hopftrack.env.terrain import Terrain
 from hopftrack.env.termination import fallen
 from hopftrack.errors import UsageError
 from hopftrack.robot import Robot, load_robot
 
 
 def robot_for(cfg: EnvConfig) -> Robot:
-    """Our Go1 with the config's servo gains, timestep and ground friction."""
+    """Our Go1 with the config's servo gains, timestep, sensors, ground (the terrain's heightfield
+    with ``terrain``) and ground friction."""
     p = cfg.physics
-    robot = load_robot(kp=p.kp, kd=p.kd, timestep=p.timestep, robot_sensors=cfg.sensors.estimator)
+    robot = load_robot(kp=p.kp, kd=p.kd, timestep=p.timestep, robot_sensors=cfg.sensors.estimator,
+                       terrain=cfg.terrain.grid() if cfg.terrain.active else None)
     if p.friction is not None:  # the floor's friction decides every floor contact (geom priority)
         m = robot.model
-        floor = int(np.flatnonzero(m.geom_type == mujoco.mjtGeom.mjGEOM_PLANE)[0])
+        floor = robot.ground_geom
         m.geom_friction[floor, 0] = p.friction
         m.geom_priority[floor] = int(m.geom_priority.max()) + 1
     return robot
@@ -118,6 +121,12 @@ class LocomotionEnv:
         self.sensor_model = SensorModel(config.sensors, self.physics, self.state, self.dt) if config.sensors.estimator else None
         self._readings: dict | None = None  # the sensor model's last reading
         self._fresh = np.ones(n, bool)  # envs reset since their last step (latency buffer restarts)
+        self.terrain = None
+        if config.terrain.active:
+            try:
+                self.terrain = Terrain(config.terrain, self.physics, self.robot, self.rng)
+            except ValueError as exc:
+                raise UsageError(str(exc)) from None
         self.reset_all()
 
     # ---------------------------------------------------------------------------- resets
@@ -201,6 +210,9 @@ class LocomotionEnv:
         qpos = np.tile(r.home_qpos, (envs.size, 1))
         qpos[:, r.qpos_adr] += self.rng.uniform(-1, 1, (envs.size, 12)) * self.cfg.episode.init_joint_noise
         self.physics.set_state(envs, qpos, np.zeros((envs.size, r.model.nv)))
+        if self.terrain is not None:  # the start pad is flat at height 0: the pose stands as on the plane
+            self.terrain.reset(envs, self.rng)
+            self.terrain.start_x[envs] = self.state.base_pos[envs, 0]
         self.target_speed[envs] = self.draw_targets(envs)
         self.target_steer[envs] = self.draw_steer(envs)
         self.episode_length[envs] = 0
@@ -242,6 +254,8 @@ class LocomotionEnv:
             out |= self.randomizer.get_state() | {"fresh": self._fresh.copy()}
         if self.sensor_model is not None:
             out |= self.sensor_model.get_state()
+        if self.terrain is not None:
+            out |= self.terrain.get_state()
         return out
 
     def set_state(self, s: dict) -> None:
@@ -265,15 +279,23 @@ class LocomotionEnv:
             self._fresh[:] = a(s["fresh"])
         if self.sensor_model is not None:
             self.sensor_model.set_state(s, a)
+        if self.terrain is not None:
+            self.terrain.set_state(s, a)
 
     # ---------------------------------------------------------------------------- observation
     def reference_speed(self) -> np.ndarray:
         return self.control.reference_speed()
 
+    def base_height(self) -> np.ndarray:
+        """The trunk origin's height above the ground under it (m): above the plane, or above the
+        terrain (:meth:`hopftrack.env.terrain.Terrain.height_at`)."""
+        pos = self.state.base_pos
+        return pos[:, 2] if self.terrain is None else pos[:, 2] - self.terrain.height_at(pos[:, :2])
+
     def true_state(self) -> dict[str, np.ndarray]:
         """The simulator's true trunk and joint state, per env (:data:`hopftrack.control.SENSORS`)."""
         st = self.state
-        return {"base_linvel": st.base_linvel, "base_height": st.base_pos[:, 2], "rpy": st.rpy,
+        return {"base_linvel": st.base_linvel, "base_height": self.base_height(), "rpy": st.rpy,
                 "base_angvel": st.base_angvel, "joint_pos": st.joint_pos, "joint_vel": st.joint_vel}
 
     def sensors(self) -> dict[str, np.ndarray]:
@@ -363,11 +385,14 @@ class LocomotionEnv:
                 self.target_speed[idx] = self.draw_targets(idx)
                 self.target_steer[idx] = self.draw_steer(idx)
 
-    def _auto_reset(self, ended: np.ndarray, info: dict) -> None:
+    def _auto_reset(self, ended: np.ndarray, fell: np.ndarray, info: dict) -> None:
         done = np.flatnonzero(ended)
         if done.size:
             info["final_obs"] = self.observation()[done]
             info["final_envs"] = done
+            if self.terrain is not None:  # the curriculum: how far the ending episodes walked
+                walked = self.state.base_pos[done, 0] - self.terrain.start_x[done]
+                self.terrain.update_levels(done, walked, fell[done], self.rng)
             self._reset(done)
 
     def step(self, action: np.ndarray):
@@ -380,9 +405,12 @@ class LocomotionEnv:
         rpy = st.rpy
         yaw_error = wrap_angle(rpy[:, 2] - self.yaw0)
         terms, reward = self._rewards(v_r, v_ref, rpy, yaw_error, broken)
-        fell = fallen(st.base_pos[:, 2], rpy, st.body_contact, self.cfg.episode.fall) & ~broken
+        fell = fallen(self.base_height(), rpy, st.body_contact, self.cfg.episode.fall) & ~broken
         terminated = fell | broken
         truncated = (self.episode_length >= self.cfg.episode.length) & ~terminated
+        if self.terrain is not None:  # leaving the lane ends the episode as a time-out
+            self.terrain.commanded += self.target_speed * self.dt
+            truncated |= self.terrain.off_lane(st.base_pos[:, :2]) & ~terminated
         info = {
             "reward_terms": terms,
             "v_robot": v_r.copy(),
@@ -404,7 +432,9 @@ class LocomotionEnv:
         }
         self.nan_resets += int(broken.sum())
         self._update_commands(terminated | truncated)
-        self._auto_reset(terminated | truncated, info)
+        if self.terrain is not None:
+            info["terrain_level"] = self.terrain.level.copy()
+        self._auto_reset(terminated | truncated, fell | broken, info)
         obs, noisy = self.observe(terminated | truncated)
         if self.asymmetric:
             info["critic_obs"] = obs  # the clean observation, for an asymmetric critic

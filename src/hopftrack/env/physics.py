@@ -8,6 +8,7 @@ resetting an env is writing its row.
 
 from __future__ import annotations
 
+import copy
 import os
 
 import mujoco
@@ -44,6 +45,15 @@ class BatchedPhysics:
         self._scratch = self._datas[0]
         self._qpos = slice(1, 1 + m.nq)
         self._qvel = slice(1 + m.nq, 1 + m.nq + m.nv)
+
+    def own_models(self) -> list:
+        """Gives each env its own copy of the model (randomised dynamics, its own terrain): the
+        per-env models, made once."""
+        if self.num_envs > 1 and self.models[0] is self.models[1]:
+            self.models = [copy.copy(self.model) for _ in range(self.num_envs)]
+        elif self.num_envs == 1 and self.models[0] is self.model:
+            self.models = [copy.copy(self.model)]
+        return self.models
 
     # -- views -------------------------------------------------------------------------------
     @property

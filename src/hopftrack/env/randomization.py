@@ -24,10 +24,8 @@ Commands that change mid-episode are ``env.command.resample_steps``.
 
 from __future__ import annotations
 
-import copy
 from typing import Literal
 
-import mujoco
 import numpy as np
 from pydantic import Field, field_validator
 
@@ -103,12 +101,11 @@ class Randomizer:
     def __init__(self, cfg: RandomizationConfig, physics, robot, control_dt: float):
         self.cfg, self.physics, self.robot, self.dt = cfg, physics, robot, control_dt
         n, m = physics.num_envs, physics.model
-        self.floor = int(np.flatnonzero(m.geom_type == mujoco.mjtGeom.mjGEOM_PLANE)[0])
+        self.floor = robot.ground_geom
         self.trunk = robot.trunk_body
         self.act = robot.actuator
         if cfg.dynamics:  # one model per env; mujoco.rollout steps each data with its own
-            physics.models = [copy.copy(m) for _ in range(n)]
-            for mi in physics.models:
+            for mi in physics.own_models():
                 mi.geom_priority[self.floor] = int(m.geom_priority.max()) + 1
         self.nominal = {"friction": float(m.geom_friction[self.floor, 0]), "mass": float(m.body_mass[self.trunk]),
                         "ipos": m.body_ipos[self.trunk].copy(), "kp": robot.kp, "kd": robot.kd,

@@ -92,6 +92,7 @@ class Robot:
     home_qpos: np.ndarray  # (nq,) standing state
     standing_height: float
     changes: tuple[str, ...] = ()  # what load_robot changed in the file to apply our physics settings
+    ground_geom: int = -1  # the geom the contact sensors read as the ground (the floor plane or the terrain)
 
     # ---- mirror maps (left <-> right), the only place they are defined -------------------
     @property
@@ -181,18 +182,44 @@ def default_xml() -> str:
     return str(resources.files("hopftrack.robot").joinpath("go1.xml"))
 
 
-def _add_sensors(spec: mujoco.MjSpec, trunk: str, bodies: dict, actuators: list[str], robot_sensors: bool) -> None:
-    """Adds hopftrack's sensors (see the module docstring) to ``spec``."""
-    trunk_body = spec.body(trunk)
-    trunk_body.add_site(name="hopftrack_base", pos=[0, 0, 0])
+TERRAIN_GEOM = "hopftrack_terrain"
+
+
+def _add_ground(spec: mujoco.MjSpec, terrain) -> str:
+    """The ground's geom name: the file's floor plane (one is added if it has none), or, with
+    ``terrain`` (a :class:`hopftrack.env.terrain.TerrainGrid`), a heightfield geom of that grid
+    (heights 0 until the env writes them) that takes over the plane's contacts and friction; the
+    plane then no longer collides and lies under the lowest ground."""
     floor = "hopftrack_floor"
     if not any(g.type == mujoco.mjtGeom.mjGEOM_PLANE for g in spec.geoms):
-        spec.worldbody.add_geom(name=floor, type=mujoco.mjtGeom.mjGEOM_PLANE, size=[0, 0, 0.05])
+        plane = spec.worldbody.add_geom(name=floor, type=mujoco.mjtGeom.mjGEOM_PLANE, size=[0, 0, 0.05])
     else:
         plane = next(g for g in spec.geoms if g.type == mujoco.mjtGeom.mjGEOM_PLANE)
         if not plane.name:
             plane.name = floor
-        floor = plane.name
+    if terrain is None:
+        return plane.name
+    from hopftrack.env.terrain import HEIGHT_RANGE
+
+    size = terrain.mjcf_size()
+    field = spec.add_hfield(name=TERRAIN_GEOM, nrow=terrain.nrow, ncol=terrain.ncol, size=size)
+    field.userdata = list(np.full(terrain.nrow * terrain.ncol, -HEIGHT_RANGE[0] / size[2]))
+    cx, cy = terrain.center
+    geom = spec.worldbody.add_geom(name=TERRAIN_GEOM, type=mujoco.mjtGeom.mjGEOM_HFIELD, hfieldname=TERRAIN_GEOM,
+                                   pos=[cx, cy, HEIGHT_RANGE[0]])
+    for attr in ("contype", "conaffinity", "condim", "friction", "priority", "solref", "solimp", "material"):
+        setattr(geom, attr, getattr(plane, attr))
+    plane.contype = plane.conaffinity = 0
+    plane.pos = [plane.pos[0], plane.pos[1], HEIGHT_RANGE[0] - 0.01]
+    return TERRAIN_GEOM
+
+
+def _add_sensors(spec: mujoco.MjSpec, trunk: str, bodies: dict, actuators: list[str], robot_sensors: bool,
+                 floor: str) -> None:
+    """Adds hopftrack's sensors (see the module docstring) to ``spec``; the contact sensors read
+    contacts with the geom ``floor``."""
+    trunk_body = spec.body(trunk)
+    trunk_body.add_site(name="hopftrack_base", pos=[0, 0, 0])
 
     def contact(name: str, body: str) -> None:
         spec.add_sensor(
@@ -243,6 +270,7 @@ def load_robot(
     kd: float = DEFAULT_KD,
     timestep: float = DEFAULT_TIMESTEP,
     robot_sensors: bool = False,
+    terrain=None,
 ) -> Robot:
     """Loads a 12-joint quadruped MJCF and adds hopftrack's sensors.
 
@@ -252,10 +280,11 @@ def load_robot(
     must be driven by exactly one actuator; position actuators get the gains ``kp``/``kd``.
     The nominal pose defaults to ab/ad +-0.1 (right +, left -), thigh ``theta0``, knee
     ``-2 theta0``: the foot then stands under the hip. ``robot_sensors`` adds the accelerometer
-    and the foot force sensors.
+    and the foot force sensors. ``terrain`` (a :class:`hopftrack.env.terrain.TerrainGrid`)
+    puts a heightfield in place of the floor plane (:func:`_add_ground`).
 
     Steps: :func:`_check_arguments`, :func:`_parse`, :func:`_find_parts` (trunk, leg bodies,
-    actuators), :func:`_add_sensors`, compile, :func:`_set_servo_gains`, :func:`_sensor_slices`,
+    actuators), :func:`_add_ground`, :func:`_add_sensors`, compile, :func:`_set_servo_gains`, :func:`_sensor_slices`,
     :func:`_standing_pose`.
     """
     path = default_xml() if path is None else os.fspath(path)
@@ -263,7 +292,8 @@ def load_robot(
     _check_arguments(path, joint_map, kp, kd, timestep)
     spec = _parse(path)
     trunk, bodies, act_names = _find_parts(spec, path, joint_map)
-    _add_sensors(spec, trunk, bodies, act_names, robot_sensors)
+    ground = _add_ground(spec, terrain)
+    _add_sensors(spec, trunk, bodies, act_names, robot_sensors, ground)
     changes = _apply_physics(spec, joint_map, timestep)
     model = spec.compile()
     jid = [model.joint(joint_map[n]).id for n in JOINT_NAMES]
@@ -283,7 +313,7 @@ def load_robot(
         thigh_sign=-1.0, knee_sign=-1.0, kp=float(kp), kd=float(kd),
         substeps=int(round(CONTROL_DT / timestep)), qpos_adr=qpos_adr.copy(), qvel_adr=model.jnt_dofadr[jid].copy(),
         actuator=aid, sensor=_sensor_slices(model), trunk_body=trunk_id, home_qpos=home, standing_height=height,
-        changes=tuple(changes),
+        changes=tuple(changes), ground_geom=model.geom(ground).id,
     )
 
 

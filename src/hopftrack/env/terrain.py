@@ -1,0 +1,388 @@
+"""Terrain: one MuJoCo heightfield per env, a terrain type and a difficulty level per env, and the
+curriculum that moves each env to harder ground as it succeeds (legged_gym's ``terrain_levels``).
+
+Off by default (``env.terrain.types`` empty: the flat plane, every number as before). On, the robot
+model gets a heightfield geom (``hopftrack_terrain``) in place of the floor plane, and each env its
+own ``MjModel`` copy whose heightfield data is the env's own ground, drawn anew at every reset:
+
+* the ground is a lane along +x (the direction the robot walks): it covers x in
+  [-``BACK``, ``length``] and y in [-``width``/2, ``width``/2] on a grid of ``resolution``; the
+  first ``start_pad`` metres around the start are flat at height 0 (the robot starts standing at
+  the origin, as on the plane);
+* each env has a type (a share of the envs per type, as legged_gym's terrain columns) and a level
+  ``0 .. levels - 1``; the difficulty is ``d = (level + 1) / levels`` and each type's profile
+  function (the registry :data:`TERRAIN_TYPES`) makes its ground at ``d``:
+
+========  ===============================================================================
+type      ground at difficulty d
+========  ===============================================================================
+flat      height 0
+slope     slopes of ``d * slope_max`` degrees, up and down, sections of 3-6 m between 1-2 m flats
+rough     uniform height noise in [0, ``d * roughness_max``] on a 0.1 m grid (bilinear between)
+steps     flat blocks 1-2 m long whose heights move by +-``d * step_max`` (a step up or down)
+stairs    4-8 steps of riser ``lerp(stair_riser, d)`` and tread in ``stair_tread``, up then down
+          (or down then up), 1.5-2.5 m landings
+========  ===============================================================================
+
+* the curriculum (``curriculum``): at the end of an episode an env that fell goes one level down;
+  one that walked at least ``promote_fraction`` of its commanded distance (and was commanded at
+  least ``PROMOTE_MIN_DISTANCE``) goes one up; past the top level it draws a random level (so the
+  top envs do not forget the easier ground);
+* "height" is relative to the ground under the trunk (:meth:`Terrain.height_at`): the critic's
+  base height and the fall criterion's read it; the robot's own estimator measures it from the
+  stance feet, as on flat ground. Leaving the lane (0.5 m from its edge) ends an episode as a
+  time-out, not a fall.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Callable
+
+import mujoco
+import numpy as np
+from pydantic import Field, field_validator, model_validator
+
+from hopftrack.config import Section
+
+#: Metres of ground behind the start; the lowest and highest ground height (m) the heightfield holds.
+BACK = 1.5
+HEIGHT_RANGE = (-2.0, 2.0)
+#: An episode must have been commanded at least this distance (m) for its success to promote it.
+PROMOTE_MIN_DISTANCE = 1.0
+#: How close (m) to the lane's edge the trunk may come before the episode ends as a time-out.
+EDGE_MARGIN = 0.5
+#: The rough ground's noise grid (m).
+ROUGH_CELL = 0.1
+
+
+class TerrainConfig(Section):
+    """Uneven ground (``hopftrack.env.terrain``; off: the flat plane)."""
+
+    types: dict[str, float] = {}
+    """terrain type -> share of the envs, e.g. {"slope": 1, "rough": 1, "stairs": 1} (types: flat, slope, rough,
+    steps, stairs; empty: the flat plane)"""
+    levels: int = Field(10, ge=1, le=100)
+    """difficulty levels per type: level k has difficulty (k + 1) / levels"""
+    init_level: int = Field(0, ge=0, le=99)
+    """each env starts at a level drawn from 0 .. init_level"""
+    curriculum: bool = True
+    """move an env one level up when it walks its commanded distance, one down when it falls"""
+    promote_fraction: float = Field(0.5, gt=0.0, le=1.0)
+    """fraction of the commanded distance an episode must walk to go one level up"""
+    length: float = Field(24.0, ge=4.0, le=200.0)
+    """m of ground ahead of the start"""
+    width: float = Field(4.0, ge=2.0, le=50.0)
+    """m, the lane's width"""
+    resolution: float = Field(0.04, ge=0.01, le=0.2)
+    """m between heightfield points"""
+    start_pad: float = Field(1.0, ge=0.3, le=10.0)
+    """m of flat ground ahead of the start"""
+    slope_max: float = Field(15.0, ge=0.0, le=35.0)
+    """degrees, the slope at the top level"""
+    roughness_max: float = Field(0.04, ge=0.0, le=0.3)
+    """m, peak-to-peak height noise at the top level"""
+    step_max: float = Field(0.08, ge=0.0, le=0.3)
+    """m, the step height at the top level"""
+    stair_riser: tuple[float, float] = (0.05, 0.10)
+    """m, the stairs' riser at difficulty 0 and at the top level"""
+    stair_tread: tuple[float, float] = (0.25, 0.35)
+    """m, the stairs' tread, uniform in [lo, hi] per staircase"""
+
+    @field_validator("types")
+    @classmethod
+    def _known_types(cls, v):
+        for name, share in v.items():
+            if name not in TERRAIN_TYPES:
+                raise ValueError(f"unknown terrain type {name!r}; choose from {', '.join(TERRAIN_TYPES)}")
+            if not (np.isfinite(share) and share >= 0):
+                raise ValueError(f"terrain share {name}={share}: must be a number >= 0")
+        if v and sum(v.values()) <= 0:
+            raise ValueError("terrain shares sum to 0; give at least one type a share > 0")
+        return v
+
+    @field_validator("stair_riser", "stair_tread")
+    @classmethod
+    def _range(cls, v):
+        if not (0 < v[0] <= v[1] <= 1.0):
+            raise ValueError(f"{list(v)}: need 0 < lo <= hi <= 1 m")
+        return v
+
+    @model_validator(mode="after")
+    def _init_level(self):
+        if self.init_level >= self.levels:
+            raise ValueError(f"terrain.init_level {self.init_level} must be below terrain.levels {self.levels}")
+        return self
+
+    @property
+    def active(self) -> bool:
+        return bool(self.types)
+
+    def grid(self) -> "TerrainGrid":
+        return TerrainGrid.of(self)
+
+
+@dataclasses.dataclass(frozen=True)
+class TerrainGrid:
+    """The heightfield's geometry: ``nrow`` points along y, ``ncol`` along x (MuJoCo's order:
+    ``data[r * ncol + c]`` is the height at ``x = x0 + c * res``, ``y = y0 + r * res``)."""
+
+    nrow: int
+    ncol: int
+    res: float
+    x0: float
+    y0: float
+
+    @classmethod
+    def of(cls, cfg: TerrainConfig) -> "TerrainGrid":
+        ncol = int(round((cfg.length + BACK) / cfg.resolution)) + 1
+        nrow = int(round(cfg.width / cfg.resolution)) + 1
+        return cls(nrow=nrow, ncol=ncol, res=cfg.resolution, x0=-BACK, y0=-(nrow - 1) * cfg.resolution / 2)
+
+    @property
+    def x(self) -> np.ndarray:
+        return self.x0 + self.res * np.arange(self.ncol)
+
+    @property
+    def y(self) -> np.ndarray:
+        return self.y0 + self.res * np.arange(self.nrow)
+
+    @property
+    def half_size(self) -> tuple[float, float]:
+        return (self.ncol - 1) * self.res / 2, (self.nrow - 1) * self.res / 2
+
+    @property
+    def center(self) -> tuple[float, float]:
+        hx, hy = self.half_size
+        return self.x0 + hx, self.y0 + hy
+
+    def mjcf_size(self) -> list[float]:
+        """MuJoCo's hfield size: (radius x, radius y, elevation range, base depth)."""
+        hx, hy = self.half_size
+        return [hx, hy, HEIGHT_RANGE[1] - HEIGHT_RANGE[0], 0.1]
+
+
+# ------------------------------------------------------------------------------ profiles
+def _segments(rng, x_start: float, x_end: float, lengths: tuple[float, float]):
+    """Consecutive segment starts from x_start to past x_end, lengths uniform in ``lengths``."""
+    out, x = [], x_start
+    while x < x_end:
+        out.append(x)
+        x += rng.uniform(*lengths)
+    return np.array(out + [x])
+
+
+def flat_ground(d, cfg, g, rng):
+    """Height 0."""
+    return np.zeros((g.nrow, g.ncol))
+
+
+def slope_ground(d, cfg, g, rng):
+    """Slopes of d * slope_max degrees, up and down in turn (the first direction drawn), 3-6 m
+    long, with 1-2 m flats between them."""
+    grade = np.tan(np.radians(d * cfg.slope_max))
+    x = g.x
+    sign = rng.choice([-1.0, 1.0])
+    knots_x, knots_h = [g.x0, cfg.start_pad], [0.0, 0.0]
+    h = 0.0
+    while knots_x[-1] < x[-1]:
+        run = rng.uniform(3.0, 6.0)
+        h += sign * grade * run
+        knots_x.append(knots_x[-1] + run)
+        knots_h.append(h)
+        flat = rng.uniform(1.0, 2.0)
+        knots_x.append(knots_x[-1] + flat)
+        knots_h.append(h)
+        sign = -sign
+    prof = np.interp(x, knots_x, knots_h)
+    return np.tile(prof, (g.nrow, 1))
+
+
+def rough_ground(d, cfg, g, rng):
+    """Uniform height noise in [0, d * roughness_max] on a ROUGH_CELL grid, bilinear between
+    its points; flat (0) on the start pad, rising to full noise over one cell after it."""
+    r = d * cfg.roughness_max
+    cx = np.arange(g.x0, g.x[-1] + 2 * ROUGH_CELL, ROUGH_CELL)
+    cy = np.arange(g.y0, g.y[-1] + 2 * ROUGH_CELL, ROUGH_CELL)
+    coarse = rng.uniform(0.0, r, (cy.size, cx.size))
+    fx = np.interp(g.x, cx, np.arange(cx.size))
+    fy = np.interp(g.y, cy, np.arange(cy.size))
+    ix, iy = np.minimum(fx.astype(int), cx.size - 2), np.minimum(fy.astype(int), cy.size - 2)
+    tx, ty = fx - ix, fy - iy
+    c = coarse
+    h = ((1 - ty)[:, None] * ((1 - tx) * c[iy][:, ix] + tx * c[iy][:, ix + 1])
+         + ty[:, None] * ((1 - tx) * c[iy + 1][:, ix] + tx * c[iy + 1][:, ix + 1]))
+    ramp = np.clip((g.x - cfg.start_pad) / ROUGH_CELL, 0.0, 1.0)
+    return h * ramp
+
+
+def step_ground(d, cfg, g, rng):
+    """Flat blocks 1-2 m long after the start pad; from one block to the next the height moves by
+    +-d * step_max (a step up or down, drawn; held within [-1, 1] step of the start)."""
+    s = d * cfg.step_max
+    edges = _segments(rng, cfg.start_pad, g.x[-1], (1.0, 2.0))
+    level, heights = 0, []
+    for _ in edges[:-1]:
+        move = rng.choice([-1, 1]) if abs(level) < 1 else -level
+        level += move
+        heights.append(level * s)
+    idx = np.searchsorted(edges, g.x, side="right") - 1
+    prof = np.where(idx >= 0, np.asarray(heights + [0.0])[np.clip(idx, 0, len(heights))], 0.0)
+    return np.tile(prof, (g.nrow, 1))
+
+
+def stair_ground(d, cfg, g, rng):
+    """Staircases after the start pad: 4-8 steps of riser lerp(stair_riser, d) and a tread drawn
+    from stair_tread, up then down (or down then up, drawn), landings of 1.5-2.5 m between."""
+    lo, hi = cfg.stair_riser
+    riser = lo + d * (hi - lo)
+    x = g.x
+    prof = np.zeros_like(x)
+    pos, h = cfg.start_pad, 0.0
+    sign = rng.choice([-1.0, 1.0])
+    while pos < x[-1]:
+        n, tread = int(rng.integers(4, 9)), rng.uniform(*cfg.stair_tread)
+        for direction in (sign, -sign):
+            for _ in range(n):
+                h += direction * riser
+                prof[x >= pos] = h
+                pos += tread
+            pos += rng.uniform(1.5, 2.5)  # the landing
+    return np.tile(prof, (g.nrow, 1))
+
+
+@dataclasses.dataclass(frozen=True)
+class TerrainType:
+    name: str
+    ground: Callable
+    """(difficulty, TerrainConfig, TerrainGrid, rng) -> heights (nrow, ncol)"""
+    meaning: str
+
+
+#: The terrain types, by name (the table of the module docstring).
+TERRAIN_TYPES = {t.name: t for t in (
+    TerrainType("flat", flat_ground, "height 0"),
+    TerrainType("slope", slope_ground, "slopes up and down of d x slope_max degrees"),
+    TerrainType("rough", rough_ground, "height noise in [0, d x roughness_max]"),
+    TerrainType("steps", step_ground, "steps up and down of d x step_max"),
+    TerrainType("stairs", stair_ground, "stairs up and down, riser lerp(stair_riser, d)"),
+)}
+
+
+def difficulty(level, levels: int):
+    """``d = (level + 1) / levels``: level 0 is already a little uneven, the top level is the
+    config's maximum."""
+    return (np.asarray(level) + 1.0) / levels
+
+
+# ------------------------------------------------------------------------------ the envs' ground
+class Terrain:
+    """The ground of a batch of envs: per env a type, a level and its heightfield (written into
+    the env's own ``MjModel``), the curriculum, and height lookups."""
+
+    def __init__(self, cfg: TerrainConfig, physics, robot, rng: np.random.Generator):
+        self.cfg, self.physics = cfg, physics
+        self.grid = g = cfg.grid()
+        m = robot.model
+        self.hfield = int(m.geom_dataid[robot.ground_geom])
+        if robot.ground_geom < 0 or m.geom_type[robot.ground_geom] != mujoco.mjtGeom.mjGEOM_HFIELD or (
+                int(m.hfield_nrow[self.hfield]), int(m.hfield_ncol[self.hfield])) != (g.nrow, g.ncol):
+            raise ValueError("the robot model's ground is not this terrain's heightfield; build the robot with "
+                             "hopftrack.env.robot_for(config)")
+        self.adr = int(m.hfield_adr[self.hfield])
+        self.scale = float(m.hfield_size[self.hfield, 2])
+        physics.own_models()
+        n = physics.num_envs
+        self.names = tuple(TERRAIN_TYPES)
+        shares = np.array([cfg.types.get(name, 0.0) for name in self.names])
+        # legged_gym's columns: env i's type by its place in the batch, in proportion to the shares
+        edges = np.cumsum(shares) / shares.sum()
+        self.type = np.searchsorted(edges, (np.arange(n) + 0.5) / n).astype(np.int64)
+        self.level = rng.integers(0, cfg.init_level + 1, n)
+        self.seed = np.zeros(n, dtype=np.int64)
+        self.heights = np.zeros((n, g.nrow, g.ncol), np.float32)
+        self.start_x = np.zeros(n)
+        self.commanded = np.zeros(n)  # m, the commanded distance of the episode so far
+        self.held = False
+
+    # -- levels ---------------------------------------------------------------------------
+    def hold(self, types, levels) -> None:
+        """Fixes each env's type (names) and level (the evaluation's grid); the curriculum stops."""
+        types = np.broadcast_to(np.asarray(types), (self.physics.num_envs,))
+        levels = np.broadcast_to(np.asarray(levels, dtype=np.int64), (self.physics.num_envs,))
+        bad = [t for t in types if t not in TERRAIN_TYPES]
+        if bad:
+            raise ValueError(f"unknown terrain type {bad[0]!r}; choose from {', '.join(TERRAIN_TYPES)}")
+        if np.any(levels < 0) or np.any(levels >= self.cfg.levels):
+            raise ValueError(f"terrain level must be in 0..{self.cfg.levels - 1}")
+        self.type = np.array([self.names.index(t) for t in types], dtype=np.int64)
+        self.level = levels.copy()
+        self.held = True
+
+    def update_levels(self, envs, distance, fell, rng: np.random.Generator) -> None:
+        """The curriculum at the end of the episodes of ``envs``: ``distance`` walked (m, along x)
+        and whether each fell."""
+        if self.held or not self.cfg.curriculum or envs.size == 0:
+            return
+        cmd = self.commanded[envs]
+        up = ~fell & (cmd >= PROMOTE_MIN_DISTANCE) & (distance >= self.cfg.promote_fraction * cmd)
+        level = self.level[envs] + up.astype(np.int64) - fell.astype(np.int64)
+        top = level >= self.cfg.levels
+        level[top] = rng.integers(0, self.cfg.levels, int(top.sum()))
+        self.level[envs] = np.clip(level, 0, self.cfg.levels - 1)
+
+    # -- ground ---------------------------------------------------------------------------
+    def reset(self, envs: np.ndarray, rng: np.random.Generator) -> None:
+        """New ground for ``envs`` at their type and level (a seed per env from ``rng``)."""
+        if envs.size == 0:
+            return
+        self.seed[envs] = rng.integers(0, 2 ** 62, envs.size)
+        self._build(envs)
+        self.commanded[envs] = 0.0
+
+    def _build(self, envs) -> None:
+        lo, hi = HEIGHT_RANGE
+        for i in envs:
+            t = TERRAIN_TYPES[self.names[self.type[i]]]
+            h = t.ground(float(difficulty(self.level[i], self.cfg.levels)), self.cfg, self.grid,
+                         np.random.default_rng(int(self.seed[i])))
+            self.heights[i] = np.clip(h, lo, hi)
+            self.physics.models[i].hfield_data[self.adr:self.adr + h.size] = (self.heights[i].ravel() - lo) / self.scale
+
+    def height_at(self, xy: np.ndarray, envs=None) -> np.ndarray:
+        """Ground height (m) under the points ``xy`` (N, 2), one per env (bilinear, as MuJoCo's
+        heightfield between its points; outside the lane: the nearest edge point's)."""
+        g = self.grid
+        envs = np.arange(len(xy)) if envs is None else envs
+        fx = np.clip((xy[:, 0] - g.x0) / g.res, 0, g.ncol - 1 - 1e-9)
+        fy = np.clip((xy[:, 1] - g.y0) / g.res, 0, g.nrow - 1 - 1e-9)
+        ix, iy = fx.astype(int), fy.astype(int)
+        tx, ty = fx - ix, fy - iy
+        h = self.heights
+        return ((1 - ty) * ((1 - tx) * h[envs, iy, ix] + tx * h[envs, iy, ix + 1])
+                + ty * ((1 - tx) * h[envs, iy + 1, ix] + tx * h[envs, iy + 1, ix + 1]))
+
+    def ground_slope(self, xy: np.ndarray, envs=None) -> np.ndarray:
+        """The ground's grade dh/dx (along the lane) under ``xy``, over +-0.2 m."""
+        dx = np.array([0.2, 0.0])
+        return (self.height_at(xy + dx, envs) - self.height_at(xy - dx, envs)) / 0.4
+
+    def off_lane(self, xy: np.ndarray) -> np.ndarray:
+        """Whether the trunk has come within EDGE_MARGIN of the lane's edge."""
+        g = self.grid
+        return ((xy[:, 0] < g.x0 + EDGE_MARGIN) | (xy[:, 0] > g.x[-1] - EDGE_MARGIN)
+                | (np.abs(xy[:, 1]) > -g.y0 - EDGE_MARGIN))
+
+    # -- checkpoints ------------------------------------------------------------------------
+    def get_state(self) -> dict:
+        return {"terrain_type": self.type.copy(), "terrain_level": self.level.copy(),
+                "terrain_seed": self.seed.copy(), "terrain_start_x": self.start_x.copy(),
+                "terrain_commanded": self.commanded.copy()}
+
+    def set_state(self, s: dict, a) -> None:
+        self.type[:] = a(s["terrain_type"])
+        self.level[:] = a(s["terrain_level"])
+        self.seed[:] = a(s["terrain_seed"])
+        self.start_x[:] = a(s["terrain_start_x"])
+        self.commanded[:] = a(s["terrain_commanded"])
+        self._build(np.arange(self.physics.num_envs))
