@@ -404,7 +404,12 @@ class LocomotionEnv:
         v_ref = self.reference_speed()
         rpy = st.rpy
         yaw_error = wrap_angle(rpy[:, 2] - self.yaw0)
-        terms, reward = self._rewards(v_r, v_ref, rpy, yaw_error, broken)
+        if self.terrain is None:
+            rpy_ground = rpy
+        else:  # roll and pitch relative to the ground's mean plane (a slope's lean costs nothing)
+            roll_g, pitch_g = self.terrain.tilt(st.base_pos[:, :2], rpy[:, 2])
+            rpy_ground = rpy - np.stack([roll_g, pitch_g, np.zeros_like(roll_g)], axis=1)
+        terms, reward = self._rewards(v_r, v_ref, rpy_ground, yaw_error, broken)
         fell = fallen(self.base_height(), rpy, st.body_contact, self.cfg.episode.fall) & ~broken
         terminated = fell | broken
         truncated = (self.episode_length >= self.cfg.episode.length) & ~terminated
@@ -434,6 +439,8 @@ class LocomotionEnv:
         self._update_commands(terminated | truncated)
         if self.terrain is not None:
             info["terrain_level"] = self.terrain.level.copy()
+            info["v_ground"] = self.terrain.ground_speed(st.base_pos[:, :2], rpy[:, 2],
+                                                         self.physics.qvel[:, st.free_v:st.free_v + 3])
         self._auto_reset(terminated | truncated, fell | broken, info)
         obs, noisy = self.observe(terminated | truncated)
         if self.asymmetric:

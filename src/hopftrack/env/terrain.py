@@ -30,7 +30,10 @@ stairs    4-8 steps of riser ``lerp(stair_riser, d)`` and tread in ``stair_tread
   top envs do not forget the easier ground);
 * "height" is relative to the ground under the trunk (:meth:`Terrain.height_at`): the critic's
   base height and the fall criterion's read it; the robot's own estimator measures it from the
-  stance feet, as on flat ground. Leaving the lane (0.5 m from its edge) ends an episode as a
+  stance feet, as on flat ground. The reward's roll and pitch (``R_roll``, ``R_pitch``) are the
+  trunk's relative to the ground's mean plane (:meth:`Terrain.tilt`): standing square on a slope
+  costs nothing; ``info["v_ground"]`` is the speed along the heading on the ground
+  (:meth:`Terrain.ground_speed`), what the terrain suite scores. Leaving the lane (0.5 m from its edge) ends an episode as a
   time-out, not a fall.
 """
 
@@ -52,6 +55,8 @@ HEIGHT_RANGE = (-2.0, 2.0)
 PROMOTE_MIN_DISTANCE = 1.0
 #: How close (m) to the lane's edge the trunk may come before the episode ends as a time-out.
 EDGE_MARGIN = 0.5
+#: Half the window (m) over which the ground's mean grade is measured (:meth:`Terrain.grade`).
+GRADE_HALF_WINDOW = 0.3
 #: The rough ground's noise grid (m).
 ROUGH_CELL = 0.1
 
@@ -362,10 +367,28 @@ class Terrain:
         return ((1 - ty) * ((1 - tx) * h[envs, iy, ix] + tx * h[envs, iy, ix + 1])
                 + ty * ((1 - tx) * h[envs, iy + 1, ix] + tx * h[envs, iy + 1, ix + 1]))
 
-    def ground_slope(self, xy: np.ndarray, envs=None) -> np.ndarray:
-        """The ground's grade dh/dx (along the lane) under ``xy``, over +-0.2 m."""
-        dx = np.array([0.2, 0.0])
-        return (self.height_at(xy + dx, envs) - self.height_at(xy - dx, envs)) / 0.4
+    def grade(self, xy: np.ndarray, direction: np.ndarray, envs=None, half: float = GRADE_HALF_WINDOW) -> np.ndarray:
+        """The ground's mean grade dh/ds along the unit horizontal ``direction`` (N, 2) under ``xy``:
+        the height difference over +-``half`` m (about a stair's tread, so a staircase has its
+        mean slope, a step or a bump no more than its share)."""
+        d = direction * half
+        return (self.height_at(xy + d, envs) - self.height_at(xy - d, envs)) / (2 * half)
+
+    def tilt(self, xy: np.ndarray, yaw: np.ndarray, envs=None) -> tuple[np.ndarray, np.ndarray]:
+        """(roll, pitch) (rad) a trunk lying on the ground's mean plane under ``xy`` with heading
+        ``yaw`` would have (pitch < 0 nose up, going uphill; roll > 0 left side up)."""
+        fwd = np.stack([np.cos(yaw), np.sin(yaw)], axis=1)
+        left = np.stack([-np.sin(yaw), np.cos(yaw)], axis=1)
+        return np.arctan(self.grade(xy, left, envs)), -np.arctan(self.grade(xy, fwd, envs))
+
+    def ground_speed(self, xy: np.ndarray, yaw: np.ndarray, world_velocity: np.ndarray, envs=None) -> np.ndarray:
+        """The trunk's speed along its heading on the ground (m/s): the world velocity projected on
+        the unit vector of the heading, tangent to the ground's mean plane (on flat ground: the
+        horizontal velocity along the heading)."""
+        fwd = np.stack([np.cos(yaw), np.sin(yaw)], axis=1)
+        g = self.grade(xy, fwd, envs)
+        t = np.concatenate([fwd, g[:, None]], axis=1) / np.sqrt(1.0 + g ** 2)[:, None]
+        return np.sum(world_velocity * t, axis=1)
 
     def off_lane(self, xy: np.ndarray) -> np.ndarray:
         """Whether the trunk has come within EDGE_MARGIN of the lane's edge."""
