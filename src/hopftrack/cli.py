@@ -51,11 +51,14 @@ def _robot_args(p: argparse.ArgumentParser) -> None:
                    help="JSON object (or file) mapping FR_hip..RL_calf to the file's joint names")
 
 
-def load_robot_from_args(args, physics=None):
+def load_robot_from_args(args, physics=None, **kw):
+    """The --robot file with the physics settings (``physics``) and ``load_robot``'s ``kw``
+    (``terrain``, ``robot_sensors``)."""
     from hopftrack.robot import load_robot
 
     joint_map = parse_joint_map(args.joint_map)
-    kw = {} if physics is None else {"kp": physics.kp, "kd": physics.kd, "timestep": physics.timestep}
+    if physics is not None:
+        kw |= {"kp": physics.kp, "kd": physics.kd, "timestep": physics.timestep}
     return load_robot(args.robot, joint_map, **kw)
 
 
@@ -197,12 +200,13 @@ def cmd_eval(args) -> int:
     from hopftrack.learn.policy import load_policy
 
     speeds = parse_speeds(args.speeds)
-    seconds = check_seconds(args.seconds if args.seconds is not None else (20.0 if args.suite in ("robust", "steer") else 50.0))
+    seconds = check_seconds(args.seconds if args.seconds is not None
+                            else (20.0 if args.suite in ("robust", "steer", "terrain") else 50.0))
     for flag, suffix in (("json", None), ("markdown", None), ("plot", ".png")):
         if getattr(args, flag) is not None:  # --json '' is refused, not ignored
             writable_file(getattr(args, flag), f"--{flag}", suffix)
     if args.plot and not args.suite:
-        raise UsageError("--plot belongs to a suite: add --suite robust, range or steer")
+        raise UsageError("--plot belongs to a suite: add --suite robust, range, steer or terrain")
     check_robot_args(args)
     if args.suite == "steer" and args.policy is None:
         from hopftrack.evaluate.steer import STEER_POLICY
@@ -216,10 +220,26 @@ def cmd_eval(args) -> int:
         print(note, file=sys.stderr)
     robot = None
     if args.robot:
-        robot = load_robot_from_args(args, policy.config.env.physics)
+        grid = None
+        if args.suite == "terrain":
+            from hopftrack.evaluate.terrain import suite_terrain
+
+            grid = suite_terrain().grid()
+        robot = load_robot_from_args(args, policy.config.env.physics, terrain=grid,
+                                     robot_sensors=policy.config.env.sensors.estimator)
         for change in robot.changes:
             print(f"--robot: {change}", file=sys.stderr)
-    if args.suite == "steer":
+    if args.suite == "terrain":
+        from hopftrack.evaluate.terrain import plot_terrain, terrain_suite, terrain_table
+
+        print(f"policy {policy.source} ({policy.config.method}): terrain suite, {seconds:g} s per run",
+              file=sys.stderr)
+        result = terrain_suite(policy, seconds, robot=robot,
+                               progress=lambda part, text: print(f"  {part:<6} {text}", file=sys.stderr, flush=True))
+        table = terrain_table(result)
+        if args.plot:
+            plot_terrain(result, args.plot)
+    elif args.suite == "steer":
         from hopftrack.evaluate.steer import check_steering, plot_tracks, steer_suite, steer_table
 
         check_steering(policy)
@@ -345,6 +365,7 @@ def cmd_demo(args) -> int:
 
     _demo.check_seconds(args.seconds_per_step, args.eval_seconds)
     _demo.check_path(args.path)
+    terrain = None if args.terrain is None else _terrain_arg(args.terrain)
     profile = None if args.profile is None else _demo.parse_profile(args.profile)
     n = len(_demo.DEFAULT_PROFILE) if profile is None else len(profile)
     if args.seconds_per_step * n > MAX_SECONDS:
@@ -359,15 +380,22 @@ def cmd_demo(args) -> int:
 
         args.policy = STEER_POLICY  # the default policy does not steer
     _demo.run_demo(args.policy, args.out, profile, args.seconds_per_step, args.eval_seconds, args.video,
-                   force=args.force, path=args.path)
+                   force=args.force, path=args.path, terrain=terrain)
     return 0
+
+
+def _terrain_arg(text):
+    from hopftrack.env.terrain import TerrainConfig, parse_terrain  # no MuJoCo yet (the GL backend comes first)
+
+    return parse_terrain(text, "--terrain", TerrainConfig().levels)  # the terrain suite's levels
 
 
 def cmd_play(args) -> int:
     from hopftrack.evaluate.play import play
 
     _finite(args.speed, "--speed", -1e9, 1e9)
-    return play(args.policy, speed=args.speed)
+    terrain = None if args.terrain is None else _terrain_arg(args.terrain)
+    return play(args.policy, speed=args.speed, terrain=terrain)
 
 
 def cmd_export(args) -> int:
@@ -550,11 +578,13 @@ def _eval_parser(sub) -> None:
     ev.add_argument("--speeds", metavar="V,V,...", default="0.2,0.4,0.6,0.8,1.0,1.2", help="comma-separated target speeds (m/s)")
     ev.add_argument("--seconds", type=float, default=None, metavar="S", help="seconds per target (default: 50, the paper's; "
                                                                  "20 with --suite)")
-    ev.add_argument("--suite", choices=["robust", "range", "steer"], default=None,
+    ev.add_argument("--suite", choices=["robust", "range", "steer", "terrain"], default=None,
                     help="robust: the protocol under friction, payload, servo gains, latency, noise and pushes; "
                          "range: every target 0-1.5 m/s (the policy's range) and step responses; "
                          "steer: yaw rates and lateral speeds, step changes, turning on the spot, and following "
-                         "two paths (also under the robust conditions); its default policy is go1_steer")
+                         "two paths (also under the robust conditions); its default policy is go1_steer; "
+                         "terrain: slopes, rough ground, steps and stairs at five levels x the speeds, step crossings "
+                         "and stair climbs (docs/terrain.md)")
     ev.add_argument("--json", default=None, metavar="FILE", help="write the results as JSON here")
     ev.add_argument("--markdown", default=None, metavar="FILE", help="write the table as Markdown here")
     ev.add_argument("--plot", default=None, metavar="PNG", help="with --suite: write the suite's plot (PNG) here")
@@ -598,6 +628,10 @@ def _sweep_parser(sub) -> None:
     sw.set_defaults(func=cmd_sweep)
 
 
+TERRAIN_HELP = ("TYPE[:LEVEL]: walk on the terrain suite's ground of that type (slope, rough, steps, stairs, flat) "
+                "at that level (0-9, default 9: 15-degree slopes, 4 cm roughness, 8 cm steps, 10 cm stair risers)")
+
+
 def _demo_parser(sub) -> None:
     """``hopftrack demo``."""
     de = sub.add_parser("demo", help="a policy following a speed profile, the evaluation protocol, plots (and a video)")
@@ -612,6 +646,8 @@ def _demo_parser(sub) -> None:
     de.add_argument("--path", default=None, metavar="COURSE", help="also follow a path with a steering policy (default "
                     "go1_steer): course (20 m, two 90-degree turns and a U-turn) or circle (r 2 m); writes path.png "
                     "and path.json")
+    de.add_argument("--terrain", default=None, metavar="TYPE[:LEVEL]", help=TERRAIN_HELP + "; the speed profile runs "
+                    "there (the protocol stays on flat ground) and terrain.png shows the ground and the track")
     de.set_defaults(func=cmd_demo)
 
 
@@ -620,6 +656,7 @@ def _play_parser(sub) -> None:
     pl = sub.add_parser("play", help="the policy in MuJoCo's interactive viewer; arrow keys set the speed")
     pl.add_argument("--policy", default=None, help=POLICY_HELP)
     pl.add_argument("--speed", type=float, default=0.6, help="initial target speed (m/s)")
+    pl.add_argument("--terrain", default=None, metavar="TYPE[:LEVEL]", help=TERRAIN_HELP)
     pl.set_defaults(func=cmd_play)
 
 

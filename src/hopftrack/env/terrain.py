@@ -42,7 +42,6 @@ from __future__ import annotations
 import dataclasses
 from typing import Callable
 
-import mujoco
 import numpy as np
 from pydantic import Field, field_validator, model_validator
 
@@ -286,6 +285,8 @@ class Terrain:
     the env's own ``MjModel``), the curriculum, and height lookups."""
 
     def __init__(self, cfg: TerrainConfig, physics, robot, rng: np.random.Generator):
+        import mujoco
+
         self.cfg, self.physics = cfg, physics
         self.grid = g = cfg.grid()
         m = robot.model
@@ -309,12 +310,15 @@ class Terrain:
         self.start_x = np.zeros(n)
         self.commanded = np.zeros(n)  # m, the commanded distance of the episode so far
         self.held = False
+        self.fixed_seed: np.ndarray | None = None  # per env, with hold(seed=...)
 
     # -- levels ---------------------------------------------------------------------------
-    def hold(self, types, levels) -> None:
-        """Fixes each env's type (names) and level (the evaluation's grid); the curriculum stops."""
-        types = np.broadcast_to(np.asarray(types), (self.physics.num_envs,))
-        levels = np.broadcast_to(np.asarray(levels, dtype=np.int64), (self.physics.num_envs,))
+    def hold(self, types, levels, seed: int | None = None) -> None:
+        """Fixes each env's type (names) and level (the evaluation's grid); the curriculum stops.
+        With ``seed``, env i's ground is the same at every reset (drawn from ``seed + i``)."""
+        n = self.physics.num_envs
+        types = np.broadcast_to(np.asarray(types), (n,))
+        levels = np.broadcast_to(np.asarray(levels, dtype=np.int64), (n,))
         bad = [t for t in types if t not in TERRAIN_TYPES]
         if bad:
             raise ValueError(f"unknown terrain type {bad[0]!r}; choose from {', '.join(TERRAIN_TYPES)}")
@@ -323,6 +327,7 @@ class Terrain:
         self.type = np.array([self.names.index(t) for t in types], dtype=np.int64)
         self.level = levels.copy()
         self.held = True
+        self.fixed_seed = None if seed is None else int(seed) + np.arange(n)
 
     def update_levels(self, envs, distance, fell, rng: np.random.Generator) -> None:
         """The curriculum at the end of the episodes of ``envs``: ``distance`` walked (m, along x)
@@ -341,7 +346,7 @@ class Terrain:
         """New ground for ``envs`` at their type and level (a seed per env from ``rng``)."""
         if envs.size == 0:
             return
-        self.seed[envs] = rng.integers(0, 2 ** 62, envs.size)
+        self.seed[envs] = rng.integers(0, 2 ** 62, envs.size) if self.fixed_seed is None else self.fixed_seed[envs]
         self._build(envs)
         self.commanded[envs] = 0.0
 
@@ -409,3 +414,23 @@ class Terrain:
         self.start_x[:] = a(s["terrain_start_x"])
         self.commanded[:] = a(s["terrain_commanded"])
         self._build(np.arange(self.physics.num_envs))
+
+
+def parse_terrain(text: str, flag: str = "--terrain", levels: int = 10) -> tuple[str, int]:
+    """``TYPE`` or ``TYPE:LEVEL`` (level 0 .. levels - 1; default the top) -> (type, level), or a
+    UsageError naming the choices."""
+    from hopftrack.errors import UsageError
+
+    kind, _, level = str(text).partition(":")
+    if kind not in TERRAIN_TYPES:
+        raise UsageError(f"{flag} {text!r}: unknown terrain type {kind!r}; choose from {', '.join(TERRAIN_TYPES)} "
+                         f"(TYPE or TYPE:LEVEL, level 0-{levels - 1})")
+    if not level:
+        return kind, levels - 1
+    try:
+        k = int(level)
+    except ValueError:
+        k = -1
+    if not 0 <= k < levels:
+        raise UsageError(f"{flag} {text!r}: the level must be a whole number from 0 to {levels - 1}")
+    return kind, k

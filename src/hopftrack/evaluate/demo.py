@@ -8,7 +8,10 @@
    in one batch of six envs.
 3. Into ``out``: speed.png, attitude.png, gait.png (profile run), tg_params.png (evaluation),
    eval.json, eval.md, profile.json; optionally an MP4 of the profile run (``video``).
-4. With ``path`` (a course of :data:`hopftrack.evaluate.path.COURSES`, a steering policy): the
+4. With ``terrain`` ((type, level) of the terrain suite's ground): the profile run walks there
+   (scored on the speed along the heading on the ground; the protocol stays on flat ground), and
+   terrain.png shows the lane's ground and the trunk's track over it.
+5. With ``path`` (a course of :data:`hopftrack.evaluate.path.COURSES`, a steering policy): the
    pure-pursuit follower on it at 0.5 and 1.0 m/s, path.png (the path and the tracks) and
    path.json.
 
@@ -67,21 +70,45 @@ def profile_schedule(profile, seconds_per_step: float):
     return schedule
 
 
-def run_profile(policy, profile, seconds_per_step: float, record_qpos: bool = False):
-    """Runs the profile on one env. Returns (series, qpos (steps, nq) of env 0 or None, model)."""
-    from hopftrack.evaluate.protocol import run_policy
+def run_profile(policy, profile, seconds_per_step: float, record_qpos: bool = False, terrain=None):
+    """Runs the profile on one env (on ``terrain`` = (type, level) of the terrain suite's ground,
+    the same ground for every run: ``series["v_robot"]`` is then the speed along the heading on
+    the ground, and ``series["ground"]`` holds the lane's centre line and the trunk's track).
+    Returns (series, qpos (steps, nq) of env 0 or None, model)."""
+    from hopftrack.evaluate.protocol import evaluation_env, run_policy
 
     profile = np.asarray(profile, dtype=float)
-    qpos, holder = [], {}
+    qpos, holder, track = [], {}, []
 
     def on_step(k, env):
         if k == 0:
-            holder["model"] = env.robot.model
-        qpos.append(env.physics.qpos[0].copy())
+            holder["model"] = env.physics.models[0]  # with terrain: the env's own, with its ground
+        if record_qpos:
+            qpos.append(env.physics.qpos[0].copy())
+        if terrain is not None:
+            st, t = env.state, env.terrain
+            v = t.ground_speed(st.base_pos[:1, :2], st.rpy[:1, 2], env.physics.qvel[:1, st.free_v:st.free_v + 3])
+            track.append((st.base_pos[0, 0], st.base_pos[0, 2], v[0]))
+            if k == 0:
+                holder["lane"] = (t.grid.x.copy(), t.heights[0, t.grid.nrow // 2].copy())
+
+    setup, env_cfg = None, None
+    if terrain is not None:
+        from hopftrack.evaluate.terrain import SUITE_TERRAIN
+
+        env_cfg = evaluation_env(policy, terrain=SUITE_TERRAIN)
+
+        def setup(env):
+            env.terrain.hold([terrain[0]], [terrain[1]], seed=0)
 
     series = run_policy(policy, profile[:1], seconds_per_step * len(profile),
-                        schedule=profile_schedule(profile, seconds_per_step),
-                        on_step=on_step if record_qpos else None)
+                        schedule=profile_schedule(profile, seconds_per_step), env_cfg=env_cfg, setup=setup,
+                        on_step=on_step if (record_qpos or terrain is not None) else None)
+    if terrain is not None:
+        track = np.array(track)
+        series["v_robot"] = track[:, 2:3]
+        series["ground"] = {"type": terrain[0], "level": terrain[1], "lane_x": holder["lane"][0],
+                            "lane_h": holder["lane"][1], "x": track[:, 0], "z": track[:, 1]}
     return series, (np.array(qpos) if record_qpos else None), holder.get("model")
 
 
@@ -139,10 +166,11 @@ def _gait_window(profile, seconds_per_step: float):
 
 def run_demo(policy_path: str | None, out: str, profile=None,
              seconds_per_step: float = DEFAULT_SECONDS_PER_STEP, eval_seconds: float = DEFAULT_EVAL_SECONDS,
-             video: str | None = None, echo=print, force: bool = False, path: str | None = None) -> dict:
+             video: str | None = None, echo=print, force: bool = False, path: str | None = None,
+             terrain: tuple[str, int] | None = None) -> dict:
     """The whole demo (inputs already validated by the caller or validated here)."""
     with torch_threads(1):
-        return _run_demo(policy_path, out, profile, seconds_per_step, eval_seconds, video, echo, force, path)
+        return _run_demo(policy_path, out, profile, seconds_per_step, eval_seconds, video, echo, force, path, terrain)
 
 
 def check_path(path: str | None) -> None:
@@ -152,7 +180,8 @@ def check_path(path: str | None) -> None:
         raise UsageError(f"--path {path!r}: unknown course; choose one of {', '.join(COURSES)}")
 
 
-def _run_demo(policy_path, out, profile, seconds_per_step, eval_seconds, video, echo, force, path=None) -> dict:
+def _run_demo(policy_path, out, profile, seconds_per_step, eval_seconds, video, echo, force, path=None,
+              terrain=None) -> dict:
     import time
 
     from hopftrack.learn.policy import load_policy
@@ -179,7 +208,7 @@ def _run_demo(policy_path, out, profile, seconds_per_step, eval_seconds, video, 
         raise UsageError(f"--profile: {exc} (this policy's range)") from None
     lock = take(out, "demo", policy.config.to_dict())  # created only once the inputs are known to be good
     try:
-        return _demo(policy, out, profile, seconds_per_step, eval_seconds, video, echo, t0, path)
+        return _demo(policy, out, profile, seconds_per_step, eval_seconds, video, echo, t0, path, terrain)
     finally:
         lock.release()
 
@@ -202,7 +231,7 @@ def _path_demo(policy, course: str, out: str, echo) -> tuple[list[dict], list[st
     return rows, [png, js]
 
 
-def _demo(policy, out, profile, seconds_per_step, eval_seconds, video, echo, t0, path=None) -> dict:
+def _demo(policy, out, profile, seconds_per_step, eval_seconds, video, echo, t0, path=None, terrain=None) -> dict:
     import time
 
     from hopftrack.evaluate import plots
@@ -211,11 +240,13 @@ def _demo(policy, out, profile, seconds_per_step, eval_seconds, video, echo, t0,
 
     echo(f"policy {policy.source} ({policy.config.method})")
 
-    series, qpos, model = run_profile(policy, profile, seconds_per_step, record_qpos=video is not None)
+    series, qpos, model = run_profile(policy, profile, seconds_per_step, record_qpos=video is not None,
+                                      terrain=terrain)
     t_profile = time.perf_counter() - t0
     rows = segment_errors(series, profile, seconds_per_step)
     seg = segment_table(rows)
-    echo(f"\nspeed profile {', '.join(f'{v:g}' for v in profile)} m/s, {seconds_per_step:g} s each "
+    where = "" if terrain is None else f" on {terrain[0]} ground, level {terrain[1]} (speed along the ground)"
+    echo(f"\nspeed profile {', '.join(f'{v:g}' for v in profile)} m/s, {seconds_per_step:g} s each{where} "
          f"(first {transient_seconds(seconds_per_step):g} s of each segment skipped as transient):")
     echo(seg, end="")
 
@@ -234,6 +265,8 @@ def _demo(policy, out, profile, seconds_per_step, eval_seconds, video, echo, t0,
                         title=f"Gait diagram at {v_gait:g} m/s (grey: foot in contact)"),
         plots.plot_tg_params(result, os.path.join(out, "tg_params.png")),
     ]
+    if terrain is not None:
+        written.append(plots.plot_ground(series, os.path.join(out, "terrain.png")))
     summary = {"policy": policy.source, "profile": [float(v) for v in profile],
                "seconds_per_step": seconds_per_step,
                "transient_s": transient_seconds(seconds_per_step), "segments": rows}

@@ -9,7 +9,8 @@ speed, the measured forward speed (mean over the last second) and the TG's refer
 side panels start closed (the viewer's own keys open them again). Closing the window ends it (exit
 0), so does Ctrl-C (one line, exit 130). Needs a display: it opens it first
 (``hopftrack.render.display_problem``), and where none opens (DISPLAY unset, or ``DISPLAY=:99``
-with no X server) it says so in one line (exit 2). """
+with no X server) it says so in one line (exit 2). ``--terrain TYPE[:LEVEL]`` walks on the terrain
+suite's ground (``hopftrack.evaluate.terrain``). """
 
 from __future__ import annotations
 
@@ -110,8 +111,11 @@ class StopOnSigint:
             self._previous = None
 
 
-def play(policy_path: str | None, speed: float = 0.6, seconds: float | None = None) -> int:
-    """Runs the viewer until the window closes (0), Ctrl-C (130) or ``seconds`` pass (0)."""
+def play(policy_path: str | None, speed: float = 0.6, seconds: float | None = None,
+         terrain: tuple[str, int] | None = None) -> int:
+    """Runs the viewer until the window closes (0), Ctrl-C (130) or ``seconds`` pass (0); with
+    ``terrain`` ((type, level)) on the terrain suite's ground of that type and level, the same
+    ground after every reset (the lane is 40 m long: walking off it starts the robot again)."""
     check_display()
     import numpy as np
     import torch
@@ -130,11 +134,18 @@ def play(policy_path: str | None, speed: float = 0.6, seconds: float | None = No
     from hopftrack.env.locomotion import make_env
     from hopftrack.evaluate.protocol import evaluation_env
 
+    ground = {}
+    if terrain is not None:
+        from hopftrack.evaluate.terrain import SUITE_TERRAIN
+
+        ground = {"terrain": SUITE_TERRAIN}
     env = make_env(evaluation_env(policy, **{"num_envs": 1, "episode.length": 10 ** 9,
-                                             "episode.init_joint_noise": 0.0, "physics.nthread": 1}))
+                                             "episode.init_joint_noise": 0.0, "physics.nthread": 1} | ground))
+    if terrain is not None:
+        env.terrain.hold([terrain[0]], [terrain[1]], seed=0)
     env.set_target_speed([state["speed"]])
     obs = env.reset_all()
-    model = env.robot.model
+    model = env.physics.models[0]  # the env's own (with terrain: its ground)
 
     def key_callback(key: int) -> None:
         if key in (KEY_UP, KEY_DOWN):
@@ -163,7 +174,7 @@ def play(policy_path: str | None, speed: float = 0.6, seconds: float | None = No
                 if steers:
                     env.set_steer(*state["steer"])
                 obs, _, terminated, _, info = env.step(policy(obs))
-                if terminated[0]:  # a fall: the env has reset the robot
+                if terminated[0] or info["time_outs"][0]:  # a fall (or off the lane): the env has reset the robot
                     meter.clear()
                 else:
                     meter.add(info["v_robot"][0])

@@ -124,6 +124,32 @@ def plot_attitude(series: dict, path: str, env: int = 0) -> str:
     return _save(fig, path)
 
 
+def plot_ground(series: dict, path: str) -> str:
+    """Side view of a terrain run (``series["ground"]``, :func:`hopftrack.evaluate.demo.run_profile`):
+    the lane's ground along its centre line, the trunk's height over it, and the speed along the
+    ground against the target, both over the distance walked."""
+    g = series["ground"]
+    alive = np.asarray(series.get("alive", np.ones_like(series["v_robot"], bool)))[:, 0]
+    n = int(np.argmin(alive)) if not alive.all() else alive.size  # the track before a fall
+    x, z = g["x"][:n], g["z"][:n]
+    fig, (a1, a2) = plt.subplots(2, 1, figsize=(8, 4.8), sharex=True)
+    reach = (g["lane_x"] >= min(x.min(), 0) - 0.5) & (g["lane_x"] <= x.max() + 1.0)
+    a1.fill_between(g["lane_x"][reach], g["lane_h"][reach] - 0.1, g["lane_h"][reach], color="0.7", label="ground")
+    a1.plot(x, z, lw=1.0, color="tab:blue", label="trunk")
+    a1.set_ylabel("height (m)")
+    a1.set_title(f"{g['type']} ground, level {g['level']}" + ("" if n == alive.size else " (fell)"))
+    a1.legend(loc="upper left", fontsize=8)
+    a1.grid(alpha=0.3)
+    a2.plot(x, series["v_robot"][:n, 0], lw=0.8, color="tab:blue", label="speed along the ground")
+    a2.plot(x, series["v_target"][:n, 0], lw=1.4, color="black", ls="--", label="target $v_T$")
+    a2.set_xlabel("distance along the lane (m)")
+    a2.set_ylabel("speed (m/s)")
+    a2.grid(alpha=0.3)
+    a2.legend(loc="upper left", fontsize=8)
+    fig.tight_layout()
+    return _save(fig, path)
+
+
 def _mark_fall(ax, series, env, t):
     alive = np.asarray(series.get("alive", np.ones_like(series["v_robot"], bool)))[:, env]
     if not alive.all():
