@@ -24,10 +24,12 @@ stairs    4-8 steps of riser ``lerp(stair_riser, d)`` and tread in ``stair_tread
           (or down then up), 1.5-2.5 m landings
 ========  ===============================================================================
 
-* the curriculum (``curriculum``): at the end of an episode an env that fell goes one level down;
-  one that walked at least ``promote_fraction`` of its commanded distance (and was commanded at
-  least ``PROMOTE_MIN_DISTANCE``) goes one up; past the top level it draws a random level (so the
-  top envs do not forget the easier ground);
+* the curriculum (``curriculum``): at the end of an episode an env that walked at least
+  ``promote_fraction`` of its commanded distance (and was commanded at least
+  ``PROMOTE_MIN_DISTANCE``) goes one level up, even if it fell after that; one that fell before,
+  or walked less than half that, goes one down; past the top level it draws a random level (so
+  the top envs do not forget the easier ground; legged_gym's rule, with the commanded distance
+  in place of the lane's length);
 * "height" is relative to the ground under the trunk (:meth:`Terrain.height_at`): the critic's
   base height and the fall criterion's read it; the robot's own estimator measures it from the
   stance feet, as on flat ground. The reward's roll and pitch (``R_roll``, ``R_pitch``) are the
@@ -335,8 +337,10 @@ class Terrain:
         if self.held or not self.cfg.curriculum or envs.size == 0:
             return
         cmd = self.commanded[envs]
-        up = ~fell & (cmd >= PROMOTE_MIN_DISTANCE) & (distance >= self.cfg.promote_fraction * cmd)
-        level = self.level[envs] + up.astype(np.int64) - fell.astype(np.int64)
+        f = self.cfg.promote_fraction
+        up = (cmd >= PROMOTE_MIN_DISTANCE) & (distance >= f * cmd)
+        down = ~up & (fell | ((cmd >= PROMOTE_MIN_DISTANCE) & (distance < 0.5 * f * cmd)))
+        level = self.level[envs] + up.astype(np.int64) - down.astype(np.int64)
         top = level >= self.cfg.levels
         level[top] = rng.integers(0, self.cfg.levels, int(top.sum()))
         self.level[envs] = np.clip(level, 0, self.cfg.levels - 1)
