@@ -364,8 +364,9 @@ class Terrain:
             self.physics.models[i].hfield_data[self.adr:self.adr + h.size] = (self.heights[i].ravel() - lo) / self.scale
 
     def height_at(self, xy: np.ndarray, envs=None) -> np.ndarray:
-        """Ground height (m) under the points ``xy`` (N, 2), one per env (bilinear, as MuJoCo's
-        heightfield between its points; outside the lane: the nearest edge point's)."""
+        """Ground height (m) under the points ``xy`` (N, 2), one per env: MuJoCo's heightfield
+        surface, two triangles per grid cell split along its (x0, y0)-(x1, y1) diagonal (tested
+        against ``mj_ray``); outside the lane, the nearest edge point's."""
         g = self.grid
         envs = np.arange(len(xy)) if envs is None else envs
         fx = np.clip((xy[:, 0] - g.x0) / g.res, 0, g.ncol - 1 - 1e-9)
@@ -373,8 +374,10 @@ class Terrain:
         ix, iy = fx.astype(int), fy.astype(int)
         tx, ty = fx - ix, fy - iy
         h = self.heights
-        return ((1 - ty) * ((1 - tx) * h[envs, iy, ix] + tx * h[envs, iy, ix + 1])
-                + ty * ((1 - tx) * h[envs, iy + 1, ix] + tx * h[envs, iy + 1, ix + 1]))
+        h00, h11 = h[envs, iy, ix], h[envs, iy + 1, ix + 1]
+        h10, h01 = h[envs, iy, ix + 1], h[envs, iy + 1, ix]
+        return np.where(tx >= ty, h00 + tx * (h10 - h00) + ty * (h11 - h10),
+                        h00 + ty * (h01 - h00) + tx * (h11 - h01))
 
     def grade(self, xy: np.ndarray, direction: np.ndarray, envs=None, half: float = GRADE_HALF_WINDOW) -> np.ndarray:
         """The ground's mean grade dh/ds along the unit horizontal ``direction`` (N, 2) under ``xy``:

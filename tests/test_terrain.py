@@ -1,0 +1,253 @@
+"""Terrain: the heightfield each env walks on (its profiles at their sizes, the height lookup
+against MuJoCo's own surface), heights relative to the ground, the curriculum's rule, leaving the
+lane, checkpoints, the ground-plane speed and tilt, and the inputs' checks."""
+
+import mujoco
+import numpy as np
+import pytest
+
+from hopftrack.config import ConfigError
+from hopftrack.env.config import EnvConfig
+from hopftrack.env.locomotion import LocomotionEnv, robot_for
+from hopftrack.env.terrain import (TERRAIN_TYPES, TerrainConfig, difficulty, parse_terrain, slope_ground,
+                                   stair_ground, step_ground)
+from hopftrack.errors import UsageError
+
+ALL = {t: 1.0 for t in TERRAIN_TYPES}
+
+
+def terrain_env(types=None, n=5, seed=0, **terrain):
+    cfg = EnvConfig().replace(**{"num_envs": n, "physics.nthread": 1, "episode.init_joint_noise": 0.0,
+                                 "terrain": {"types": types or ALL, "levels": 10, "init_level": 9} | terrain})
+    return LocomotionEnv(cfg, seed=seed)
+
+
+# ------------------------------------------------------------------------------- the ground
+def test_profiles_have_their_sizes():
+    cfg = TerrainConfig(types=ALL)
+    g = cfg.grid()
+    rng = np.random.default_rng(0)
+    for d in (0.3, 1.0):
+        # slopes: every grade along the lane is 0 or +-tan(d * slope_max)
+        h = slope_ground(d, cfg, g, rng)[0]
+        grade = np.abs(np.diff(h)) / g.res
+        target = np.tan(np.radians(d * cfg.slope_max))
+        on_slope = grade > 1e-6
+        assert on_slope.mean() > 0.4 and grade.max() <= target * (1 + 1e-6)
+        assert np.mean(np.abs(grade[on_slope] - target) < 1e-6 * target) > 0.95  # the rest: knots between grid points
+        # steps: heights are multiples of the step, each edge one step up or down
+        s = d * cfg.step_max
+        h = step_ground(d, cfg, g, rng)[0]
+        assert np.allclose(h / s, np.round(h / s)) and set(np.round(h / s).astype(int)) <= {-1, 0, 1}
+        jumps = np.abs(np.diff(h))
+        assert np.allclose(jumps[jumps > 1e-9], s)
+        # stairs: every riser lerp(stair_riser, d), the treads within stair_tread (grid-rounded)
+        lo, hi = cfg.stair_riser
+        h = stair_ground(d, cfg, g, rng)[0]
+        edges = np.flatnonzero(np.abs(np.diff(h)) > 1e-9)
+        assert np.allclose(np.abs(np.diff(h))[edges], lo + d * (hi - lo))
+        treads = np.diff(g.x[edges + 1])
+        up_steps = treads[treads < 1.0]  # the landings are 1.5-2.5 m
+        assert up_steps.min() >= cfg.stair_tread[0] - g.res and up_steps.max() <= cfg.stair_tread[1] + g.res
+    # rough: within [0, d * roughness_max]
+    h = TERRAIN_TYPES["rough"].ground(1.0, cfg, g, rng)
+    assert h.min() >= 0 and h.max() <= cfg.roughness_max + 1e-12 and h.max() > 0.8 * cfg.roughness_max
+
+
+def test_every_type_starts_on_a_flat_pad_at_height_zero():
+    cfg = TerrainConfig(types=ALL)
+    g = cfg.grid()
+    pad = g.x <= cfg.start_pad
+    for name, t in TERRAIN_TYPES.items():
+        h = t.ground(1.0, cfg, g, np.random.default_rng(1))
+        assert h.shape == (g.nrow, g.ncol) and np.all(h[:, pad] == 0.0), name
+
+
+def test_difficulty_levels():
+    assert difficulty(0, 10) == pytest.approx(0.1) and difficulty(9, 10) == pytest.approx(1.0)
+
+
+def test_height_lookup_is_mujocos_surface():
+    """The env's height lookup against rays cast down onto its own model's heightfield."""
+    env = terrain_env({"rough": 1.0, "stairs": 1.0}, n=2, seed=3)
+    rng = np.random.default_rng(0)
+    for i in range(2):
+        m = env.physics.models[i]
+        d = mujoco.MjData(m)
+        mujoco.mj_forward(m, d)
+        xy = rng.uniform([1.0, -1.5], [20.0, 1.5], (300, 2))
+        geom = np.zeros(1, np.int32)
+        ray = np.array([3.0 - mujoco.mj_ray(m, d, np.array([x, y, 3.0]), np.array([0.0, 0.0, -1.0]), None, 1, -1, geom)
+                        for x, y in xy])
+        assert np.abs(env.terrain.height_at(xy, np.full(len(xy), i)) - ray).max() < 1e-5
+    env.close()
+
+
+def test_each_env_has_its_own_ground_and_a_reset_draws_a_new_one():
+    env = terrain_env({"rough": 1.0}, n=2)
+    h0 = env.terrain.heights.copy()
+    assert not np.allclose(h0[0], h0[1])
+    env.reset_envs(np.array([0]))
+    assert not np.allclose(env.terrain.heights[0], h0[0]) and np.array_equal(env.terrain.heights[1], h0[1])
+    adr = env.terrain.adr
+    a, b = (env.physics.models[i].hfield_data[adr:adr + 100] for i in range(2))
+    assert not np.allclose(a, b)
+    env.close()
+
+
+def test_held_ground_with_a_seed_is_the_same_after_every_reset():
+    env = terrain_env({"steps": 1.0}, n=2)
+    env.terrain.hold(["steps", "stairs"], [9, 4], seed=5)
+    env.reset_all()
+    first = env.terrain.heights.copy()
+    env.reset_all()
+    assert np.array_equal(env.terrain.heights, first)
+    assert list(env.terrain.level) == [9, 4] and [env.terrain.names[t] for t in env.terrain.type] == ["steps", "stairs"]
+    env.close()
+
+
+# ------------------------------------------------------------------------------- the env on it
+def test_height_is_above_the_ground_and_the_robot_stands_as_on_the_plane():
+    flat = LocomotionEnv(EnvConfig().replace(num_envs=1, **{"physics.nthread": 1, "episode.init_joint_noise": 0.0}))
+    env = terrain_env(n=5)
+    assert np.allclose(env.base_height(), flat.base_height()[0])
+    # lift every trunk onto a raised ground: the height above it stays
+    st = env.state
+    env.terrain.heights[:] += 0.25
+    assert np.allclose(env.base_height(), st.base_pos[:, 2] - 0.25)
+    flat.close()
+    env.close()
+
+
+def test_flat_config_keeps_the_plane():
+    robot = robot_for(EnvConfig())
+    m = robot.model
+    assert m.nhfield == 0 and m.geom_type[robot.ground_geom] == mujoco.mjtGeom.mjGEOM_PLANE
+
+
+def test_terrain_model_contacts_only_the_heightfield():
+    robot = robot_for(EnvConfig().replace(terrain={"types": {"slope": 1.0}}))
+    m = robot.model
+    floor = int(np.flatnonzero(m.geom_type == mujoco.mjtGeom.mjGEOM_PLANE)[0])
+    assert m.geom_type[robot.ground_geom] == mujoco.mjtGeom.mjGEOM_HFIELD
+    assert m.geom_contype[floor] == 0 and m.geom_conaffinity[floor] == 0
+    assert m.geom_contype[robot.ground_geom] == 1 and m.geom_conaffinity[robot.ground_geom] == 2
+
+
+def test_the_policy_walks_up_a_slope_and_its_feet_touch_the_heightfield(robot):
+    """A standing robot on a slope's start pad, commanded forward with zero residuals: its feet's
+    contact sensors read the heightfield, and it stays up."""
+    env = terrain_env({"slope": 1.0}, n=1)
+    obs = env.reset_all()
+    contacts = 0.0
+    for _ in range(200):
+        obs, _, term, _, info = env.step(np.zeros((1, 14)))
+        contacts += info["foot_contact"].sum()
+        assert not term[0]
+    assert contacts > 200  # feet on the ground
+    env.close()
+
+
+def test_leaving_the_lane_is_a_time_out_not_a_fall():
+    env = terrain_env({"flat": 1.0}, n=2)
+    env.physics.qpos[1, env.state.free_q + 1] = 1.8  # 0.2 m from the edge of a 4 m lane
+    _, _, term, trunc, info = env.step(np.zeros((2, 14)))
+    assert not term.any() and bool(trunc[1]) and not trunc[0]
+    assert list(info["final_envs"]) == [1]
+    env.close()
+
+
+def test_curriculum_rule():
+    env = terrain_env({"stairs": 1.0}, n=6, init_level=0)
+    t = env.terrain
+    t.level[:] = [3, 3, 3, 3, 9, 0]
+    t.commanded[:] = [10, 10, 10, 10, 10, 10]
+    walked = np.array([6.0, 6.0, 3.0, 1.0, 6.0, 0.5])
+    fell = np.array([False, True, True, False, False, False])
+    t.update_levels(np.arange(6), walked, fell, np.random.default_rng(0))
+    # up (walked half), up (fell after walking half), down (fell before), down (stuck), top -> random, floor at 0
+    assert list(t.level[:4]) == [4, 4, 2, 2] and 0 <= t.level[4] <= 9 and t.level[5] == 0
+    # too short a command says nothing; a fall still demotes
+    t.level[:] = 5
+    t.commanded[:] = 0.5
+    t.update_levels(np.arange(6), np.zeros(6), np.array([True] + [False] * 5), np.random.default_rng(0))
+    assert list(t.level) == [4, 5, 5, 5, 5, 5]
+    env.close()
+
+
+def test_checkpoint_state_restores_the_ground():
+    env = terrain_env(n=3, seed=1)
+    for _ in range(5):
+        env.step(np.zeros((3, 14)))
+    s = env.get_state()
+    heights = env.terrain.heights.copy()
+    other = terrain_env(n=3, seed=9)
+    other.set_state(s)
+    assert np.array_equal(other.terrain.heights, heights) and np.array_equal(other.terrain.level, env.terrain.level)
+    a = env.step(np.zeros((3, 14)))[0]
+    b = other.step(np.zeros((3, 14)))[0]
+    assert np.array_equal(a, b)
+    env.close()
+    other.close()
+
+
+def test_ground_speed_and_tilt_on_a_slope():
+    env = terrain_env({"slope": 1.0}, n=1)
+    t = env.terrain
+    grade = 0.2
+    t.heights[0] = np.tile(grade * t.grid.x, (t.grid.nrow, 1)).astype(np.float32)
+    xy, yaw = np.array([[3.0, 0.0]]), np.array([0.0])
+    roll, pitch = t.tilt(xy, yaw)
+    assert pitch[0] == pytest.approx(-np.arctan(grade), abs=1e-6) and roll[0] == pytest.approx(0.0, abs=1e-6)
+    v = np.array([[1.0, 0.0, grade]]) / np.hypot(1.0, grade) * 0.7  # 0.7 m/s up the slope
+    assert t.ground_speed(xy, yaw, v)[0] == pytest.approx(0.7)
+    # heading across the slope: the lean is a roll (left side down when the ground rises to the right)
+    roll, pitch = t.tilt(xy, np.array([np.pi / 2]))
+    assert roll[0] == pytest.approx(-np.arctan(grade), abs=1e-6) and pitch[0] == pytest.approx(0.0, abs=1e-6)
+    env.close()
+
+
+# ------------------------------------------------------------------------------- inputs
+@pytest.mark.parametrize("terrain, words", [
+    ({"types": {"lava": 1}}, "unknown terrain type 'lava'"),
+    ({"types": {"slope": -1}}, "must be a number >= 0"),
+    ({"types": {"slope": 0}}, "sum to 0"),
+    ({"types": {"slope": 1}, "init_level": 10}, "must be below terrain.levels"),
+    ({"types": {"slope": 1}, "stair_riser": [0.1, 0.05]}, "lo <= hi"),
+    ({"types": {"slope": 1}, "resolution": 0}, "resolution"),
+])
+def test_bad_terrain_config_is_one_line(terrain, words):
+    with pytest.raises(ConfigError) as e:
+        EnvConfig.build({"terrain": terrain})
+    assert words in str(e.value) and "\n" not in str(e.value)
+
+
+def test_parse_terrain():
+    assert parse_terrain("stairs") == ("stairs", 9) and parse_terrain("slope:3") == ("slope", 3)
+    for bad in ("lava", "slope:10", "slope:-1", "slope:x", ""):
+        with pytest.raises(UsageError):
+            parse_terrain(bad)
+
+
+def test_hold_refuses_bad_types_and_levels():
+    env = terrain_env({"rough": 1.0}, n=2)
+    with pytest.raises(ValueError):
+        env.terrain.hold(["lava", "rough"], 1)
+    with pytest.raises(ValueError):
+        env.terrain.hold(["rough", "rough"], 10)
+    env.close()
+
+
+def _one_line(r):
+    lines = r.stderr.strip().splitlines()
+    assert r.returncode == 2 and len(lines) == 1, (r.returncode, r.stderr)
+    return lines[0]
+
+
+def test_cli_terrain_flags_refuse_bad_values(cli, tmp_path):
+    out = str(tmp_path / "demo")
+    assert "unknown terrain type 'lava'" in _one_line(cli("demo", "--out", out, "--terrain", "lava"))
+    assert "from 0 to 9" in _one_line(cli("demo", "--out", out, "--terrain", "stairs:12"))
+    assert "unknown terrain type" in _one_line(cli("play", "--terrain", "mud"))
+    assert not (tmp_path / "demo").exists()
+    assert "invalid choice" in _one_line(cli("eval", "--suite", "terrains"))
