@@ -9,8 +9,19 @@ import pytest
 from hopftrack.config import ConfigError
 from hopftrack.env.config import EnvConfig
 from hopftrack.env.locomotion import LocomotionEnv, robot_for
-from hopftrack.env.terrain import (TERRAIN_TYPES, TerrainConfig, difficulty, parse_terrain, slope_ground,
-                                   stair_ground, step_ground)
+from hopftrack.env.terrain import PAD_X, TERRAIN_TYPES, TerrainConfig, difficulty, parse_terrain
+
+
+def slope_ground(*a):
+    return TERRAIN_TYPES["slope"].ground(*a)
+
+
+def step_ground(*a):
+    return TERRAIN_TYPES["steps"].ground(*a)
+
+
+def stair_ground(*a):
+    return TERRAIN_TYPES["stairs"].ground(*a)
 from hopftrack.errors import UsageError
 
 ALL = {t: 1.0 for t in TERRAIN_TYPES}
@@ -68,10 +79,13 @@ def test_difficulty_levels():
 
 
 def test_height_lookup_is_mujocos_surface():
-    """The env's height lookup against rays cast down onto its own model's heightfield."""
-    env = terrain_env({"rough": 1.0, "stairs": 1.0}, n=2, seed=3)
+    """The env's height lookup against rays cast down onto its own model's ground (the
+    heightfield of rough ground, the boxes of the other types, tilted boxes on slopes)."""
+    env = terrain_env(ALL, n=5, seed=3)
+    env.terrain.hold(list(TERRAIN_TYPES), 9)
+    env.reset_all()
     rng = np.random.default_rng(0)
-    for i in range(2):
+    for i in range(5):
         m = env.physics.models[i]
         d = mujoco.MjData(m)
         mujoco.mj_forward(m, d)
@@ -114,6 +128,7 @@ def test_height_is_above_the_ground_and_the_robot_stands_as_on_the_plane():
     # lift every trunk onto a raised ground: the height above it stays
     st = env.state
     env.terrain.heights[:] += 0.25
+    env.terrain.knots[:, :, 1] += 0.25
     assert np.allclose(env.base_height(), st.base_pos[:, 2] - 0.25)
     flat.close()
     env.close()
@@ -195,15 +210,29 @@ def test_ground_speed_and_tilt_on_a_slope():
     env = terrain_env({"slope": 1.0}, n=1)
     t = env.terrain
     grade = 0.2
-    t.heights[0] = np.tile(grade * t.grid.x, (t.grid.nrow, 1)).astype(np.float32)
+    t.knots[0] = (PAD_X, grade * PAD_X)
+    t.knots[0, 0] = (-PAD_X, -grade * PAD_X)  # one straight slope through the origin
     xy, yaw = np.array([[3.0, 0.0]]), np.array([0.0])
-    roll, pitch = t.tilt(xy, yaw)
+    roll, pitch = t.tilt(t.grades(xy, yaw))
     assert pitch[0] == pytest.approx(-np.arctan(grade), abs=1e-6) and roll[0] == pytest.approx(0.0, abs=1e-6)
     v = np.array([[1.0, 0.0, grade]]) / np.hypot(1.0, grade) * 0.7  # 0.7 m/s up the slope
-    assert t.ground_speed(xy, yaw, v)[0] == pytest.approx(0.7)
-    # heading across the slope: the lean is a roll (left side down when the ground rises to the right)
-    roll, pitch = t.tilt(xy, np.array([np.pi / 2]))
+    assert t.speed_along_ground(xy, yaw, v)[0] == pytest.approx(0.7)
+    # heading across the slope (to +y): the ground rises to the right, the lean is a roll, left side down
+    roll, pitch = t.tilt(t.grades(xy, np.array([np.pi / 2])))
     assert roll[0] == pytest.approx(-np.arctan(grade), abs=1e-6) and pitch[0] == pytest.approx(0.0, abs=1e-6)
+    env.close()
+
+
+def test_profile_lanes_are_boxes_and_rough_ground_the_heightfield():
+    env = terrain_env(ALL, n=5)
+    env.terrain.hold(list(TERRAIN_TYPES), 9)
+    env.reset_all()
+    t = env.terrain
+    for i, name in enumerate(TERRAIN_TYPES):
+        m = env.physics.models[i]
+        boxes_on = int((m.geom_contype[t.boxes] > 0).sum())
+        field_on = bool(m.geom_contype[t.field_geom] > 0)
+        assert (boxes_on == 0) == (name == "rough") and field_on == (name == "rough"), name
     env.close()
 
 

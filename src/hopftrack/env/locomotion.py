@@ -56,7 +56,7 @@ def robot_for(cfg: EnvConfig) -> Robot:
                        terrain=cfg.terrain.grid() if cfg.terrain.active else None)
     if p.friction is not None:  # the floor's friction decides every floor contact (geom priority)
         m = robot.model
-        floor = robot.ground_geom
+        floor = np.array(robot.ground_geoms)
         m.geom_friction[floor, 0] = p.friction
         m.geom_priority[floor] = int(m.geom_priority.max()) + 1
     return robot
@@ -407,7 +407,8 @@ class LocomotionEnv:
         if self.terrain is None:
             rpy_ground = rpy
         else:  # roll and pitch relative to the ground's mean plane (a slope's lean costs nothing)
-            roll_g, pitch_g = self.terrain.tilt(st.base_pos[:, :2], rpy[:, 2])
+            grades = self.terrain.grades(st.base_pos[:, :2], rpy[:, 2])
+            roll_g, pitch_g = self.terrain.tilt(grades)
             rpy_ground = rpy - np.stack([roll_g, pitch_g, np.zeros_like(roll_g)], axis=1)
         terms, reward = self._rewards(v_r, v_ref, rpy_ground, yaw_error, broken)
         fell = fallen(self.base_height(), rpy, st.body_contact, self.cfg.episode.fall) & ~broken
@@ -439,8 +440,8 @@ class LocomotionEnv:
         self._update_commands(terminated | truncated)
         if self.terrain is not None:
             info["terrain_level"] = self.terrain.level.copy()
-            info["v_ground"] = self.terrain.ground_speed(st.base_pos[:, :2], rpy[:, 2],
-                                                         self.physics.qvel[:, st.free_v:st.free_v + 3])
+            info["v_ground"] = self.terrain.ground_speed(rpy[:, 2], self.physics.qvel[:, st.free_v:st.free_v + 3],
+                                                         grades)
         self._auto_reset(terminated | truncated, fell | broken, info)
         obs, noisy = self.observe(terminated | truncated)
         if self.asymmetric:

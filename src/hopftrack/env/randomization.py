@@ -101,13 +101,13 @@ class Randomizer:
     def __init__(self, cfg: RandomizationConfig, physics, robot, control_dt: float):
         self.cfg, self.physics, self.robot, self.dt = cfg, physics, robot, control_dt
         n, m = physics.num_envs, physics.model
-        self.floor = robot.ground_geom
+        self.floor = np.array(robot.ground_geoms)
         self.trunk = robot.trunk_body
         self.act = robot.actuator
         if cfg.dynamics:  # one model per env; mujoco.rollout steps each data with its own
             for mi in physics.own_models():
                 mi.geom_priority[self.floor] = int(m.geom_priority.max()) + 1
-        self.nominal = {"friction": float(m.geom_friction[self.floor, 0]), "mass": float(m.body_mass[self.trunk]),
+        self.nominal = {"friction": float(m.geom_friction[self.floor[0], 0]), "mass": float(m.body_mass[self.trunk]),
                         "ipos": m.body_ipos[self.trunk].copy(), "kp": robot.kp, "kd": robot.kd,
                         "forcerange": m.actuator_forcerange[self.act].copy()}
         self.p = {"friction": np.full(n, self.nominal["friction"]), "payload": np.zeros(n), "com": np.zeros((n, 2)),

@@ -35,7 +35,10 @@ stairs    4-8 steps of riser ``lerp(stair_riser, d)`` and tread in ``stair_tread
   stance feet, as on flat ground. The reward's roll and pitch (``R_roll``, ``R_pitch``) are the
   trunk's relative to the ground's mean plane (:meth:`Terrain.tilt`): standing square on a slope
   costs nothing; ``info["v_ground"]`` is the speed along the heading on the ground
-  (:meth:`Terrain.ground_speed`), what the terrain suite scores. Leaving the lane (0.5 m from its edge) ends an episode as a
+  (:meth:`Terrain.ground_speed`), what the terrain suite scores.
+* the lane types other than rough ground are profiles along x made of box geoms (one per piece:
+  exact edges, one contact per foot; a slope is a tilted box); rough ground is the heightfield.
+  An env's model holds both; what its lane does not use is parked below or does not collide. Leaving the lane (0.5 m from its edge) ends an episode as a
   time-out, not a fall.
 """
 
@@ -56,6 +59,12 @@ HEIGHT_RANGE = (-2.0, 2.0)
 PROMOTE_MIN_DISTANCE = 1.0
 #: How close (m) to the lane's edge the trunk may come before the episode ends as a time-out.
 EDGE_MARGIN = 0.5
+#: Where the boxes a lane does not use wait (m, far below any ground).
+PARKED_Z = -10.0
+#: A padded knot's x (m, beyond any lane), and the shift between envs' rows in a joint search.
+PAD_X, ROW_SHIFT = 1e5, 1e6
+#: Thickness (m) of a sloped piece's box.
+SLOPE_BOX = 0.5
 #: Half the window (m) over which the ground's mean grade is measured (:meth:`Terrain.grade`).
 GRADE_HALF_WINDOW = 0.3
 #: The rough ground's noise grid (m).
@@ -138,16 +147,24 @@ class TerrainGrid:
     res: float
     x0: float
     y0: float
+    boxes: int = 0
+    """box geoms the model holds for the profile types (:func:`box_count`)"""
 
     @classmethod
     def of(cls, cfg: TerrainConfig) -> "TerrainGrid":
         ncol = int(round((cfg.length + BACK) / cfg.resolution)) + 1
         nrow = int(round(cfg.width / cfg.resolution)) + 1
-        return cls(nrow=nrow, ncol=ncol, res=cfg.resolution, x0=-BACK, y0=-(nrow - 1) * cfg.resolution / 2)
+        return cls(nrow=nrow, ncol=ncol, res=cfg.resolution, x0=-BACK, y0=-(nrow - 1) * cfg.resolution / 2,
+                   boxes=box_count(cfg))
 
     @property
     def x(self) -> np.ndarray:
         return self.x0 + self.res * np.arange(self.ncol)
+
+    @property
+    def x_end(self) -> float:
+        """The lane's last x (m)."""
+        return self.x0 + self.res * (self.ncol - 1)
 
     @property
     def y(self) -> np.ndarray:
@@ -169,6 +186,9 @@ class TerrainGrid:
 
 
 # ------------------------------------------------------------------------------ profiles
+# The lane types are profiles along x, the same across the lane: a polyline of knots (x, h),
+# a vertical edge being two knots at one x. They become boxes in the env's model (one per piece:
+# exact edges, one contact per foot); rough ground is a heightfield.
 def _segments(rng, x_start: float, x_end: float, lengths: tuple[float, float]):
     """Consecutive segment starts from x_start to past x_end, lengths uniform in ``lengths``."""
     out, x = [], x_start
@@ -178,37 +198,99 @@ def _segments(rng, x_start: float, x_end: float, lengths: tuple[float, float]):
     return np.array(out + [x])
 
 
-def flat_ground(d, cfg, g, rng):
+def flat_profile(d, cfg, g, rng):
     """Height 0."""
-    return np.zeros((g.nrow, g.ncol))
+    return np.array([[g.x0, 0.0], [g.x_end, 0.0]])
 
 
-def slope_ground(d, cfg, g, rng):
+def slope_profile(d, cfg, g, rng):
     """Slopes of d * slope_max degrees, up and down in turn (the first direction drawn), 3-6 m
     long, with 1-2 m flats between them."""
     grade = np.tan(np.radians(d * cfg.slope_max))
-    x = g.x
     sign = rng.choice([-1.0, 1.0])
-    knots_x, knots_h = [g.x0, cfg.start_pad], [0.0, 0.0]
+    knots = [(g.x0, 0.0), (cfg.start_pad, 0.0)]
     h = 0.0
-    while knots_x[-1] < x[-1]:
+    while knots[-1][0] < g.x_end:
         run = rng.uniform(3.0, 6.0)
         h += sign * grade * run
-        knots_x.append(knots_x[-1] + run)
-        knots_h.append(h)
-        flat = rng.uniform(1.0, 2.0)
-        knots_x.append(knots_x[-1] + flat)
-        knots_h.append(h)
+        knots.append((knots[-1][0] + run, h))
+        knots.append((knots[-1][0] + rng.uniform(1.0, 2.0), h))
         sign = -sign
-    prof = np.interp(x, knots_x, knots_h)
-    return np.tile(prof, (g.nrow, 1))
+    return np.array(knots)
+
+
+def step_profile(d, cfg, g, rng):
+    """Flat blocks 1-2 m long after the start pad; from one block to the next the height moves by
+    +-d * step_max (a step up or down, drawn; held within [-1, 1] step of the start)."""
+    s = d * cfg.step_max
+    edges = _segments(rng, cfg.start_pad, g.x_end, (1.0, 2.0))
+    level, knots = 0, [(g.x0, 0.0)]
+    for e in edges[:-1]:
+        knots.append((e, level * s))
+        level += rng.choice([-1, 1]) if abs(level) < 1 else -level
+        knots.append((e, level * s))
+    knots.append((edges[-1], level * s))
+    return np.array(knots)
+
+
+def stair_profile(d, cfg, g, rng):
+    """Staircases after the start pad: 4-8 steps of riser lerp(stair_riser, d) and a tread drawn
+    from stair_tread, up then down (or down then up, drawn), landings of 1.5-2.5 m between."""
+    lo, hi = cfg.stair_riser
+    riser = lo + d * (hi - lo)
+    pos, h = cfg.start_pad, 0.0
+    knots = [(g.x0, 0.0)]
+    sign = rng.choice([-1.0, 1.0])
+    while pos < g.x_end:
+        n, tread = int(rng.integers(4, 9)), rng.uniform(*cfg.stair_tread)
+        for direction in (sign, -sign):
+            for _ in range(n):
+                knots.append((pos, h))
+                h += direction * riser
+                knots.append((pos, h))
+                pos += tread
+            pos += rng.uniform(1.5, 2.5)  # the landing
+    knots.append((pos, h))
+    return np.array(knots)
+
+
+def profile_heights(knots: np.ndarray, g) -> np.ndarray:
+    """The heightfield (nrow, ncol) of a profile: the polyline at each grid x (at an edge, the
+    height after it), the same across the lane."""
+    x, h = knots[:, 0].copy(), knots[:, 1]
+    for k in range(1, x.size):  # a vertical edge: the second knot a hair later (np.interp needs x rising)
+        x[k] = max(x[k], x[k - 1] + 1e-9)
+    return np.tile(np.interp(g.x, x, h), (g.nrow, 1))
+
+
+def profile_boxes(knots: np.ndarray) -> np.ndarray:
+    """The boxes of a profile, one per piece between knots of different x: rows (centre x,
+    centre z, half length, half height, pitch angle of the top face (rad, + rising)). A flat
+    piece reaches down to the lowest ground (HEIGHT_RANGE[0]); a sloped one is SLOPE_BOX thick."""
+    out = []
+    for (xa, ha), (xb, hb) in zip(knots[:-1], knots[1:]):
+        if xb - xa < 1e-9:
+            continue
+        if abs(hb - ha) < 1e-12:
+            out.append(((xa + xb) / 2, (ha + HEIGHT_RANGE[0]) / 2, (xb - xa) / 2, (ha - HEIGHT_RANGE[0]) / 2, 0.0))
+        else:
+            theta = np.arctan2(hb - ha, xb - xa)
+            mx, mz = (xa + xb) / 2, (ha + hb) / 2
+            t = SLOPE_BOX / 2  # the top face's centre is the piece's midpoint
+            out.append((mx + t * np.sin(theta), mz - t * np.cos(theta), np.hypot(xb - xa, hb - ha) / 2, t, theta))
+    return np.array(out)
+
+
+def box_count(cfg: "TerrainConfig") -> int:
+    """Boxes a lane of ``cfg`` may need (the most pieces a profile makes: stairs of the shortest tread)."""
+    return int(np.ceil((cfg.length + BACK) / min(cfg.stair_tread[0], 1.0))) + 8
 
 
 def rough_ground(d, cfg, g, rng):
     """Uniform height noise in [0, d * roughness_max] on a ROUGH_CELL grid, bilinear between
     its points; flat (0) on the start pad, rising to full noise over one cell after it."""
     r = d * cfg.roughness_max
-    cx = np.arange(g.x0, g.x[-1] + 2 * ROUGH_CELL, ROUGH_CELL)
+    cx = np.arange(g.x0, g.x_end + 2 * ROUGH_CELL, ROUGH_CELL)
     cy = np.arange(g.y0, g.y[-1] + 2 * ROUGH_CELL, ROUGH_CELL)
     coarse = rng.uniform(0.0, r, (cy.size, cx.size))
     fx = np.interp(g.x, cx, np.arange(cx.size))
@@ -222,56 +304,29 @@ def rough_ground(d, cfg, g, rng):
     return h * ramp
 
 
-def step_ground(d, cfg, g, rng):
-    """Flat blocks 1-2 m long after the start pad; from one block to the next the height moves by
-    +-d * step_max (a step up or down, drawn; held within [-1, 1] step of the start)."""
-    s = d * cfg.step_max
-    edges = _segments(rng, cfg.start_pad, g.x[-1], (1.0, 2.0))
-    level, heights = 0, []
-    for _ in edges[:-1]:
-        move = rng.choice([-1, 1]) if abs(level) < 1 else -level
-        level += move
-        heights.append(level * s)
-    idx = np.searchsorted(edges, g.x, side="right") - 1
-    prof = np.where(idx >= 0, np.asarray(heights + [0.0])[np.clip(idx, 0, len(heights))], 0.0)
-    return np.tile(prof, (g.nrow, 1))
-
-
-def stair_ground(d, cfg, g, rng):
-    """Staircases after the start pad: 4-8 steps of riser lerp(stair_riser, d) and a tread drawn
-    from stair_tread, up then down (or down then up, drawn), landings of 1.5-2.5 m between."""
-    lo, hi = cfg.stair_riser
-    riser = lo + d * (hi - lo)
-    x = g.x
-    prof = np.zeros_like(x)
-    pos, h = cfg.start_pad, 0.0
-    sign = rng.choice([-1.0, 1.0])
-    while pos < x[-1]:
-        n, tread = int(rng.integers(4, 9)), rng.uniform(*cfg.stair_tread)
-        for direction in (sign, -sign):
-            for _ in range(n):
-                h += direction * riser
-                prof[x >= pos] = h
-                pos += tread
-            pos += rng.uniform(1.5, 2.5)  # the landing
-    return np.tile(prof, (g.nrow, 1))
-
-
 @dataclasses.dataclass(frozen=True)
 class TerrainType:
     name: str
-    ground: Callable
-    """(difficulty, TerrainConfig, TerrainGrid, rng) -> heights (nrow, ncol)"""
+    make: Callable
+    """(difficulty, TerrainConfig, TerrainGrid, rng) -> a profile's knots (K, 2) (``profile``) or
+    heights (nrow, ncol) (``field``)"""
+    form: str
+    """profile: boxes in the model; field: the heightfield"""
     meaning: str
+
+    def ground(self, d, cfg, g, rng) -> np.ndarray:
+        """The type's heights (nrow, ncol) at difficulty ``d``."""
+        out = self.make(d, cfg, g, rng)
+        return profile_heights(out, g) if self.form == "profile" else out
 
 
 #: The terrain types, by name (the table of the module docstring).
 TERRAIN_TYPES = {t.name: t for t in (
-    TerrainType("flat", flat_ground, "height 0"),
-    TerrainType("slope", slope_ground, "slopes up and down of d x slope_max degrees"),
-    TerrainType("rough", rough_ground, "height noise in [0, d x roughness_max]"),
-    TerrainType("steps", step_ground, "steps up and down of d x step_max"),
-    TerrainType("stairs", stair_ground, "stairs up and down, riser lerp(stair_riser, d)"),
+    TerrainType("flat", flat_profile, "profile", "height 0"),
+    TerrainType("slope", slope_profile, "profile", "slopes up and down of d x slope_max degrees"),
+    TerrainType("rough", rough_ground, "field", "height noise in [0, d x roughness_max]"),
+    TerrainType("steps", step_profile, "profile", "steps up and down of d x step_max"),
+    TerrainType("stairs", stair_profile, "profile", "stairs up and down, riser lerp(stair_riser, d)"),
 )}
 
 
@@ -299,7 +354,17 @@ class Terrain:
                              "hopftrack.env.robot_for(config)")
         self.adr = int(m.hfield_adr[self.hfield])
         self.scale = float(m.hfield_size[self.hfield, 2])
-        physics.own_models()
+        self.field_geom = robot.ground_geom
+        self.boxes = np.array(robot.ground_geoms[1:], dtype=np.int64)
+        if self.boxes.size < box_count(cfg):
+            raise ValueError("the robot model holds fewer terrain boxes than this terrain needs; build the robot "
+                             "with hopftrack.env.robot_for(config)")
+        self.collide = (int(m.geom_contype[self.field_geom]), int(m.geom_conaffinity[self.field_geom]))
+        # each profile lane's knots, padded with its last height far beyond the lane (exact lookups)
+        self.knots = np.zeros((physics.num_envs, 2 * self.boxes.size + 4, 2))
+        self.is_profile = np.zeros(physics.num_envs, bool)
+        for mi in physics.own_models():  # the world body's bounding-volume tree is the compiler's (boxes parked):
+            mi.opt.disableflags |= mujoco.mjtDisableBit.mjDSBL_MIDPHASE  # the boxes move, so no midphase
         n = physics.num_envs
         self.names = tuple(TERRAIN_TYPES)
         shares = np.array([cfg.types.get(name, 0.0) for name in self.names])
@@ -358,17 +423,57 @@ class Terrain:
         lo, hi = HEIGHT_RANGE
         for i in envs:
             t = TERRAIN_TYPES[self.names[self.type[i]]]
-            h = t.ground(float(difficulty(self.level[i], self.cfg.levels)), self.cfg, self.grid,
+            out = t.make(float(difficulty(self.level[i], self.cfg.levels)), self.cfg, self.grid,
                          np.random.default_rng(int(self.seed[i])))
-            self.heights[i] = np.clip(h, lo, hi)
-            self.physics.models[i].hfield_data[self.adr:self.adr + h.size] = (self.heights[i].ravel() - lo) / self.scale
+            m = self.physics.models[i]
+            self.is_profile[i] = t.form == "profile"
+            if t.form == "profile":
+                out = np.clip(out, [-np.inf, lo], [np.inf, hi])
+                k = len(out)
+                self.knots[i, :k] = out
+                self.knots[i, k:] = (PAD_X, out[-1, 1])
+                self.heights[i] = profile_heights(out, self.grid)
+                self._place_boxes(m, profile_boxes(out))
+                m.hfield_data[self.adr:self.adr + self.heights[i].size] = 0.0  # the field lies at the bottom
+                m.geom_contype[self.field_geom] = m.geom_conaffinity[self.field_geom] = 0
+            else:
+                self.heights[i] = np.clip(out, lo, hi)
+                self._place_boxes(m, np.zeros((0, 5)))
+                m.hfield_data[self.adr:self.adr + out.size] = (self.heights[i].ravel() - lo) / self.scale
+                m.geom_contype[self.field_geom], m.geom_conaffinity[self.field_geom] = self.collide
+
+    def _place_boxes(self, m, boxes: np.ndarray) -> None:
+        """Writes the boxes (rows of :func:`profile_boxes`) into the model ``m``; parks the rest
+        (below everything, colliding with nothing). The broad phase's bounds (``geom_rbound``,
+        ``geom_aabb``) are set with the sizes, as the compiler would."""
+        ids, k = self.boxes, len(boxes)
+        if k > ids.size:
+            raise ValueError(f"a lane of {k} pieces needs more than the model's {ids.size} terrain boxes")
+        half_y = (self.grid.nrow - 1) * self.grid.res / 2
+        used, rest = ids[:k], ids[k:]
+        if k:
+            cx, cz, hx, hz, theta = boxes.T
+            m.geom_pos[used] = np.stack([cx, np.zeros(k), cz], axis=1)
+            m.geom_size[used] = np.stack([hx, np.full(k, half_y), hz], axis=1)
+            # the box's x axis along (cos theta, 0, sin theta): a rotation of -theta about y
+            m.geom_quat[used] = np.stack([np.cos(-theta / 2), np.zeros(k), np.sin(-theta / 2), np.zeros(k)], axis=1)
+            m.geom_contype[used], m.geom_conaffinity[used] = self.collide
+        m.geom_pos[rest] = (0.0, 0.0, PARKED_Z)
+        m.geom_size[rest] = 0.1
+        m.geom_quat[rest] = (1.0, 0.0, 0.0, 0.0)
+        m.geom_contype[rest] = m.geom_conaffinity[rest] = 0
+        m.geom_sameframe[ids] = 0  # the compiler's shortcut (frame = body's) would skip geom_quat
+        m.geom_rbound[ids] = np.linalg.norm(m.geom_size[ids], axis=1)
+        m.geom_aabb[ids, :3] = 0.0
+        m.geom_aabb[ids, 3:] = m.geom_size[ids]
 
     def height_at(self, xy: np.ndarray, envs=None) -> np.ndarray:
-        """Ground height (m) under the points ``xy`` (N, 2), one per env: MuJoCo's heightfield
-        surface, two triangles per grid cell split along its (x0, y0)-(x1, y1) diagonal (tested
-        against ``mj_ray``); outside the lane, the nearest edge point's."""
+        """Ground height (m) under the points ``xy`` (N, 2), one per env: on a profile lane its
+        polyline (the boxes' tops; at an edge, the height after it), on the heightfield MuJoCo's
+        surface, two triangles per grid cell split along its (x0, y0)-(x1, y1) diagonal (both
+        tested against ``mj_ray``); outside the lane, the nearest edge point's."""
         g = self.grid
-        envs = np.arange(len(xy)) if envs is None else envs
+        envs = np.arange(len(xy)) if envs is None else np.asarray(envs)
         fx = np.clip((xy[:, 0] - g.x0) / g.res, 0, g.ncol - 1 - 1e-9)
         fy = np.clip((xy[:, 1] - g.y0) / g.res, 0, g.nrow - 1 - 1e-9)
         ix, iy = fx.astype(int), fy.astype(int)
@@ -376,36 +481,60 @@ class Terrain:
         h = self.heights
         h00, h11 = h[envs, iy, ix], h[envs, iy + 1, ix + 1]
         h10, h01 = h[envs, iy, ix + 1], h[envs, iy + 1, ix]
-        return np.where(tx >= ty, h00 + tx * (h10 - h00) + ty * (h11 - h10),
-                        h00 + ty * (h01 - h00) + tx * (h11 - h01))
+        field = np.where(tx >= ty, h00 + tx * (h10 - h00) + ty * (h11 - h10),
+                         h00 + ty * (h01 - h00) + tx * (h11 - h01))
+        prof = self.is_profile[envs]
+        if not prof.any():
+            return field
+        # the polylines of all the envs asked for, searched at once: row r shifted by r * ROW_SHIFT
+        k = self.knots[envs]
+        shift = (np.arange(len(envs)) * ROW_SHIFT)[:, None]
+        flat_x = (k[:, :, 0] + shift).ravel()
+        q = np.clip(xy[:, 0], g.x0, g.x_end) + shift[:, 0]
+        a = np.searchsorted(flat_x, q, side="right") - 1
+        a = np.clip(a, np.arange(len(envs)) * k.shape[1], (np.arange(len(envs)) + 1) * k.shape[1] - 2)
+        xa, xb = flat_x[a], flat_x[a + 1]
+        ha, hb = k[:, :, 1].ravel()[a], k[:, :, 1].ravel()[a + 1]
+        t = np.clip((q - xa) / np.maximum(xb - xa, 1e-12), 0.0, 1.0)
+        return np.where(prof, ha + t * (hb - ha), field)
 
-    def grade(self, xy: np.ndarray, direction: np.ndarray, envs=None, half: float = GRADE_HALF_WINDOW) -> np.ndarray:
-        """The ground's mean grade dh/ds along the unit horizontal ``direction`` (N, 2) under ``xy``:
-        the height difference over +-``half`` m (about a stair's tread, so a staircase has its
-        mean slope, a step or a bump no more than its share)."""
-        d = direction * half
-        return (self.height_at(xy + d, envs) - self.height_at(xy - d, envs)) / (2 * half)
+    def grades(self, xy: np.ndarray, yaw: np.ndarray, envs=None,
+               half: float = GRADE_HALF_WINDOW) -> tuple[np.ndarray, np.ndarray]:
+        """The ground's mean grades dh/ds under ``xy`` along the heading ``yaw`` and to its left:
+        height differences over +-``half`` m (about a stair's tread, so a staircase has its mean
+        slope, a step or a bump no more than its share), in one lookup."""
+        n = len(xy)
+        envs = np.arange(n) if envs is None else np.asarray(envs)
+        fwd = np.stack([np.cos(yaw), np.sin(yaw)], axis=1) * half
+        left = np.stack([-fwd[:, 1], fwd[:, 0]], axis=1)
+        pts = np.concatenate([xy + fwd, xy - fwd, xy + left, xy - left])
+        h = self.height_at(pts, np.tile(envs, 4)).reshape(4, n)
+        return (h[0] - h[1]) / (2 * half), (h[2] - h[3]) / (2 * half)
 
-    def tilt(self, xy: np.ndarray, yaw: np.ndarray, envs=None) -> tuple[np.ndarray, np.ndarray]:
-        """(roll, pitch) (rad) a trunk lying on the ground's mean plane under ``xy`` with heading
-        ``yaw`` would have (pitch < 0 nose up, going uphill; roll > 0 left side up)."""
-        fwd = np.stack([np.cos(yaw), np.sin(yaw)], axis=1)
-        left = np.stack([-np.sin(yaw), np.cos(yaw)], axis=1)
-        return np.arctan(self.grade(xy, left, envs)), -np.arctan(self.grade(xy, fwd, envs))
+    @staticmethod
+    def tilt(grades: tuple[np.ndarray, np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
+        """(roll, pitch) (rad) a trunk lying on the ground's mean plane would have, from
+        :meth:`grades` (pitch < 0 nose up, going uphill; roll > 0 left side up)."""
+        forward, left = grades
+        return np.arctan(left), -np.arctan(forward)
 
-    def ground_speed(self, xy: np.ndarray, yaw: np.ndarray, world_velocity: np.ndarray, envs=None) -> np.ndarray:
+    @staticmethod
+    def ground_speed(yaw: np.ndarray, world_velocity: np.ndarray, grades: tuple[np.ndarray, np.ndarray]) -> np.ndarray:
         """The trunk's speed along its heading on the ground (m/s): the world velocity projected on
-        the unit vector of the heading, tangent to the ground's mean plane (on flat ground: the
-        horizontal velocity along the heading)."""
-        fwd = np.stack([np.cos(yaw), np.sin(yaw)], axis=1)
-        g = self.grade(xy, fwd, envs)
-        t = np.concatenate([fwd, g[:, None]], axis=1) / np.sqrt(1.0 + g ** 2)[:, None]
+        the unit vector of the heading tangent to the ground's mean plane (:meth:`grades`; on
+        flat ground: the horizontal velocity along the heading)."""
+        g = grades[0]
+        t = np.stack([np.cos(yaw), np.sin(yaw), g], axis=1) / np.sqrt(1.0 + g ** 2)[:, None]
         return np.sum(world_velocity * t, axis=1)
+
+    def speed_along_ground(self, xy, yaw, world_velocity, envs=None) -> np.ndarray:
+        """:meth:`ground_speed` at ``xy`` (the grades looked up)."""
+        return self.ground_speed(yaw, world_velocity, self.grades(xy, yaw, envs))
 
     def off_lane(self, xy: np.ndarray) -> np.ndarray:
         """Whether the trunk has come within EDGE_MARGIN of the lane's edge."""
         g = self.grid
-        return ((xy[:, 0] < g.x0 + EDGE_MARGIN) | (xy[:, 0] > g.x[-1] - EDGE_MARGIN)
+        return ((xy[:, 0] < g.x0 + EDGE_MARGIN) | (xy[:, 0] > g.x_end - EDGE_MARGIN)
                 | (np.abs(xy[:, 1]) > -g.y0 - EDGE_MARGIN))
 
     # -- checkpoints ------------------------------------------------------------------------

@@ -87,7 +87,7 @@ def run_profile(policy, profile, seconds_per_step: float, record_qpos: bool = Fa
             qpos.append(env.physics.qpos[0].copy())
         if terrain is not None:
             st, t = env.state, env.terrain
-            v = t.ground_speed(st.base_pos[:1, :2], st.rpy[:1, 2], env.physics.qvel[:1, st.free_v:st.free_v + 3])
+            v = t.speed_along_ground(st.base_pos[:1, :2], st.rpy[:1, 2], env.physics.qvel[:1, st.free_v:st.free_v + 3])
             track.append((st.base_pos[0, 0], st.base_pos[0, 2], v[0]))
             if k == 0:
                 holder["lane"] = (t.grid.x.copy(), t.heights[0, t.grid.nrow // 2].copy())

@@ -9,7 +9,7 @@ risers), whatever it was trained on:
    speeds (and flat ground at the same speeds, for reference), one env each, ``seconds`` long,
    all in one batch. Each run is scored as the protocol scores a flat run
    (:func:`hopftrack.env.metrics.run_metrics`), on the speed along the heading on the ground
-   (``Terrain.ground_speed``: the world velocity on the unit vector of the heading tangent to
+   (``Terrain.speed_along_ground``: the world velocity on the unit vector of the heading tangent to
    the ground's mean plane), over the steps before any fall. A level **passes** when no run of
    it falls and each run's mean speed is within :data:`PASS_SPEED_ERROR` of its target; the
    type's **highest level passed** is the highest such level.
@@ -77,7 +77,8 @@ def run_on_terrain(policy, kinds, levels, speeds, seconds: float, seed: int = 0,
         if k == 0:
             lanes["heights"] = t.heights[:, t.grid.nrow // 2].copy()
             lanes["x"] = t.grid.x.copy()
-        extra["v_ground"][k] = t.ground_speed(st.base_pos[:, :2], st.rpy[:, 2], env.physics.qvel[:, st.free_v:st.free_v + 3])
+        qvel = env.physics.qvel[:, st.free_v:st.free_v + 3]
+        extra["v_ground"][k] = t.speed_along_ground(st.base_pos[:, :2], st.rpy[:, 2], qvel)
         extra["x"][k] = st.base_pos[:, 0]
 
     s = run_policy(policy, np.asarray(speeds, float), seconds, env_cfg=cfg, seed=seed, on_step=on_step,

@@ -92,7 +92,12 @@ class Robot:
     home_qpos: np.ndarray  # (nq,) standing state
     standing_height: float
     changes: tuple[str, ...] = ()  # what load_robot changed in the file to apply our physics settings
-    ground_geom: int = -1  # the geom the contact sensors read as the ground (the floor plane or the terrain)
+    ground_geoms: tuple[int, ...] = ()  # the ground's geoms: the floor plane, or the terrain's heightfield and boxes
+
+    @property
+    def ground_geom(self) -> int:
+        """The ground's first geom: the floor plane, or the terrain's heightfield."""
+        return self.ground_geoms[0]
 
     # ---- mirror maps (left <-> right), the only place they are defined -------------------
     @property
@@ -185,11 +190,13 @@ def default_xml() -> str:
 TERRAIN_GEOM = "hopftrack_terrain"
 
 
-def _add_ground(spec: mujoco.MjSpec, terrain) -> str:
-    """The ground's geom name: the file's floor plane (one is added if it has none), or, with
-    ``terrain`` (a :class:`hopftrack.env.terrain.TerrainGrid`), a heightfield geom of that grid
-    (heights 0 until the env writes them) that takes over the plane's contacts and friction; the
-    plane then no longer collides and lies under the lowest ground."""
+def _add_ground(spec: mujoco.MjSpec, terrain) -> tuple[str, list[str]]:
+    """The ground: (the geom the contact sensors read, the names of every ground geom). Without
+    ``terrain``: the file's floor plane (one is added if it has none). With ``terrain`` (a
+    :class:`hopftrack.env.terrain.TerrainGrid`): a heightfield geom of that grid and
+    ``terrain.boxes`` box geoms (all parked below the ground until the env places them) take over
+    the plane's contacts and friction; the plane then no longer collides and lies under the
+    lowest ground, and the sensors read contacts with any geom of the world body."""
     floor = "hopftrack_floor"
     if not any(g.type == mujoco.mjtGeom.mjGEOM_PLANE for g in spec.geoms):
         plane = spec.worldbody.add_geom(name=floor, type=mujoco.mjtGeom.mjGEOM_PLANE, size=[0, 0, 0.05])
@@ -198,26 +205,30 @@ def _add_ground(spec: mujoco.MjSpec, terrain) -> str:
         if not plane.name:
             plane.name = floor
     if terrain is None:
-        return plane.name
-    from hopftrack.env.terrain import HEIGHT_RANGE
+        return plane.name, [plane.name]
+    from hopftrack.env.terrain import HEIGHT_RANGE, PARKED_Z
 
     size = terrain.mjcf_size()
     field = spec.add_hfield(name=TERRAIN_GEOM, nrow=terrain.nrow, ncol=terrain.ncol, size=size)
     field.userdata = list(np.full(terrain.nrow * terrain.ncol, -HEIGHT_RANGE[0] / size[2]))
     cx, cy = terrain.center
-    geom = spec.worldbody.add_geom(name=TERRAIN_GEOM, type=mujoco.mjtGeom.mjGEOM_HFIELD, hfieldname=TERRAIN_GEOM,
-                                   pos=[cx, cy, HEIGHT_RANGE[0]])
-    for attr in ("contype", "conaffinity", "condim", "friction", "priority", "solref", "solimp", "material"):
-        setattr(geom, attr, getattr(plane, attr))
+    geoms = [spec.worldbody.add_geom(name=TERRAIN_GEOM, type=mujoco.mjtGeom.mjGEOM_HFIELD, hfieldname=TERRAIN_GEOM,
+                                     pos=[cx, cy, HEIGHT_RANGE[0]])]
+    for k in range(terrain.boxes):
+        geoms.append(spec.worldbody.add_geom(name=f"{TERRAIN_GEOM}_box{k}", type=mujoco.mjtGeom.mjGEOM_BOX,
+                                             size=[0.1, 0.1, 0.1], pos=[0, 0, PARKED_Z]))
+    for geom in geoms:
+        for attr in ("contype", "conaffinity", "condim", "friction", "priority", "solref", "solimp", "material"):
+            setattr(geom, attr, getattr(plane, attr))
     plane.contype = plane.conaffinity = 0
     plane.pos = [plane.pos[0], plane.pos[1], HEIGHT_RANGE[0] - 0.01]
-    return TERRAIN_GEOM
+    return "", [g.name for g in geoms]
 
 
 def _add_sensors(spec: mujoco.MjSpec, trunk: str, bodies: dict, actuators: list[str], robot_sensors: bool,
                  floor: str) -> None:
     """Adds hopftrack's sensors (see the module docstring) to ``spec``; the contact sensors read
-    contacts with the geom ``floor``."""
+    contacts with the geom ``floor`` ("": with any geom of the world body)."""
     trunk_body = spec.body(trunk)
     trunk_body.add_site(name="hopftrack_base", pos=[0, 0, 0])
 
@@ -227,8 +238,8 @@ def _add_sensors(spec: mujoco.MjSpec, trunk: str, bodies: dict, actuators: list[
             type=mujoco.mjtSensor.mjSENS_CONTACT,
             objtype=mujoco.mjtObj.mjOBJ_BODY,
             objname=body,
-            reftype=mujoco.mjtObj.mjOBJ_GEOM,
-            refname=floor,
+            reftype=mujoco.mjtObj.mjOBJ_GEOM if floor else mujoco.mjtObj.mjOBJ_BODY,
+            refname=floor or "world",
             intprm=[1, 0, 1],  # data="found", reduce none, num 1
         )
 
@@ -292,7 +303,7 @@ def load_robot(
     _check_arguments(path, joint_map, kp, kd, timestep)
     spec = _parse(path)
     trunk, bodies, act_names = _find_parts(spec, path, joint_map)
-    ground = _add_ground(spec, terrain)
+    ground, ground_names = _add_ground(spec, terrain)
     _add_sensors(spec, trunk, bodies, act_names, robot_sensors, ground)
     changes = _apply_physics(spec, joint_map, timestep)
     model = spec.compile()
@@ -313,7 +324,7 @@ def load_robot(
         thigh_sign=-1.0, knee_sign=-1.0, kp=float(kp), kd=float(kd),
         substeps=int(round(CONTROL_DT / timestep)), qpos_adr=qpos_adr.copy(), qvel_adr=model.jnt_dofadr[jid].copy(),
         actuator=aid, sensor=_sensor_slices(model), trunk_body=trunk_id, home_qpos=home, standing_height=height,
-        changes=tuple(changes), ground_geom=model.geom(ground).id,
+        changes=tuple(changes), ground_geoms=tuple(model.geom(g).id for g in ground_names),
     )
 
 
