@@ -82,7 +82,8 @@ class TerrainConfig(Section):
     init_level: int = Field(0, ge=0, le=99)
     """each env starts at a level drawn from 0 .. init_level"""
     curriculum: bool = True
-    """move an env one level up when it walks its commanded distance, one down when it falls"""
+    """move an env one level up when it walks promote_fraction of its commanded distance, one down when it falls
+    before that or walks less than half of it"""
     promote_fraction: float = Field(0.5, gt=0.0, le=1.0)
     """fraction of the commanded distance an episode must walk to go one level up"""
     length: float = Field(24.0, ge=4.0, le=200.0)
@@ -90,7 +91,7 @@ class TerrainConfig(Section):
     width: float = Field(4.0, ge=2.0, le=50.0)
     """m, the lane's width"""
     resolution: float = Field(0.04, ge=0.01, le=0.2)
-    """m between heightfield points"""
+    """m between heightfield points (rough ground; the height lookups of the other types are exact)"""
     start_pad: float = Field(1.0, ge=0.3, le=10.0)
     """m of flat ground ahead of the start"""
     slope_max: float = Field(15.0, ge=0.0, le=35.0)
