@@ -280,3 +280,21 @@ def test_cli_terrain_flags_refuse_bad_values(cli, tmp_path):
     assert "unknown terrain type" in _one_line(cli("play", "--terrain", "mud"))
     assert not (tmp_path / "demo").exists()
     assert "invalid choice" in _one_line(cli("eval", "--suite", "terrains"))
+
+
+def test_gym_env_on_terrain():
+    from hopftrack.env.gym_env import Go1SpeedEnv
+
+    env = Go1SpeedEnv(**{"terrain.types": {"stairs": 1.0, "slope": 1.0}})
+    obs, _ = env.reset(seed=0, options={"terrain": "stairs:7", "target_speed": 0.4})
+    t = env.unwrapped.env.terrain
+    assert env.unwrapped.env.terrain.names[t.type[0]] == "stairs" and t.level[0] == 7
+    obs, r, term, trunc, info = env.step(np.zeros(14))
+    assert np.isfinite(r) and "v_ground" in info
+    with pytest.raises(UsageError):
+        env.reset(options={"terrain": "lava"})
+    env.close()
+    flat = Go1SpeedEnv()
+    with pytest.raises(UsageError, match="the flat plane"):
+        flat.reset(options={"terrain": "stairs"})
+    flat.close()

@@ -66,6 +66,8 @@ except ImportError:  # pragma: no cover - older gymnasium
 #: Per-env scalar entries of ``LocomotionEnv.step``'s info passed through to the gym infos.
 _SCALAR_INFO = ("v_robot", "v_target", "v_ref", "amplitude", "period", "tracking_error",
                 "yaw", "roll", "pitch", "fell", "time_outs", "v_lateral", "yaw_rate")
+#: ... and those of an env with ``env.terrain``.
+_TERRAIN_INFO = ("v_ground", "terrain_level")
 
 
 #: One rendered frame per control step (100 Hz): RecordVideo's videos play in real time.
@@ -152,13 +154,14 @@ def _make_config(config: EnvConfig | None, num_envs: int, overrides: dict) -> En
     return cfg.replace(**changes)
 
 
-RESET_OPTIONS = ("target_speed", "lateral_speed", "yaw_rate")
+RESET_OPTIONS = ("target_speed", "lateral_speed", "yaw_rate", "terrain")
 
 
 def _command_options(env: LocomotionEnv, options: dict | None) -> None:
     """Applies ``options["target_speed"]`` and, for a steering config, ``"lateral_speed"`` (m/s) and
     ``"yaw_rate"`` (rad/s) (each a scalar or one per env; a steering option without the other
-    is 0), or goes back to drawing the commands."""
+    is 0), or goes back to drawing the commands; with ``env.terrain``, ``"terrain"``
+    (``"TYPE[:LEVEL]"``) holds every env on that ground."""
     options = options or {}
     unknown = sorted(set(options) - set(RESET_OPTIONS))
     if unknown:
@@ -172,6 +175,14 @@ def _command_options(env: LocomotionEnv, options: dict | None) -> None:
             raise UsageError(f"reset option {v!r:.40}: a number or one per env expected") from None
     if options.get("target_speed") is not None:
         env.set_target_speed(per_env(options["target_speed"]))
+    if options.get("terrain") is not None:  # "TYPE[:LEVEL]": every env on that ground from now on
+        if env.terrain is None:
+            raise UsageError("reset option terrain: this env walks on the flat plane; make it with "
+                             "the option terrain.types={'stairs': 1, ...} (env.terrain)")
+        from hopftrack.env.terrain import parse_terrain
+
+        kind, level = parse_terrain(options["terrain"], "reset option terrain", env.cfg.terrain.levels)
+        env.terrain.hold([kind] * env.num_envs, level)
     if options.get("lateral_speed") is not None or options.get("yaw_rate") is not None:
         env.set_steer(per_env(options.get("lateral_speed") or 0.0), per_env(options.get("yaw_rate") or 0.0))
 
@@ -195,7 +206,9 @@ class Go1SpeedEnv(gymnasium.Env):
     (dict of the ten unweighted terms above), ``v_robot``, ``v_target``, ``v_ref``, ``v_lateral``,
     ``yaw_rate``, ``steer_target`` (v_y,c, omega_c),
     ``amplitude`` (A_h', rad), ``period`` (T', s), ``tracking_error`` (|v_R - v_T|), ``yaw``,
-    ``roll``, ``pitch``, ``foot_contact`` (4,), ``fell``, ``time_outs``, ``nan_reset``.
+    ``roll``, ``pitch``, ``foot_contact`` (4,), ``fell``, ``time_outs``, ``nan_reset``; with
+    ``terrain.types`` also ``v_ground`` (the speed along the heading on the ground) and
+    ``terrain_level``.
     The layout, action and reward tables are in the module docstring and ``docs/env.md``.
 
     ``render_mode``: ``"rgb_array"``: ``render()`` returns the current state as uint8
@@ -272,7 +285,7 @@ class Go1SpeedEnv(gymnasium.Env):
             obs = info["final_obs"]
             self._shown_qpos = self._before_reset
         out = {"reward_terms": {k: float(v[0]) for k, v in info["reward_terms"].items()}}
-        for k in _SCALAR_INFO:
+        for k in _SCALAR_INFO + (_TERRAIN_INFO if "v_ground" in info else ()):
             out[k] = info[k][0].item()
         out["foot_contact"] = info["foot_contact"][0].copy()
         out["steer_target"] = info["steer_target"][0].copy()
@@ -289,7 +302,7 @@ class Go1SpeedEnv(gymnasium.Env):
                                   "or 'human' to gymnasium.make")
             return None
         qpos = self.env.physics.qpos[0] if self._shown_qpos is None else self._shown_qpos
-        model = self.env.robot.model
+        model = self.env.physics.models[0]  # the env's own (with terrain: its ground)
         if self.render_mode == "rgb_array":
             if self._renderer is None:
                 self._renderer = FrameRenderer(model, self.width, self.height, self.camera_name,
@@ -375,7 +388,7 @@ class Go1SpeedVectorEnv(gymnasium.vector.VectorEnv):
             "_reward_terms": self._all.copy(),
         }
         infos["reward_terms"].update({f"_{k}": self._all.copy() for k in info["reward_terms"]})
-        for k in (*_SCALAR_INFO, "foot_contact", "steer_target"):
+        for k in (*_SCALAR_INFO, "foot_contact", "steer_target", *(_TERRAIN_INFO if "v_ground" in info else ())):
             infos[k], infos[f"_{k}"] = info[k], self._all.copy()
         infos["nan_reset"], infos["_nan_reset"] = terminated & ~info["fell"], self._all.copy()
         if "final_obs" in info:
@@ -392,14 +405,20 @@ class Go1SpeedVectorEnv(gymnasium.vector.VectorEnv):
         if self.render_mode is None:
             gymnasium.logger.warn("Go1SpeedVectorEnv.render() without a render_mode: pass render_mode='rgb_array'")
             return None
+        if self.env.terrain is not None:  # each env on its own ground: a renderer per env model
+            if not isinstance(self._renderer, list):
+                self._renderer = [FrameRenderer(m, self.width, self.height, self.camera_name,
+                                                what="render_mode='rgb_array'") for m in self.env.physics.models]
+            return tuple(r.render(q) for r, q in zip(self._renderer, self.env.physics.qpos))
         if self._renderer is None:
             self._renderer = FrameRenderer(self.env.robot.model, self.width, self.height, self.camera_name,
                                            what="render_mode='rgb_array'")
         return tuple(self._renderer.render(q) for q in self.env.physics.qpos)
 
     def close_extras(self, **kwargs):
-        if self._renderer is not None:
-            self._renderer.close()
-            self._renderer = None
+        for r in (self._renderer if isinstance(self._renderer, list) else [self._renderer]):
+            if r is not None:
+                r.close()
+        self._renderer = None
         self.env.close()
 
