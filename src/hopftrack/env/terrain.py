@@ -283,8 +283,11 @@ def profile_boxes(knots: np.ndarray) -> np.ndarray:
 
 
 def box_count(cfg: "TerrainConfig") -> int:
-    """Boxes a lane of ``cfg`` may need (the most pieces a profile makes: stairs of the shortest tread)."""
-    return int(np.ceil((cfg.length + BACK) / min(cfg.stair_tread[0], 1.0))) + 8
+    """Boxes a lane of ``cfg`` may need: the densest profile is stairs of 8 steps up and 8 down
+    at the shortest tread with the shortest landings (1.5 m), 18 pieces per such stretch, plus
+    the pad, the lane's end and one stretch cut short."""
+    stretch = 16 * cfg.stair_tread[0] + 2 * 1.5
+    return int(np.ceil((cfg.length + BACK) / stretch)) * 18 + 4
 
 
 def rough_ground(d, cfg, g, rng):
@@ -361,11 +364,20 @@ class Terrain:
             raise ValueError("the robot model holds fewer terrain boxes than this terrain needs; build the robot "
                              "with hopftrack.env.robot_for(config)")
         self.collide = (int(m.geom_contype[self.field_geom]), int(m.geom_conaffinity[self.field_geom]))
+        self.park_x = m.geom_pos[self.boxes, 0].copy()  # where the compiler put them (in order along the lane)
+        # the world body's bounding-volume tree (the midphase): its shape is the compiler's, its
+        # boxes are refreshed whenever the boxes move (_refresh_tree)
+        adr, num = int(m.body_bvhadr[0]), int(m.body_bvhnum[0])
+        self.tree = np.arange(adr, adr + num)
+        self.tree_child = m.bvh_child[adr:adr + num] + np.where(m.bvh_child[adr:adr + num] >= 0, adr, 0)
+        self.tree_depth = m.bvh_depth[adr:adr + num]
+        node_geom = m.bvh_nodeid[adr:adr + num]
+        self.box_leaf = self.tree[np.isin(node_geom, self.boxes)]
+        self.box_leaf_geom = node_geom[np.isin(node_geom, self.boxes)]
         # each profile lane's knots, padded with its last height far beyond the lane (exact lookups)
         self.knots = np.zeros((physics.num_envs, 2 * self.boxes.size + 4, 2))
         self.is_profile = np.zeros(physics.num_envs, bool)
-        for mi in physics.own_models():  # the world body's bounding-volume tree is the compiler's (boxes parked):
-            mi.opt.disableflags |= mujoco.mjtDisableBit.mjDSBL_MIDPHASE  # the boxes move, so no midphase
+        physics.own_models()
         n = physics.num_envs
         self.names = tuple(TERRAIN_TYPES)
         shares = np.array([cfg.types.get(name, 0.0) for name in self.names])
@@ -459,7 +471,8 @@ class Terrain:
             # the box's x axis along (cos theta, 0, sin theta): a rotation of -theta about y
             m.geom_quat[used] = np.stack([np.cos(-theta / 2), np.zeros(k), np.sin(-theta / 2), np.zeros(k)], axis=1)
             m.geom_contype[used], m.geom_conaffinity[used] = self.collide
-        m.geom_pos[rest] = (0.0, 0.0, PARKED_Z)
+        m.geom_pos[rest, 0] = self.park_x[k:]
+        m.geom_pos[rest, 1:] = (0.0, PARKED_Z)
         m.geom_size[rest] = 0.1
         m.geom_quat[rest] = (1.0, 0.0, 0.0, 0.0)
         m.geom_contype[rest] = m.geom_conaffinity[rest] = 0
@@ -467,6 +480,30 @@ class Terrain:
         m.geom_rbound[ids] = np.linalg.norm(m.geom_size[ids], axis=1)
         m.geom_aabb[ids, :3] = 0.0
         m.geom_aabb[ids, 3:] = m.geom_size[ids]
+        self._refresh_tree(m)
+
+    def _refresh_tree(self, m) -> None:
+        """The world body's bounding-volume tree over the boxes' new places: each box leaf the
+        world-frame bounds of its box (turned about y), each inner node the union of its
+        children's, deepest first (the tree's shape stays the compiler's)."""
+        g = self.box_leaf_geom
+        w, y = m.geom_quat[g, 0], m.geom_quat[g, 2]  # a turn about y only: cos, sin of the angle
+        c, s_ = w * w - y * y, 2 * w * y
+        size = m.geom_size[g]
+        half = np.stack([np.abs(c) * size[:, 0] + np.abs(s_) * size[:, 2], size[:, 1],
+                         np.abs(s_) * size[:, 0] + np.abs(c) * size[:, 2]], axis=1)
+        aabb = m.bvh_aabb
+        aabb[self.box_leaf, :3] = m.geom_pos[g]
+        aabb[self.box_leaf, 3:] = half
+        for d in range(int(self.tree_depth.max()) - 1, -1, -1):
+            nodes = self.tree[(self.tree_depth == d) & (self.tree_child[:, 0] >= 0)]
+            if nodes.size == 0:
+                continue
+            a, b = aabb[self.tree_child[nodes - self.tree[0], 0]], aabb[self.tree_child[nodes - self.tree[0], 1]]
+            lo = np.minimum(a[:, :3] - a[:, 3:], b[:, :3] - b[:, 3:])
+            hi = np.maximum(a[:, :3] + a[:, 3:], b[:, :3] + b[:, 3:])
+            aabb[nodes, :3] = (lo + hi) / 2
+            aabb[nodes, 3:] = (hi - lo) / 2
 
     def height_at(self, xy: np.ndarray, envs=None) -> np.ndarray:
         """Ground height (m) under the points ``xy`` (N, 2), one per env: on a profile lane its

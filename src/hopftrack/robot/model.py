@@ -214,9 +214,10 @@ def _add_ground(spec: mujoco.MjSpec, terrain) -> tuple[str, list[str]]:
     cx, cy = terrain.center
     geoms = [spec.worldbody.add_geom(name=TERRAIN_GEOM, type=mujoco.mjtGeom.mjGEOM_HFIELD, hfieldname=TERRAIN_GEOM,
                                      pos=[cx, cy, HEIGHT_RANGE[0]])]
-    for k in range(terrain.boxes):
+    for k in range(terrain.boxes):  # spread along the lane in order: the compiler's bounding-volume tree
+        x = terrain.x0 + (k + 0.5) * 2 * terrain.half_size[0] / terrain.boxes  # then groups neighbours
         geoms.append(spec.worldbody.add_geom(name=f"{TERRAIN_GEOM}_box{k}", type=mujoco.mjtGeom.mjGEOM_BOX,
-                                             size=[0.1, 0.1, 0.1], pos=[0, 0, PARKED_Z]))
+                                             size=[0.1, 0.1, 0.1], pos=[x, 0, PARKED_Z]))
     for geom in geoms:
         for attr in ("contype", "conaffinity", "condim", "friction", "priority", "solref", "solimp", "material"):
             setattr(geom, attr, getattr(plane, attr))
