@@ -191,3 +191,12 @@ def check_positive(value: float, flag: str, what: str) -> float:
     if not math.isfinite(value) or value <= 0:
         raise UsageError(f"{flag} {value}: give a positive {what}")
     return value
+
+
+def median_policy(scores: dict[str, dict]) -> str:
+    """The policy of median validation ``score`` (of an odd count; of an even one, the better of
+    the two middle ones): the seed a recipe ships, chosen by a score no suite reports."""
+    ranked = sorted(scores, key=lambda n: scores[n]["score"])
+    name = ranked[(len(ranked) - 1) // 2]
+    print(f"median: {name}")
+    return name

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from _runner import Bench, check_positive
+from _runner import Bench, check_positive, median_policy
 from hopftrack.env.config import CONTROL_HZ
 from hopftrack.errors import UsageError
 from hopftrack.evaluate.steer import check_steering, run_commands, window_metrics
@@ -43,9 +43,7 @@ def main(argv=None) -> int:
         check_steering(policy)
         result["policies"][name] = r = score(policy, args.seconds)
         print(f"{name}: validation score {r['score']:.4f}")
-    ranked = sorted(result["policies"], key=lambda n: result["policies"][n]["score"])
-    result["median"] = ranked[(len(ranked) - 1) // 2]
-    print(f"median: {result['median']}")
+    result["median"] = median_policy(result["policies"])
     BENCH.save(args, result)
     return 0
 

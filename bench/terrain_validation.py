@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from _runner import Bench, check_positive
+from _runner import Bench, check_positive, median_policy
 from hopftrack.evaluate.terrain import run_on_terrain
 
 BENCH = Bench(__file__, __doc__)
@@ -52,9 +52,7 @@ def main(argv=None) -> int:
         result["policies"][name] = r = score(policy, args.seconds)
         print(f"{name}: validation score {r['score']:.4f} (terrain {r['terrain']:.4f}, flat {r['flat']:.4f}, "
               f"falls {r['falls']})")
-    ranked = sorted(result["policies"], key=lambda n: result["policies"][n]["score"])
-    result["median"] = ranked[(len(ranked) - 1) // 2]
-    print(f"median: {result['median']}")
+    result["median"] = median_policy(result["policies"])
     BENCH.save(args, result)
     return 0
 
