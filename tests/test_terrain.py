@@ -298,3 +298,16 @@ def test_gym_env_on_terrain():
     with pytest.raises(UsageError, match="the flat plane"):
         flat.reset(options={"terrain": "stairs"})
     flat.close()
+
+
+def test_speed_cap_shrinks_the_draws_with_the_difficulty():
+    env = terrain_env({"flat": 1.0, "stairs": 1.0}, n=4, speed_cap=0.5)
+    t = env.terrain
+    t.level[:] = [9, 9, 9, 0]  # envs 0, 1 flat lanes; 2, 3 stairs
+    caps = t.speed_cap(np.arange(4), 1.5)
+    assert caps[0] == caps[1] == 1.5 and caps[2] == pytest.approx(0.5) and caps[3] == pytest.approx(1.5 - 0.1 * 1.0)
+    v = np.concatenate([env.draw_targets(np.arange(4)) for _ in range(200)]).reshape(200, 4)
+    assert v[:, 2].max() <= 0.5 + 1e-12 and v[:, 0].max() > 1.0
+    env.set_target_speed(1.2)  # a fixed command is not capped
+    assert np.allclose(env.draw_targets(np.arange(4)), 1.2)
+    env.close()

@@ -167,8 +167,8 @@ class LocomotionEnv:
         self._steer_override = None
 
     def draw_targets(self, envs: np.ndarray) -> np.ndarray:
-        """Target speeds for ``envs`` from the env's generator (``env.command``), or the ones
-        :meth:`set_target_speed` fixed."""
+        """Target speeds for ``envs`` from the env's generator (``env.command``; on uneven lanes
+        at most ``Terrain.speed_cap``), or the ones :meth:`set_target_speed` fixed."""
         c = self.cfg.command
         lo, hi = c.speed_range
         v = self.rng.uniform(lo, hi, size=envs.size)
@@ -177,6 +177,8 @@ class LocomotionEnv:
             v = np.where(self.rng.uniform(size=envs.size) < c.slow_probability, np.clip(slow, lo, hi), v)
         if c.zero_probability > 0:  # standing still is a command of its own, not a rare draw
             v = np.where(self.rng.uniform(size=envs.size) < c.zero_probability, 0.0, v)
+        if self.terrain is not None:  # the uneven lanes' speed cap (before any fixed command: that is kept)
+            v = np.minimum(v, self.terrain.speed_cap(envs, hi))
         if self._target_override is not None:
             fixed = self._target_override[envs]
             v = np.where(np.isnan(fixed), v, fixed)

@@ -29,7 +29,8 @@ stairs    4-8 steps of riser ``lerp(stair_riser, d)`` and tread in ``stair_tread
   ``PROMOTE_MIN_DISTANCE``) goes one level up, even if it fell after that; one that fell before,
   or walked less than half that, goes one down; past the top level it draws a random level (so
   the top envs do not forget the easier ground; legged_gym's rule, with the commanded distance
-  in place of the lane's length);
+  in place of the lane's length); with ``speed_cap`` the target speeds drawn on an uneven lane
+  shrink with its difficulty, to ``speed_cap`` at the top level;
 * "height" is relative to the ground under the trunk (:meth:`Terrain.height_at`): the critic's
   base height and the fall criterion's read it; the robot's own estimator measures it from the
   stance feet, as on flat ground. The reward's roll and pitch (``R_roll``, ``R_pitch``) are the
@@ -104,6 +105,9 @@ class TerrainConfig(Section):
     """m, the stairs' riser at difficulty 0 and at the top level"""
     stair_tread: tuple[float, float] = (0.25, 0.35)
     """m, the stairs' tread, uniform in [lo, hi] per staircase"""
+    speed_cap: float | None = Field(None, ge=0.0, le=10.0)
+    """m/s: the highest target speed drawn on a lane at the top level, from the command range's top at difficulty 0
+    down (linear in the difficulty; flat lanes and fixed commands are not capped; null: no cap)"""
 
     @field_validator("types")
     @classmethod
@@ -422,6 +426,16 @@ class Terrain:
         top = level >= self.cfg.levels
         level[top] = rng.integers(0, self.cfg.levels, int(top.sum()))
         self.level[envs] = np.clip(level, 0, self.cfg.levels - 1)
+
+    def speed_cap(self, envs: np.ndarray, top: float) -> np.ndarray:
+        """The highest target speed drawn on each env's lane: ``top`` (the command range's) less
+        the difficulty's share of ``top - speed_cap`` (flat lanes, or no ``speed_cap``: ``top``)."""
+        cap = self.cfg.speed_cap
+        if cap is None:
+            return np.full(envs.size, top)
+        d = difficulty(self.level[envs], self.cfg.levels)
+        flat = self.type[envs] == self.names.index("flat")
+        return np.where(flat, top, top - d * max(top - cap, 0.0))
 
     # -- ground ---------------------------------------------------------------------------
     def reset(self, envs: np.ndarray, rng: np.random.Generator) -> None:
