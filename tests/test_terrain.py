@@ -311,3 +311,30 @@ def test_speed_cap_shrinks_the_draws_with_the_difficulty():
     env.set_target_speed(1.2)  # a fixed command is not capped
     assert np.allclose(env.draw_targets(np.arange(4)), 1.2)
     env.close()
+
+
+def test_suite_scoring_pieces():
+    """The suite's pass rule, the step edges a lane has, and where its first staircase ends."""
+    from hopftrack.evaluate import terrain as suite
+
+    rows = [{"type": t, "level": lv, "value": 1.0, "unit": "cm", "target": v, "tracking_error": 0.05,
+             "mean_speed_error": err, "fell": fell}
+            for t in ("flat",) + suite.SUITE_TYPES for lv, err, fell in ((1, 0.02, False), (3, 0.2, False), (5, 0.0, True))
+            for v in (0.2, 0.6)]
+    s = suite._summaries(rows)
+    assert all(s[t]["highest_passed"] == 1 for t in s) and s["slope"]["levels"][5]["falls"] == 2
+    x = np.arange(0.0, 5.0, 0.5)
+    h = np.array([0, 0, 0.1, 0.1, 0.2, 0.2, 0.1, 0.0, 0.0, 0.0])
+    assert list(suite._edges(h, x, 0.05)) == [1.0, 2.0, 3.0, 3.5]
+    assert suite._first_staircase_end(h, x) == 3.5
+    assert suite._first_staircase_end(np.zeros(10), x) == 0.0
+
+
+def test_run_on_terrain_records_the_ground_and_the_track(tiny_policy):
+    from hopftrack.evaluate.terrain import run_on_terrain
+    from hopftrack.learn.policy import load_policy
+
+    s = run_on_terrain(load_policy(tiny_policy), ["slope", "stairs"], [9, 0], [0.5, 0.3], 0.5)
+    assert s["v_ground"].shape == (50, 2) and s["x"].shape == (50, 2) and np.all(np.isfinite(s["v_ground"]))
+    assert s["heights"].shape[0] == 2 and s["heights"].shape[1] == s["lane_x"].size
+    assert s["heights"][0].max() > 0.5 or s["heights"][0].min() < -0.5  # a 15-degree slope lane rises or falls
