@@ -29,7 +29,6 @@ from __future__ import annotations
 
 import json
 
-import mujoco
 import numpy as np
 
 from hopftrack.control import ACTION_DIM, ControllerCore, wrap_angle
