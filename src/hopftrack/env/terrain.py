@@ -1,17 +1,19 @@
-"""Terrain: one MuJoCo heightfield per env, a terrain type and a difficulty level per env, and the
-curriculum that moves each env to harder ground as it succeeds (legged_gym's ``terrain_levels``).
+"""Terrain: a lane of uneven ground per env, a terrain type and a difficulty level per env, and
+the curriculum that moves each env to harder ground as it succeeds (legged_gym's
+``terrain_levels``).
 
 Off by default (``env.terrain.types`` empty: the flat plane, every number as before). On, the robot
-model gets a heightfield geom (``hopftrack_terrain``) in place of the floor plane, and each env its
-own ``MjModel`` copy whose heightfield data is the env's own ground, drawn anew at every reset:
+model gets a heightfield geom (``hopftrack_terrain``) and a pool of box geoms in place of the
+floor plane (``hopftrack.robot.model._add_ground``), and each env its own ``MjModel`` copy whose
+ground is the env's own, drawn anew at every reset:
 
 * the ground is a lane along +x (the direction the robot walks): it covers x in
-  [-``BACK``, ``length``] and y in [-``width``/2, ``width``/2] on a grid of ``resolution``; the
-  first ``start_pad`` metres around the start are flat at height 0 (the robot starts standing at
-  the origin, as on the plane);
+  [-``BACK``, ``length``] and y in [-``width``/2, ``width``/2]; the first ``start_pad`` metres
+  ahead of the start are flat at height 0 (the robot starts standing at the origin, as on the
+  plane);
 * each env has a type (a share of the envs per type, as legged_gym's terrain columns) and a level
-  ``0 .. levels - 1``; the difficulty is ``d = (level + 1) / levels`` and each type's profile
-  function (the registry :data:`TERRAIN_TYPES`) makes its ground at ``d``:
+  ``0 .. levels - 1``; the difficulty is ``d = (level + 1) / levels`` and each type's function
+  (the registry :data:`TERRAIN_TYPES`) makes its ground at ``d``:
 
 ========  ===============================================================================
 type      ground at difficulty d
@@ -24,6 +26,10 @@ stairs    4-8 steps of riser ``lerp(stair_riser, d)`` and tread in ``stair_tread
           (or down then up), 1.5-2.5 m landings
 ========  ===============================================================================
 
+* every type but rough ground is a profile along x (the same across the lane) made of box geoms,
+  one per piece (exact edges, one contact per foot; a slope is a tilted box); rough ground is the
+  heightfield on a ``resolution`` grid. What a lane does not use is parked below the ground or
+  does not collide;
 * the curriculum (``curriculum``): at the end of an episode an env that walked at least
   ``promote_fraction`` of its commanded distance (and was commanded at least
   ``PROMOTE_MIN_DISTANCE``) goes one level up, even if it fell after that; one that fell before,
@@ -36,11 +42,8 @@ stairs    4-8 steps of riser ``lerp(stair_riser, d)`` and tread in ``stair_tread
   stance feet, as on flat ground. The reward's roll and pitch (``R_roll``, ``R_pitch``) are the
   trunk's relative to the ground's mean plane (:meth:`Terrain.tilt`): standing square on a slope
   costs nothing; ``info["v_ground"]`` is the speed along the heading on the ground
-  (:meth:`Terrain.ground_speed`), what the terrain suite scores.
-* the lane types other than rough ground are profiles along x made of box geoms (one per piece:
-  exact edges, one contact per foot; a slope is a tilted box); rough ground is the heightfield.
-  An env's model holds both; what its lane does not use is parked below or does not collide. Leaving the lane (0.5 m from its edge) ends an episode as a
-  time-out, not a fall.
+  (:meth:`Terrain.ground_speed`), what the terrain suite scores;
+* leaving the lane (0.5 m from its edge) ends an episode as a time-out, not a fall.
 """
 
 from __future__ import annotations
