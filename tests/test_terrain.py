@@ -338,3 +338,16 @@ def test_run_on_terrain_records_the_ground_and_the_track(tiny_policy):
     assert s["v_ground"].shape == (50, 2) and s["x"].shape == (50, 2) and np.all(np.isfinite(s["v_ground"]))
     assert s["heights"].shape[0] == 2 and s["heights"].shape[1] == s["lane_x"].size
     assert s["heights"][0].max() > 0.5 or s["heights"][0].min() < -0.5  # a 15-degree slope lane rises or falls
+
+
+def test_evaluations_of_a_terrain_trained_policy_run_on_the_plane(tiny_policy, tmp_path):
+    """The protocol (and every suite built on evaluation_env) leaves a policy's training terrain
+    out, as it leaves its randomisation out; the terrain suite sets its own ground."""
+    from hopftrack.evaluate.protocol import evaluation_env
+    from hopftrack.learn.policy import configure_policy, load_policy
+
+    out = str(tmp_path / "on_terrain")
+    configure_policy(tiny_policy, out, {"env.terrain.types": {"stairs": 1.0}})
+    policy = load_policy(out)
+    assert policy.config.env.terrain.active and not evaluation_env(policy).terrain.active
+    assert evaluation_env(policy, terrain={"types": {"slope": 1.0}}).terrain.types == {"slope": 1.0}

@@ -105,9 +105,10 @@ def physics_threads(num_envs: int) -> int:
 
 
 def evaluation_env(policy, **changes) -> EnvConfig:
-    """The env the policy was trained in, without the training's randomisation (evaluations set
-    their own conditions), with ``changes`` (dotted paths) applied."""
-    return policy.config.env.replace(**({"randomization": {}} | changes))
+    """The env the policy was trained in, without the training's randomisation and terrain (on
+    the flat plane: evaluations set their own conditions, e.g. the terrain suite its ground), with
+    ``changes`` (dotted paths) applied."""
+    return policy.config.env.replace(**({"randomization": {}, "terrain": {}} | changes))
 
 
 def run_policy(policy, targets: np.ndarray, seconds: float, env_cfg: EnvConfig | None = None,
