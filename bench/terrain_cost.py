@@ -4,7 +4,9 @@ plane vs heightfield ground, interleaved in one process, and the contacts per ph
 Variants (64 envs, one physics thread, one torch thread, the policy's training env without its
 randomisation):
 
-* ``flat``: the plane;
+* ``flat``: the plane, one model for all envs;
+* ``flat, a model per env``: the plane, each env its own ``MjModel`` copy (as training's
+  randomisation and the terrain give it: the fair baseline of a robust training run);
 * ``terrain``: the five terrain types in equal shares at their top level (``env.terrain``'s
   defaults: 4 cm grid);
 * ``terrain 8 cm grid``: the same at ``terrain.resolution`` 0.08.
@@ -33,7 +35,8 @@ from hopftrack.evaluate.protocol import torch_threads
 
 BENCH = Bench(__file__, __doc__)
 TOP = {"types": {t: 1.0 for t in TERRAIN_TYPES}, "levels": 10, "init_level": 9, "curriculum": False}
-VARIANTS = {"flat": {}, "terrain": {"terrain": TOP}, "terrain 8 cm grid": {"terrain": TOP | {"resolution": 0.08}}}
+VARIANTS = {"flat": {}, "flat, a model per env": {}, "terrain": {"terrain": TOP},
+            "terrain 8 cm grid": {"terrain": TOP | {"resolution": 0.08}}}
 
 
 def contacts(env) -> float:
@@ -57,6 +60,7 @@ def main(argv=None) -> int:
     name, policy = next(iter(BENCH.policies([args.policy] if args.policy else [None])))
     base = policy.config.env.replace(**{"num_envs": 64, "physics.nthread": 1, "randomization": {}})
     envs = {k: make_env(base.replace(**ch), seed=0) for k, ch in VARIANTS.items()}
+    envs["flat, a model per env"].physics.own_models()
     obs = {k: e.reset_all() for k, e in envs.items()}
     rates = {k: [] for k in envs}
     with torch_threads(1):
@@ -71,11 +75,13 @@ def main(argv=None) -> int:
                 rates[k].append(e.num_envs * args.steps / (time.perf_counter() - t))
     result = {"policy": name, "num_envs": 64, "steps": args.steps, "rounds": args.rounds, "variants": {}}
     flat = float(np.median(rates["flat"]))
+    own = float(np.median(rates["flat, a model per env"]))
     for k, e in envs.items():
         rate = float(np.median(rates[k]))
         result["variants"][k] = {"env_steps_per_s": rate, "rates": rates[k], "vs_flat": rate / flat,
-                                 "contacts_per_env": contacts(e)}
-        print(f"{k:<20} {rate:8.0f} env steps/s  ({rate / flat:.2f} x flat)  contacts per env {contacts(e):.1f}")
+                                 "vs_flat_model_per_env": rate / own, "contacts_per_env": contacts(e)}
+        print(f"{k:<24} {rate:8.0f} env steps/s  ({rate / flat:.2f} x flat, {rate / own:.2f} x flat with a model "
+              f"per env)  contacts per env {contacts(e):.1f}")
         e.close()
     BENCH.save(args, result)
     return 0

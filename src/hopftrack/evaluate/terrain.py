@@ -223,25 +223,37 @@ def terrain_table(result: dict) -> str:
     return "\n".join(lines) + "\n"
 
 
-def plot_terrain(result: dict, path: str) -> str:
-    """Tracking error vs level per type (a cross marks a level with a fall)."""
+def plot_terrain(results, path: str) -> str:
+    """Tracking error vs level per type (a cross marks a level with a fall); ``results`` is one
+    suite result or a dict label -> result (drawn solid, dashed, dotted, ...)."""
+    import os
+
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    if "summary" in results:
+        results = {os.path.basename(str(results["policy"]).rstrip("/")): results}
     fig, ax = plt.subplots(figsize=(6.4, 4.0))
-    for kind in SUITE_TYPES:
-        lv = result["summary"][kind]["levels"]
-        xs = sorted(lv)
-        line, = ax.plot(xs, [lv[x]["tracking_error"] for x in xs], "o-", label=kind)
-        fell = [x for x in xs if lv[x]["falls"]]
-        ax.plot(fell, [lv[x]["tracking_error"] for x in fell], "x", ms=12, mew=2, color=line.get_color())
-    flat = result["summary"]["flat"]["levels"]
-    ax.axhline(next(iter(flat.values()))["tracking_error"], color="k", ls=":", label="flat")
+    colors = dict(zip(SUITE_TYPES, ("tab:blue", "tab:orange", "tab:green", "tab:red")))
+    for (label, result), style in zip(results.items(), ("-", "--", ":", "-.")):
+        for kind in SUITE_TYPES:
+            lv = result["summary"][kind]["levels"]
+            xs = sorted(lv, key=int)
+            ys = [lv[x]["tracking_error"] for x in xs]
+            ax.plot([int(x) for x in xs], ys, "o" + style, color=colors[kind], ms=4,
+                    label=f"{kind} ({label})" if len(results) > 1 else kind)
+            fell = [i for i, x in enumerate(xs) if lv[x]["falls"]]
+            ax.plot([int(xs[i]) for i in fell], [ys[i] for i in fell], "x", ms=10, mew=2, color=colors[kind])
+        flat = next(iter(result["summary"]["flat"]["levels"].values()))["tracking_error"]
+        ax.axhline(flat, color="k", ls=style, lw=0.8, label=f"flat ({label})" if len(results) > 1 else "flat")
     ax.set_xlabel("terrain level (difficulty (level + 1) / 10)")
     ax.set_ylabel("tracking error (m/s)")
-    ax.set_title(f"terrain suite: {result['policy']} (x: a fall)", fontsize=9)
-    ax.legend(fontsize=8)
+    ax.set_title("terrain suite: " + ", ".join(results) + " (x: a fall)", fontsize=9)
+    ax.legend(fontsize=7, ncol=2 if len(results) > 1 else 1)
     ax.grid(alpha=0.3)
-    return atomic_savefig(fig, path)
+    try:
+        return atomic_savefig(fig, path)
+    finally:
+        plt.close(fig)
