@@ -23,6 +23,11 @@ limit truncates (``info["time_outs"]``). Envs that end are reset in the same ste
 observation returned is the new episode's first, ``info["final_obs"]`` holds the last one.
 A NaN or exploding state resets that env only (``info["nan_resets"]``). The base velocity is the
 trunk-frame velocity of the end-of-step state.
+
+Terrain (``cfg.terrain``, ``hopftrack.env.terrain``; off: the plane): each env walks its own lane
+of uneven ground; heights (the critic's base height, the fall criterion) are above the ground
+under the trunk, the reward's roll and pitch relative to the ground's mean plane, leaving the
+lane is a time-out, and ``info`` gains ``v_ground`` and ``terrain_level``.
 """
 
 from __future__ import annotations
@@ -48,8 +53,8 @@ from hopftrack.robot import Robot, load_robot
 
 
 def robot_for(cfg: EnvConfig) -> Robot:
-    """Our Go1 with the config's servo gains, timestep, sensors, ground (the terrain's heightfield
-    with ``terrain``) and ground friction."""
+    """Our Go1 with the config's servo gains, timestep, sensors, ground (with ``terrain``: the
+    terrain's heightfield and boxes in place of the plane) and ground friction."""
     p = cfg.physics
     robot = load_robot(kp=p.kp, kd=p.kd, timestep=p.timestep, robot_sensors=cfg.sensors.estimator,
                        terrain=cfg.terrain.grid() if cfg.terrain.active else None)
