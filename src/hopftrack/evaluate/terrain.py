@@ -254,6 +254,7 @@ def plot_terrain(results, path: str) -> str:
     ax.legend(fontsize=7, ncol=2 if len(results) > 1 else 1)
     ax.grid(alpha=0.3)
     try:
-        return atomic_savefig(fig, path)
+        atomic_savefig(fig, path)
     finally:
         plt.close(fig)
+    return path
