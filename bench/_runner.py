@@ -27,9 +27,11 @@ result to a file of its own instead. ``read(bench, name)`` reads a record back;
 from __future__ import annotations
 
 import argparse
+import contextlib
 import fcntl
 import json
 import os
+import subprocess
 import sys
 
 from pydantic import ValidationError
@@ -124,6 +126,30 @@ class Bench:
     def run(self, main) -> None:
         """``sys.exit`` with ``main(argv)``'s code; bad input is one line on stderr and exit 2."""
         sys.exit(exit_code_of(main, f"{self.name}.py"))
+
+
+@contextlib.contextmanager
+def competing(load: int):
+    """``load`` competing CPU-bound processes (``python -c "while True: pass"``) while the block
+    runs: the loaded half of a quiet-vs-loaded comparison. Ended (killed and reaped) on the way out."""
+    hogs = [subprocess.Popen([sys.executable, "-c", "while True: pass"]) for _ in range(load)]
+    try:
+        yield hogs
+    finally:
+        for h in hogs:
+            h.kill()
+            h.wait()
+
+
+def check_loads(text: str) -> list[int]:
+    """``--load`` (comma-separated numbers of competing processes, each 0..8) as a list."""
+    try:
+        loads = [int(x) for x in text.split(",")]
+    except ValueError:
+        raise UsageError(f"--load {text!r}: give comma-separated counts, e.g. 0,1") from None
+    if any(n < 0 or n > 8 for n in loads):
+        raise UsageError(f"--load {text!r}: each count must be in 0..8")
+    return loads
 
 
 def upsert(path: str, record: dict) -> None:

@@ -27,7 +27,8 @@ import subprocess
 import sys
 import tempfile
 
-from _runner import ROOT, Bench
+from _runner import ROOT, Bench, check_loads, competing
+
 from hopftrack.errors import UsageError
 
 BENCH = Bench(__file__, __doc__)
@@ -54,18 +55,11 @@ json.dump({"wall_s": wall, "cpu_s": cpu, "result": r}, open(out, "w"))
 
 def measure(src: str, env_changes: dict, suite: str, policy: str, seconds: str, load: int) -> dict:
     env = os.environ | {"PYTHONPATH": src} | env_changes
-    hogs = [subprocess.Popen([sys.executable, "-c", "while True: pass"]) for _ in range(load)]
-    try:
-        with tempfile.TemporaryDirectory() as tmp:
-            out = os.path.join(tmp, "r.json")
-            subprocess.run([sys.executable, "-c", CHILD, suite, policy, seconds, out], env=env, check=True,
-                           cwd=tmp)
-            with open(out) as f:
-                return json.load(f)
-    finally:
-        for h in hogs:
-            h.kill()
-            h.wait()
+    with competing(load), tempfile.TemporaryDirectory() as tmp:
+        out = os.path.join(tmp, "r.json")
+        subprocess.run([sys.executable, "-c", CHILD, suite, policy, seconds, out], env=env, check=True, cwd=tmp)
+        with open(out) as f:
+            return json.load(f)
 
 
 THREADS_CHILD = r"""
@@ -90,18 +84,12 @@ json.dump({"steps_per_s": 300 / (time.perf_counter() - t)}, open(out, "w"))
 
 
 def measure_threads(policy: str, n: int, nthread: int, load: int) -> float:
-    hogs = [subprocess.Popen([sys.executable, "-c", "while True: pass"]) for _ in range(load)]
-    try:
-        with tempfile.TemporaryDirectory() as tmp:
-            out = os.path.join(tmp, "t.json")
-            subprocess.run([sys.executable, "-c", THREADS_CHILD, policy, str(n), str(nthread), out], check=True,
-                           cwd=tmp, env=os.environ | {"PYTHONPATH": os.path.join(ROOT, "src")})
-            with open(out) as f:
-                return json.load(f)["steps_per_s"]
-    finally:
-        for h in hogs:
-            h.kill()
-            h.wait()
+    with competing(load), tempfile.TemporaryDirectory() as tmp:
+        out = os.path.join(tmp, "t.json")
+        subprocess.run([sys.executable, "-c", THREADS_CHILD, policy, str(n), str(nthread), out], check=True,
+                       cwd=tmp, env=os.environ | {"PYTHONPATH": os.path.join(ROOT, "src")})
+        with open(out) as f:
+            return json.load(f)["steps_per_s"]
 
 
 def summary(suite: str, r: dict) -> dict:
@@ -128,12 +116,7 @@ def main(argv=None) -> int:
     suites = args.suites.split(",") if args.suites else []
     if any(s not in ("robust", "range") for s in suites):
         raise UsageError(f"--suites {args.suites!r}: give robust, range, both or '' (none)")
-    try:
-        loads = [int(x) for x in args.load.split(",")]
-    except ValueError:
-        raise UsageError(f"--load {args.load!r}: give comma-separated counts, e.g. 0,1") from None
-    if any(n < 0 or n > 8 for n in loads):
-        raise UsageError(f"--load {args.load!r}: each count must be in 0..8")
+    loads = check_loads(args.load)
     if not 1 <= args.rounds <= 10:
         raise UsageError(f"--rounds {args.rounds}: must be in 1..10")
     try:

@@ -38,7 +38,7 @@ import torch
 
 TORCH_DEFAULT_THREADS = torch.get_num_threads()  # before anything sets it
 
-from _runner import Bench  # noqa: E402
+from _runner import Bench, check_loads, competing  # noqa: E402
 from hopftrack.env.physics import BatchedPhysics  # noqa: E402
 from hopftrack.errors import UsageError  # noqa: E402
 from hopftrack.learn import ppo  # noqa: E402
@@ -53,11 +53,12 @@ class Variant:
     """One Trainer, run a few iterations at a time with its own torch threads and mirror path."""
 
     def __init__(self, name: str, tmp: str, method: str = "full", num_envs: int = 64, threads=AUTO,
-                 reuse: bool = True, foreach: bool = True, record_physics: bool = False):
-        """``threads``: AUTO (the trainer's rule) or (collecting, updating) torch threads."""
+                 reuse: bool = True, foreach: bool = True, record_physics: bool = False, changes: dict | None = None):
+        """``threads``: AUTO (the trainer's rule) or (collecting, updating) torch threads;
+        ``changes``: more configuration fields (path: value)."""
         self.name, self.reuse = name, reuse
         cfg = TrainConfig.build({}, {"method": method, "env.num_envs": num_envs, "runner.save_every": 10 ** 9,
-                                     "runner.torch_threads": None})
+                                     "runner.torch_threads": None, **(changes or {})})
         self.trainer = Trainer(cfg, os.path.join(tmp, name), quiet=True)
         if threads != AUTO:
             self.trainer.threads = tuple(threads)  # the trainer sets these before each phase
@@ -66,8 +67,9 @@ class Variant:
             for g in self.trainer.alg.optimizer.param_groups:
                 g["foreach"] = None  # torch's default on CPU: the single-tensor loop
         self.foreach = foreach
-        self.collect = self.update = 0.0
-        self.samples = 0
+        self.collect: dict[int, float] = {}  # per --load: seconds, samples
+        self.update: dict[int, float] = {}
+        self.samples: dict[int, int] = {}
         self.recorded: list[tuple[np.ndarray, np.ndarray]] | None = [] if record_physics else None
         if record_physics:
             phys = self.trainer.env.physics
@@ -79,7 +81,7 @@ class Variant:
 
             phys.step = recording
 
-    def run(self, iterations: int, warmup: int = 0) -> None:
+    def run(self, iterations: int, warmup: int = 0, load: int = 0) -> None:
         t = self.trainer
         ppo.PaperSymmetry.reuse_ppo_forward = self.reuse
         spi = t.cfg.samples_per_iteration
@@ -89,23 +91,28 @@ class Variant:
             del self.recorded[:]
         t.train()
         rows = t.history[start:]
-        self.collect += sum(r["collect_s"] for r in rows)
-        self.update += sum(r["update_s"] for r in rows)
-        self.samples += len(rows) * spi
+        self.collect[load] = self.collect.get(load, 0.0) + sum(r["collect_s"] for r in rows)
+        self.update[load] = self.update.get(load, 0.0) + sum(r["update_s"] for r in rows)
+        self.samples[load] = self.samples.get(load, 0) + len(rows) * spi
 
-    def result(self) -> dict:
+    def samples_per_second(self, load: int = 0) -> float:
+        return self.samples.get(load, 0) / max(self.collect.get(load, 0.0) + self.update.get(load, 0.0), 1e-9)
+
+    def result(self, load: int = 0) -> dict:
         cfg = self.trainer.cfg
-        total = self.collect + self.update
-        return {"variant": self.name, "method": cfg.method, "num_envs": cfg.env.num_envs,
-                "num_steps_per_env": cfg.ppo.num_steps_per_env,
+        collect, update, samples = self.collect[load], self.update[load], self.samples[load]
+        total = collect + update
+        return {"variant": self.name, "load": load, "method": cfg.method, "num_envs": cfg.env.num_envs,
+                "num_steps_per_env": cfg.ppo.num_steps_per_env, "num_learning_epochs": cfg.ppo.num_learning_epochs,
+                "num_mini_batches": cfg.ppo.num_mini_batches,
                 "torch_threads_collect": self.threads[0], "torch_threads_update": self.threads[1],
                 "physics_threads": self.trainer.env.physics.nthread, "reuse_ppo_forward": self.reuse,
                 "adam_foreach": self.foreach,
-                "samples": self.samples, "samples_per_second": self.samples / total,
-                "collection_samples_per_second": self.samples / self.collect,
-                "update_samples_per_second": self.samples / self.update,
-                "collection_fraction": self.collect / total,
-                "wall_s_for_800k": 800_000 * total / self.samples}
+                "samples": samples, "samples_per_second": samples / total,
+                "collection_samples_per_second": samples / collect,
+                "update_samples_per_second": samples / update,
+                "collection_fraction": collect / total,
+                "wall_s_for_800k": 800_000 * total / samples}
 
     def close(self) -> None:
         self.trainer.close()
@@ -139,11 +146,19 @@ def main(argv=None) -> int:
     p.add_argument("--variants", default=None,
                    help="comma-separated subset of the variants (e.g. after,full-64env-old-mirror) for a longer "
                         "look at a few")
+    p.add_argument("--updates", default="4x2",
+                   help="comma-separated EPOCHSxMINIBATCHES of the PPO update beside the default's, as variants "
+                        "full-64env-EPOCHSxMINIBATCHES ('' for none)")
+    p.add_argument("--load", default="0",
+                   help="comma-separated numbers of competing CPU-bound processes; every variant runs under each "
+                        "in every round (0,1: quiet against one competing process, in one run)")
     args = BENCH.parse(p, argv)
     try:
         envs = [int(e) for e in args.envs.split(",")]
     except ValueError:
         raise UsageError(f"--envs {args.envs!r}: give comma-separated env counts, e.g. 64,256") from None
+    updates = parse_updates(args.updates)
+    loads = check_loads(args.load)
     auto = {n: torch_threads_for(TrainConfig.build({}, {"env.num_envs": n})) for n in envs}
     d = TORCH_DEFAULT_THREADS
     kinds = {"1-1": (1, 1), "2-2": (2, 2), f"{d}-{d}": (d, d), "1-2": (1, 2)}  # the default once only
@@ -156,6 +171,10 @@ def main(argv=None) -> int:
         vs["full-64env-old-mirror"] = Variant("full-64env-old-mirror", tmp, reuse=False)
         vs["full-64env-adam-single"] = Variant("full-64env-adam-single", tmp, foreach=False)
         vs["shaping-64env"] = Variant("shaping-64env", tmp, method="shaping")
+        vs["after-1physthr"] = Variant("after-1physthr", tmp, changes={"env.physics.nthread": 1})
+        for e, m in updates:
+            name = f"full-64env-{e}x{m}"
+            vs[name] = Variant(name, tmp, changes={"ppo.num_learning_epochs": e, "ppo.num_mini_batches": m})
         vs["before"] = Variant("before", tmp, threads=(d, d), reuse=False, foreach=False)
         vs["after"] = Variant("after", tmp)  # today's defaults
         if args.variants:
@@ -167,38 +186,87 @@ def main(argv=None) -> int:
                 raise UsageError(f"--variants: unknown variant {unknown[0]!r}; choose from {', '.join(vs)}")
             for k in [k for k in vs if k not in keep]:
                 vs.pop(k).close()
-        limits: dict[int, list[dict]] = {n: [] for n in envs}
+        limits: dict[tuple[int, int], list[dict]] = {}
         for r in range(args.rounds):
-            for name, v in vs.items():
-                its = max(3, args.iterations * 64 // v.trainer.cfg.env.num_envs)
-                v.run(its, warmup=1 if r == 0 else 0)
-                if v.recorded is not None:
-                    limits[v.trainer.cfg.env.num_envs].append(physics_limit(v))
-            print(f"round {r + 1}/{args.rounds} done, load average {os.getloadavg()[0]:.2f}, "
-                  + ", ".join(f"{k} {v.samples / max(v.collect + v.update, 1e-9):.0f}" for k, v in vs.items()),
-                  flush=True)
-            res = summary(vs, limits, kinds, envs, auto, args, r + 1)
+            for load in loads:
+                for name, v in vs.items():
+                    its = max(3, args.iterations * 64 // v.trainer.cfg.env.num_envs)
+                    with competing(load):
+                        v.run(its, warmup=1 if r == 0 and load == loads[0] else 0, load=load)
+                        if v.recorded is not None:
+                            limits.setdefault((v.trainer.cfg.env.num_envs, load), []).append(physics_limit(v))
+                print(f"round {r + 1}/{args.rounds}, {load} competing, done: load average {os.getloadavg()[0]:.2f}, "
+                      + ", ".join(f"{k} {v.samples_per_second(load):.0f}" for k, v in vs.items()), flush=True)
+            res = summary(vs, limits, kinds, envs, auto, args, loads, r + 1)
             BENCH.save(args, res, quiet=True)  # after every round: a cut-short run still leaves its numbers
         for v in vs.values():
             v.close()
-    for r in res["runs"]:
-        print(f"{r['variant']:24s} {r['samples_per_second']:7.0f} samples/s  (collect {r['collection_samples_per_second']:6.0f}/s, "
-              f"update {r['update_samples_per_second']:6.0f}/s, torch {r['torch_threads_collect']}/{r['torch_threads_update']}, "
-              f"{r['ratio_to_physics_limit'] or float('nan'):.2f} of the physics limit, 800k in {r['wall_s_for_800k']:.0f} s)")
-    for n, lim in res["physics_limit"].items():
-        print(f"physics limit at {n} envs ({lim['physics_threads']} threads): {lim['samples_per_second']:.0f} samples/s")
+    for load in loads:
+        part = res if load == loads[0] else res["loaded"][str(load)]
+        print(f"-- {load} competing process(es)")
+        for r in part["runs"]:
+            print(f"{r['variant']:24s} {r['samples_per_second']:7.0f} samples/s  (collect "
+                  f"{r['collection_samples_per_second']:6.0f}/s, update {r['update_samples_per_second']:6.0f}/s, torch "
+                  f"{r['torch_threads_collect']}/{r['torch_threads_update']}, "
+                  f"{r['ratio_to_physics_limit'] or float('nan'):.2f} of the physics limit, "
+                  f"800k in {r['wall_s_for_800k']:.0f} s)")
+        for n, lim in part["physics_limit"].items():
+            print(f"physics limit at {n} envs ({lim['physics_threads']} threads): {lim['samples_per_second']:.0f} samples/s")
     print("ratios: " + ", ".join(f"{k} {v:.2f}x" for k, v in (
         ("before -> after", res["before_after"]["speedup"]), ("mirror forward reused", res["mirror_reuse_speedup"]),
         ("foreach Adam", res["adam_foreach_speedup"]), ("same configuration twice", res["same_config_noise"]))
         if v is not None))
+    for k, v in res["loaded_over_quiet"].items():
+        print(f"loaded / quiet ({k}): " + ", ".join(f"{n} {x:.2f}" for n, x in v.items()))
     BENCH.save(args, res)
     return 0
 
 
-def summary(vs: dict, limits: dict, kinds: dict, envs: list, auto: dict, args, rounds_done: int) -> dict:
-    rows = {name: v.result() for name, v in vs.items()}
+def parse_updates(text: str) -> list[tuple[int, int]]:
+    """``--updates`` ("4x2,4x1") as (epochs, mini-batches) pairs; each must divide 64 x 25 samples."""
+    out = []
+    for part in filter(None, (x.strip() for x in text.split(","))):
+        try:
+            e, m = (int(x) for x in part.split("x"))
+        except ValueError:
+            raise UsageError(f"--updates {text!r}: give EPOCHSxMINIBATCHES pairs, e.g. 4x2,4x1") from None
+        if e < 1 or m < 1 or (64 * 25) % m:
+            raise UsageError(f"--updates {part!r}: epochs and mini-batches must be >= 1, and the mini-batches "
+                             f"must divide the 1,600 samples of a rollout")
+        out.append((e, m))
+    return out
+
+
+def summary(vs: dict, limits: dict, kinds: dict, envs: list, auto: dict, args, loads: list, rounds_done: int) -> dict:
+    """The first load's numbers at the top level (the quiet machine in ``--load 0,1``), each other
+    load's under ``loaded``, and each variant's loaded / quiet samples/s under ``loaded_over_quiet``."""
+    parts = {load: summary_at(vs, limits, kinds, envs, load) for load in loads}
+    first = loads[0]
+    res = parts[first]
+    res["load"] = first
+    res["loaded"] = {str(load): parts[load] for load in loads[1:]}
+    res["loaded_over_quiet"] = {
+        f"{load} vs {first} competing": {name: v.samples_per_second(load) / v.samples_per_second(first)
+                                         for name, v in vs.items()} for load in loads[1:]}
+    res |= {"torch_default_threads": TORCH_DEFAULT_THREADS, "auto_torch_threads": auto,
+            "note": "thread rows are collecting-updating torch threads; torch's default here is %d-%d; "
+                    "auto picks %s" % (TORCH_DEFAULT_THREADS, TORCH_DEFAULT_THREADS,
+                                       {n: "-".join(map(str, a)) for n, a in auto.items()}),
+            "iterations_per_round": args.iterations, "rounds": args.rounds, "rounds_done": rounds_done,
+            "cpu_count": os.cpu_count(), "load_average": os.getloadavg(),
+            "command": "python bench/train_throughput.py " + " ".join(sys.argv[1:])}
+    return res
+
+
+def same_threads(vs: dict, a: str, b: str) -> bool:
+    """Both variants are there and run the same torch threads (then they are one configuration)."""
+    return a in vs and b in vs and tuple(vs[a].threads) == tuple(vs[b].threads)
+
+
+def summary_at(vs: dict, limits: dict, kinds: dict, envs: list, load: int) -> dict:
+    rows = {name: v.result(load) for name, v in vs.items()}
     limit = {n: {**ls[0], "samples_per_second": float(np.median([x["samples_per_second"] for x in ls])),
-                 "rounds": [x["samples_per_second"] for x in ls]} for n, ls in limits.items() if ls}
+                 "rounds": [x["samples_per_second"] for x in ls]} for (n, ld), ls in limits.items() if ld == load}
     for r in rows.values():
         lim = limit.get(r["num_envs"])
         r["ratio_to_physics_limit"] = r["samples_per_second"] / lim["samples_per_second"] if lim else None
@@ -212,17 +280,11 @@ def summary(vs: dict, limits: dict, kinds: dict, envs: list, auto: dict, args, r
         "before_after": {"before": rows.get("before"), "after": rows.get("after"), "speedup": ratio("after", "before")},
         "physics_limit": limit,
         "torch_threads": {n: {k: sps.get(f"full-{n}env-{k}thr") for k in kinds} for n in envs},
-        "torch_default_threads": TORCH_DEFAULT_THREADS, "auto_torch_threads": auto,
-        "note": "thread rows are collecting-updating torch threads; torch's default here is %d-%d; "
-                "auto picks %s" % (TORCH_DEFAULT_THREADS, TORCH_DEFAULT_THREADS,
-                                   {n: "-".join(map(str, a)) for n, a in auto.items()}),
         "mirror_reuse_speedup": ratio("after", "full-64env-old-mirror"),
         "adam_foreach_speedup": ratio("after", "full-64env-adam-single"),
-        "same_config_noise": ratio("after", "full-64env-1-1thr") if auto.get(64) == (1, 1) else None,
+        "same_config_noise": ratio("after", "full-64env-1-1thr") if same_threads(vs, "after", "full-64env-1-1thr")
+        else None,
         "runs": list(rows.values()),
-        "iterations_per_round": args.iterations, "rounds": args.rounds, "rounds_done": rounds_done,
-        "cpu_count": os.cpu_count(), "load_average": os.getloadavg(),
-        "command": "python bench/train_throughput.py " + " ".join(sys.argv[1:]),
     }
 
 

@@ -4,15 +4,15 @@ from __future__ import annotations
 
 import numpy as np
 
-from hopftrack.control.rotations import quat_to_rpy
+from hopftrack.control.rotations import cross, quat_to_rpy
 from hopftrack.env.physics import BatchedPhysics
 
 
 def rotate_to_body(q: np.ndarray, v: np.ndarray) -> np.ndarray:
     """Expresses world vectors v (..., 3) in the frame of unit quaternions q (..., 4): R(q)^T v."""
     w, u = q[..., :1], q[..., 1:]
-    t = 2.0 * np.cross(u, v)
-    return v - w * t + np.cross(u, t)
+    t = 2.0 * cross(u, v)
+    return v - w * t + cross(u, t)
 
 
 class RobotState:
