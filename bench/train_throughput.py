@@ -14,6 +14,12 @@ mirror loss's forward pass; every comparison interleaved in one process (same ma
 * **mirror loss**: ``PaperSymmetry.reuse_ppo_forward`` on (one actor forward on the mirrored
   half; the default) and off (rsl_rl's two-halves forward), and method ``shaping`` (no mirror loss).
 * **Adam**: the multi-tensor (foreach) step (the default, same floats) against the single-tensor one.
+* **PPO update** (``--updates EPOCHSxMINIBATCHES``): cheaper updates than the default 8 x 4.
+* **overlap** (``ppo.overlap``): the next rollout collected while the update runs (on 2 or on
+  1 MuJoCo thread). Its pipeline drains at each checkpoint and at the end of each of the bench's
+  runs: ``--iterations 20`` drains as often as a training does (``runner.save_every`` 20).
+* **load** (``--load 0,1``): every variant runs quiet and beside one competing CPU-bound process
+  (``python -c "while True: pass"``), in each round; ``loaded_over_quiet`` is the ratio.
 * **before / after**: the old defaults (torch's default threads in both phases, two-halves
   forward, single-tensor Adam) against today's (auto threads, reused forward, foreach Adam),
   same rounds. ``after`` and the auto row of the threads comparison are the same configuration
@@ -21,7 +27,8 @@ mirror loss's forward pass; every comparison interleaved in one process (same ma
 
 Each variant is a Trainer of its own; the rounds visit the variants in turn (``--iterations``
 training iterations each, the first round's first iteration dropped as warm-up), and a variant's
-samples/s is its total samples over its total collection + update time. Writes the record
+samples/s is its total samples over its iterations' total wall time (collection + update, or
+less when they overlap). Writes the record
 ``train_throughput`` (``--name``) of bench/results/results.jsonl (key ``samples_per_second``: the
 default configuration).
 """
@@ -69,6 +76,7 @@ class Variant:
         self.foreach = foreach
         self.collect: dict[int, float] = {}  # per --load: seconds, samples
         self.update: dict[int, float] = {}
+        self.wall: dict[int, float] = {}  # the iterations' wall time (below collection + update with ppo.overlap)
         self.samples: dict[int, int] = {}
         self.recorded: list[tuple[np.ndarray, np.ndarray]] | None = [] if record_physics else None
         if record_physics:
@@ -93,25 +101,25 @@ class Variant:
         rows = t.history[start:]
         self.collect[load] = self.collect.get(load, 0.0) + sum(r["collect_s"] for r in rows)
         self.update[load] = self.update.get(load, 0.0) + sum(r["update_s"] for r in rows)
+        self.wall[load] = self.wall.get(load, 0.0) + sum(r["iteration_s"] for r in rows)
         self.samples[load] = self.samples.get(load, 0) + len(rows) * spi
 
     def samples_per_second(self, load: int = 0) -> float:
-        return self.samples.get(load, 0) / max(self.collect.get(load, 0.0) + self.update.get(load, 0.0), 1e-9)
+        return self.samples.get(load, 0) / max(self.wall.get(load, 0.0), 1e-9)
 
     def result(self, load: int = 0) -> dict:
         cfg = self.trainer.cfg
-        collect, update, samples = self.collect[load], self.update[load], self.samples[load]
-        total = collect + update
+        collect, update, samples, total = self.collect[load], self.update[load], self.samples[load], self.wall[load]
         return {"variant": self.name, "load": load, "method": cfg.method, "num_envs": cfg.env.num_envs,
                 "num_steps_per_env": cfg.ppo.num_steps_per_env, "num_learning_epochs": cfg.ppo.num_learning_epochs,
                 "num_mini_batches": cfg.ppo.num_mini_batches,
                 "torch_threads_collect": self.threads[0], "torch_threads_update": self.threads[1],
                 "physics_threads": self.trainer.env.physics.nthread, "reuse_ppo_forward": self.reuse,
-                "adam_foreach": self.foreach,
+                "adam_foreach": self.foreach, "overlap": cfg.ppo.overlap,
                 "samples": samples, "samples_per_second": samples / total,
                 "collection_samples_per_second": samples / collect,
                 "update_samples_per_second": samples / update,
-                "collection_fraction": collect / total,
+                "collection_fraction": collect / (collect + update),
                 "wall_s_for_800k": 800_000 * total / samples}
 
     def close(self) -> None:
@@ -172,6 +180,9 @@ def main(argv=None) -> int:
         vs["full-64env-adam-single"] = Variant("full-64env-adam-single", tmp, foreach=False)
         vs["shaping-64env"] = Variant("shaping-64env", tmp, method="shaping")
         vs["after-1physthr"] = Variant("after-1physthr", tmp, changes={"env.physics.nthread": 1})
+        vs["full-64env-overlap"] = Variant("full-64env-overlap", tmp, changes={"ppo.overlap": True})
+        vs["full-64env-overlap-1physthr"] = Variant("full-64env-overlap-1physthr", tmp,
+                                                    changes={"ppo.overlap": True, "env.physics.nthread": 1})
         for e, m in updates:
             name = f"full-64env-{e}x{m}"
             vs[name] = Variant(name, tmp, changes={"ppo.num_learning_epochs": e, "ppo.num_mini_batches": m})

@@ -48,6 +48,23 @@ def test_plan_refuses_unknown_methods_and_zero_seeds():
     with pytest.raises(UsageError):
         plan(["full"], 0)
     assert len(plan(["original", "shaping", "symmetry", "full"], 3)) == 12
+    with pytest.raises(UsageError, match="--first-seed"):
+        plan(["full"], 2, -1)
+
+
+def test_first_seed_plans_and_collects_seeds_that_chose_nothing(tmp_path):
+    """``--first-seed 2000 --seeds 2``: trials full-2000 and full-2001, aggregated as such."""
+    trials = plan(["full"], 2, 2000)
+    assert [t.name for t in trials] == ["full-2000", "full-2001"]
+    for t, err in zip(trials, (0.02, 0.04)):
+        os.makedirs(tmp_path / t.name)
+        speeds = [{"target": v, "tracking_error": err, "amplitude": 0.2, "period": 0.3} for v in (0.2, 0.6)]
+        (tmp_path / t.name / "eval.json").write_text(json.dumps(
+            {"tracking_error": err, "yaw_deviation": 0.001, "falls": 0, "speeds": speeds}))
+    agg = collect(str(tmp_path), ["full"], 2, 2000)
+    assert agg["full"]["seeds"] == [2000, 2001]
+    assert agg["full"]["tracking_error_per_seed"] == [0.02, 0.04]
+    assert agg["full"]["tracking_error_mean"] == pytest.approx(0.03)
 
 
 @pytest.mark.parametrize("args", [
@@ -61,6 +78,8 @@ def test_plan_refuses_unknown_methods_and_zero_seeds():
     ("--methods", "full,,original"),
     ("--results", "README.md/x.md"),
     ("--eval-seconds", "inf"),
+    ("--first-seed", "-3"),
+    ("--first-seed", "x"),
 ])
 def test_ablate_bad_input_is_one_line_exit_2(args, cli, tmp_path):
     p = cli("ablate", "--steps", "256", "--out", tmp_path / "abl", *args)

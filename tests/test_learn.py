@@ -419,3 +419,49 @@ def test_run_folder_and_policy_record_versions_commit_command_and_host(tmp_path)
     (policy / "config.json").write_text(json.dumps(meta))
     assert "trained with MuJoCo 0.0.1" in mujoco_mismatch(str(policy))
     assert mujoco_mismatch(str(tmp_path)) is None  # no config.json (or none recorded): nothing said
+
+
+def _stored_means_match_actor(trainer) -> list[tuple[int, bool]]:
+    """Wraps ``trainer._update``: before each update, whether the rollout's stored action means
+    are the learner's actor's now (the data came from the policy the update starts from)."""
+    seen, update = [], trainer._update
+
+    def checked():
+        st = trainer.alg.storage
+        with torch.inference_mode():
+            mean = trainer.alg.actor(st.observations[0], stochastic_output=False)
+        seen.append((trainer.iteration, torch.equal(mean, st.distribution_params[0][0])))
+        return update()
+
+    trainer._update = checked
+    return seen
+
+
+@pytest.mark.parametrize("overlap", [False, True])
+def test_overlap_updates_on_the_rollout_of_the_policy_before_the_last_update(tmp_path, overlap):
+    """ppo.overlap: the rollout an update learns from was collected while the previous update
+    ran, by the policy from before it; except after a checkpoint (the pipeline drains: every
+    3rd iteration here) and at the start. Without it, always by the policy being updated."""
+    t = Trainer(tiny_config(seed=3, steps=7 * 16 * 8, **{"ppo.overlap": overlap, "runner.save_every": 3}),
+                str(tmp_path / "r"), quiet=True)
+    try:
+        seen = _stored_means_match_actor(t)
+        t.train()
+    finally:
+        t.close()
+    fresh = [it for it, same in seen if same]
+    assert [it for it, _ in seen] == list(range(7))
+    assert fresh == (list(range(7)) if not overlap else [0, 3, 6])  # iterations 0, 3, 6 start after a drain
+
+
+def test_overlapped_run_is_deterministic_and_resumes_exactly(tmp_path):
+    kw = {"ppo.overlap": True, "runner.save_every": 3}
+    _, full, lr_full = _train(tmp_path / "a", steps=6 * 16 * 8, **kw)
+    _, again, _ = _train(tmp_path / "b", steps=6 * 16 * 8, **kw)
+    assert torch.equal(full, again)  # the two threads share no random stream
+    _train(tmp_path / "c", steps=3 * 16 * 8, **kw)  # "killed" after the checkpoint of iteration 3
+    t, resumed, lr_resumed = _train(tmp_path / "c", resume=True, steps=6 * 16 * 8, **kw)
+    assert t.iteration == 6 and lr_resumed == lr_full
+    assert torch.equal(full, resumed)
+    _, sequential, _ = _train(tmp_path / "d", steps=6 * 16 * 8, **{"runner.save_every": 3})
+    assert not torch.equal(full, sequential)

@@ -304,7 +304,7 @@ def cmd_ablate(args) -> int:
 
     require("sweep", "hopftrack ablate", ("ray",))
     methods = parse_methods(args.methods)
-    trials = plan(methods, args.seeds)
+    trials = plan(methods, args.seeds, args.first_seed)
     check_seconds(args.eval_seconds, "--eval-seconds")
     if not 1 <= args.cpus_per_trial <= 1024:
         raise UsageError(f"--cpus-per-trial {args.cpus_per_trial}: must be in 1..1024")
@@ -331,7 +331,7 @@ def cmd_ablate(args) -> int:
                               cpus_per_trial=args.cpus_per_trial, rerun_changed=args.rerun_changed)
         if status["skipped"]:
             print(f"skipped finished trials: {', '.join(status['skipped'])}")
-        agg = collect(args.out, methods, args.seeds)
+        agg = collect(args.out, methods, args.seeds, args.first_seed)
         command = " ".join(["hopftrack", *sys.argv[1:]]) if sys.argv[1:2] == ["ablate"] else "hopftrack ablate"
         report_lock = take(report_dir, "report", what="--report-dir") if report_dir else None
         try:
@@ -597,7 +597,11 @@ def _ablate_parser(sub) -> None:
     from hopftrack.learn.config import TrainConfig
 
     ab = sub.add_parser("ablate", help="train and evaluate the four methods x seeds on Ray")
-    ab.add_argument("--seeds", type=int, default=3, metavar="N", help="seeds per method (0..N-1) (default: 3)")
+    ab.add_argument("--seeds", type=int, default=3, metavar="N",
+                    help="seeds per method (--first-seed .. --first-seed + N - 1) (default: 3)")
+    ab.add_argument("--first-seed", type=int, default=0, metavar="K",
+                    help="the first seed (default: 0); report on seeds that chose nothing, e.g. 2000 "
+                         "(docs/training.md: which seeds chose what)")
     ab.add_argument("--methods", default="original,shaping,symmetry,full", metavar="M,M,...",
                     help="the methods to train (default: original,shaping,symmetry,full)")
     ab.add_argument("--out", default="runs/ablation", metavar="DIR", help="the trials' runs and the report (default: runs/ablation)")

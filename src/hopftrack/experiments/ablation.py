@@ -131,7 +131,8 @@ def parse_methods(text: str) -> list[str]:
     return methods
 
 
-def plan(methods, seeds: int) -> list[Trial]:
+def plan(methods, seeds: int, first_seed: int = 0) -> list[Trial]:
+    """Each method x the seeds ``first_seed .. first_seed + seeds - 1``."""
     unknown = [m for m in methods if m not in METHODS]
     if unknown:
         raise UsageError(f"unknown method {unknown[0]!r}; choose from {', '.join(METHODS)}")
@@ -139,7 +140,9 @@ def plan(methods, seeds: int) -> list[Trial]:
         raise UsageError(f"no methods given; choose from {', '.join(METHODS)}")
     if not 1 <= seeds <= 1000:
         raise UsageError(f"--seeds {seeds}: need 1..1000 seeds")
-    return [Trial(m, s) for m in dict.fromkeys(methods) for s in range(seeds)]
+    if not 0 <= first_seed <= 2 ** 31 - 1 - seeds:
+        raise UsageError(f"--first-seed {first_seed}: need 0..{2 ** 31 - 1 - seeds} (seeds are 0..2^31-1)")
+    return [Trial(m, s) for m in dict.fromkeys(methods) for s in range(first_seed, first_seed + seeds)]
 
 
 @contextlib.contextmanager
@@ -206,12 +209,12 @@ def run_ablation(out: str, trials: list[Trial], base: TrainConfig, eval_seconds:
     return {"trials": [t.name for t in trials], "ran": [t.name for t in todo], "skipped": skipped}
 
 
-def collect(out: str, methods, seeds: int) -> dict:
-    """Aggregates eval.json and history.json of every trial: mean +- std over seeds."""
+def collect(out: str, methods, seeds: int, first_seed: int = 0) -> dict:
+    """Aggregates eval.json and history.json of every trial (seeds ``first_seed ..``): mean +- std over seeds."""
     agg = {}
     for m in methods:
         evals, hists, floors = [], [], []
-        for s in range(seeds):
+        for s in range(first_seed, first_seed + seeds):
             d = trial_dir(out, Trial(m, s))
             with open(os.path.join(d, "eval.json")) as f:
                 evals.append(json.load(f))
@@ -233,7 +236,8 @@ def collect(out: str, methods, seeds: int) -> dict:
             # the TG box the policies use: A_h' (rad) and T' (s) per target, mean over seeds
             "amplitude_per_speed": np.mean([[r["amplitude"] for r in e["speeds"]] for e in evals], 0).tolist(),
             "period_per_speed": np.mean([[r["period"] for r in e["speeds"]] for e in evals], 0).tolist(),
-            "box": _tg_box_of(trial_dir(out, Trial(m, 0))),
+            "box": _tg_box_of(trial_dir(out, Trial(m, first_seed))),
+            "seeds": list(range(first_seed, first_seed + seeds)),
             "tracking_error_per_seed": te.tolist(), "yaw_deviation_per_seed": yd.tolist(),
             "train_wall_s": [e.get("train_wall_s") for e in evals],
             "curves": [[(h["env_steps"], h["tracking_error"], h["reward"]) for h in hist] for hist in hists],

@@ -123,6 +123,12 @@ def tg_use_table(agg: dict) -> str:
 BEGIN, END = "<!-- ablation:begin -->", "<!-- ablation:end -->"
 
 
+def seed_range(agg: dict) -> str:
+    """"seeds 0-4" (the first method's seeds; ``collect`` gives every method the same)."""
+    seeds = next(iter(agg.values()), {}).get("seeds") or [0]
+    return f"seeds {seeds[0]}-{seeds[-1]}" if len(seeds) > 1 else f"seed {seeds[0]}"
+
+
 def write_report(agg: dict, out: str, seeds: int, steps: int, command: str, results_md: str | None) -> str:
     """Writes summary.json and the plots into ``out``; in ``results_md`` replaces the part between
     the ablation markers (the rest, e.g. the discussion, is kept) or writes a new file."""
@@ -135,7 +141,8 @@ def write_report(agg: dict, out: str, seeds: int, steps: int, command: str, resu
     if results_md:
         rel = os.path.relpath(out, os.path.dirname(os.path.abspath(results_md)))
         block = (
-            f"Measured on our Go1 in MuJoCo, {seeds} seeds per method, {steps:,} environment steps each, "
+            f"Measured on our Go1 in MuJoCo, {seeds} seeds per method ({seed_range(agg)}), {steps:,} environment "
+            "steps each, "
             "evaluated with the paper's protocol (6 target speeds x 50 s, deterministic policy). "
             "The paper's numbers are from RaiSim on its own robot. *Steps to <= 0.041*: the first "
             "periodic evaluation during training (`runner.eval_every`; its speeds x seconds, deterministic) "

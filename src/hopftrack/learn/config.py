@@ -64,6 +64,11 @@ class PPOConfig(Section):
     """iterations at a run's start in which only the critic learns (the actor's weights held):
     a fine-tuning run whose critic starts fresh (--init-from a policy) then does not steer the
     actor by a random value function; 0: none"""
+    overlap: bool = False
+    """collect the next rollout while the PPO update runs (two threads, one per core), with the
+    policy from before that update: each update then learns from a rollout one iteration old
+    (its stored log-probabilities are those of the policy that acted); a checkpoint waits for
+    the pipeline to drain (docs/training.md)"""
 
     @model_validator(mode="after")
     def _lr_bounds_ordered(self):

@@ -14,6 +14,8 @@ import contextlib
 import io
 import json
 import os
+import sys
+import threading
 import time
 
 import numpy as np
@@ -195,6 +197,7 @@ class Trainer:
         self.env = make_env(cfg.env, seed=cfg.seed)
         self.venv = RslRlVecEnv(self.env)
         self.alg = build_algorithm(cfg, self.venv)
+        self.collector = self._build_collector() if cfg.ppo.overlap else None
         self.iteration = 0
         self.history: list[dict] = []
         if ckpt is not None:
@@ -226,6 +229,7 @@ class Trainer:
             "optimizer": self.alg.optimizer.state_dict(),
             "learning_rate": float(self.alg.learning_rate),
             "torch_rng": torch.get_rng_state(),
+            **({"collector_rng": self._collector_rng.get_state()} if self.collector is not None else {}),
             "env": {k: t(v) for k, v in self.env.get_state().items()},
             "history": json.dumps(self.history),
         })
@@ -240,6 +244,8 @@ class Trainer:
             self.env.set_state(ck["env"])
             history = json.loads(ck["history"])
             torch.set_rng_state(ck["torch_rng"])
+            if self.collector is not None:
+                self._collector_rng.set_state(ck["collector_rng"])
         except (RuntimeError, KeyError, ValueError, TypeError, AttributeError) as exc:
             raise UsageError(f"checkpoint in {self.out_dir!r} does not fit this configuration "
                              f"({str(exc).splitlines()[0][:120] if str(exc) else type(exc).__name__})") from None
@@ -367,52 +373,140 @@ class Trainer:
         writer.close()
         return self.history[-1] if self.history else {}
 
+    def _build_collector(self):
+        """``ppo.overlap``: a second PPO object whose actor and critic (copies of the learner's,
+        refreshed before every rollout) act while the learner's update runs. It samples actions
+        from a generator of its own, so that the two threads never share a random stream."""
+        collector = build_algorithm(self.cfg, self.venv)
+        self._collector_rng = torch.Generator().manual_seed(self.cfg.seed)
+        dist, gen = collector.actor.distribution, self._collector_rng
+
+        def sample() -> torch.Tensor:
+            d = dist._distribution
+            return torch.normal(d.loc, d.scale.expand_as(d.loc), generator=gen)
+
+        dist.sample = sample
+        return collector
+
+    def _collect(self, alg, obs, stats: "EpisodeStats"):
+        """One rollout of ``ppo.num_steps_per_env`` steps by ``alg``'s actor into its storage,
+        and its returns; the observation after it."""
+        venv = self.venv
+        with torch.inference_mode():
+            for _ in range(self.cfg.ppo.num_steps_per_env):
+                actions = alg.act(obs)
+                obs, rewards, dones, extras = venv.step(actions)
+                alg.process_env_step(obs, rewards, dones, extras)
+                stats.add(rewards.numpy(), extras["info"])
+                self._count_episodes(rewards.numpy(), dones.numpy(), stats)
+            alg.compute_returns(obs)
+        return obs
+
+    def _update(self) -> dict:
+        alg, cfg = self.alg, self.cfg
+        torch.set_num_threads(self.threads[1])
+        warmup = self.iteration < cfg.ppo.critic_warmup_iterations  # only the critic learns
+        for param in alg.actor.parameters():
+            param.requires_grad_(not warmup)
+        return alg.update()
+
+    def _saves_after(self, iteration: int, total: int) -> bool:
+        return iteration % self.cfg.runner.save_every == 0 or iteration == total
+
     def _loop(self, writer, bar, total: int) -> None:
         cfg, alg, venv = self.cfg, self.alg, self.venv
         obs = venv.get_observations()
         alg.train_mode()
-        while self.iteration < total:
-            t0 = time.perf_counter()
-            torch.set_num_threads(self.threads[0])
+        pending = None  # ppo.overlap: (stats, seconds) of the rollout waiting in the collector's storage
+        switch = sys.getswitchinterval()
+        if self.collector is not None:
+            self.collector.train_mode()
+            sys.setswitchinterval(5e-4)  # the two threads hand the GIL over often (measured: docs/training.md)
+        try:
+            while self.iteration < total:
+                t0 = time.perf_counter()
+                torch.set_num_threads(self.threads[0])
+                if self.collector is None:
+                    stats = EpisodeStats()
+                    obs = self._collect(alg, obs, stats)
+                    t1 = time.perf_counter()
+                    losses = self._update()
+                    collect_s, update_s = t1 - t0, time.perf_counter() - t1
+                else:
+                    obs, stats, losses, collect_s, update_s, pending = self._overlapped_iteration(obs, pending, total)
+                self._finish_iteration(writer, bar, total, stats, losses, collect_s, update_s,
+                                       time.perf_counter() - t0)
+        finally:
+            sys.setswitchinterval(switch)
+
+    def _overlapped_iteration(self, obs, pending, total: int):
+        """The learner's update of the rollout in hand, in a thread, while this thread collects the
+        next one with the policy from before the update (none when a checkpoint follows: the
+        pipeline drains). Returns (obs, the updated rollout's stats, the update's losses, the
+        collection's and the update's seconds, the next rollout's (stats, seconds) or None)."""
+        alg, col = self.alg, self.collector
+        if pending is None:  # nothing in hand: the run's start, after a checkpoint, a resumed run
+            col.actor.load_state_dict(alg.actor.state_dict())
+            col.critic.load_state_dict(alg.critic.state_dict())
+            t = time.perf_counter()
             stats = EpisodeStats()
-            with torch.inference_mode():
-                for _ in range(cfg.ppo.num_steps_per_env):
-                    actions = alg.act(obs)
-                    obs, rewards, dones, extras = venv.step(actions)
-                    alg.process_env_step(obs, rewards, dones, extras)
-                    stats.add(rewards.numpy(), extras["info"])
-                    self._count_episodes(rewards.numpy(), dones.numpy(), stats)
-                alg.compute_returns(obs)
-            t1 = time.perf_counter()
-            torch.set_num_threads(self.threads[1])
-            warmup = self.iteration < cfg.ppo.critic_warmup_iterations  # only the critic learns
-            for param in alg.actor.parameters():
-                param.requires_grad_(not warmup)
-            losses = alg.update()
-            t2 = time.perf_counter()
-            self.iteration += 1
-            m = stats.means()
-            n = cfg.samples_per_iteration
-            row = {"iteration": self.iteration, "env_steps": self.iteration * n,
-                   "reward": m["reward/total"], "tracking_error": m["track/tracking_error"],
-                   "falls": m["episode/falls"], "collect_s": t1 - t0, "update_s": t2 - t1,
-                   "samples_per_s": n / (t2 - t0), "learning_rate": float(alg.learning_rate)}
-            self.history.append(row)
-            if self.iteration % cfg.runner.log_every == 0:
-                self._log(writer, self.iteration, m, losses, row)
-            bar.update(n)
-            bar.set_postfix(R=f"{m['reward/total']:.3f}", err=f"{m['track/tracking_error']:.3f}",
-                            falls=m["episode/falls"], lr=f"{alg.learning_rate:.1e}",
-                            sps=f"{row['samples_per_s']:.0f}")
-            if cfg.runner.eval_every and (self.iteration % cfg.runner.eval_every == 0 or self.iteration == total):
-                row |= self.periodic_evaluation()
-                for k in ("tracking_error", "yaw_deviation", "falls"):
-                    writer.add_scalar(f"eval/{k}", row[f"eval_{k}"], self.iteration)
-            if self.iteration % cfg.runner.save_every == 0 or self.iteration == total:
-                self.save()
-            if cfg.runner.snapshot_every and (self.iteration % cfg.runner.snapshot_every == 0 or self.iteration == total):
-                save_policy(os.path.join(self.out_dir, "snapshots", f"{self.iteration * n:09d}"),
-                            self.alg.actor.state_dict(), self.policy_config())
+            obs = self._collect(col, obs, stats)
+            pending = (stats, time.perf_counter() - t)
+        stats, first_collect_s = pending
+        alg.storage, col.storage = col.storage, alg.storage  # the learner takes the rollout
+        col.actor.load_state_dict(alg.actor.state_dict())  # the policy the update starts from acts next
+        col.critic.load_state_dict(alg.critic.state_dict())
+        out: dict = {}
+
+        def update():
+            t = time.perf_counter()
+            try:
+                out["losses"] = self._update()
+            except BaseException as exc:  # re-raised in the main thread
+                out["error"] = exc
+            out["s"] = time.perf_counter() - t
+
+        worker = threading.Thread(target=update, name="ppo-update")
+        worker.start()
+        nxt, collect_s = None, first_collect_s
+        try:
+            if not self._saves_after(self.iteration + 1, total):
+                t = time.perf_counter()
+                next_stats = EpisodeStats()
+                obs = self._collect(col, obs, next_stats)
+                nxt = (next_stats, collect_s := time.perf_counter() - t)
+        finally:
+            worker.join()
+        if "error" in out:
+            raise out["error"]
+        return obs, stats, out["losses"], collect_s, out["s"], nxt
+
+    def _finish_iteration(self, writer, bar, total: int, stats: "EpisodeStats", losses: dict, collect_s: float,
+                          update_s: float, iteration_s: float) -> None:
+        cfg, alg = self.cfg, self.alg
+        self.iteration += 1
+        m = stats.means()
+        n = cfg.samples_per_iteration
+        row = {"iteration": self.iteration, "env_steps": self.iteration * n,
+               "reward": m["reward/total"], "tracking_error": m["track/tracking_error"],
+               "falls": m["episode/falls"], "collect_s": collect_s, "update_s": update_s,
+               "iteration_s": iteration_s, "samples_per_s": n / iteration_s, "learning_rate": float(alg.learning_rate)}
+        self.history.append(row)
+        if self.iteration % cfg.runner.log_every == 0:
+            self._log(writer, self.iteration, m, losses, row)
+        bar.update(n)
+        bar.set_postfix(R=f"{m['reward/total']:.3f}", err=f"{m['track/tracking_error']:.3f}",
+                        falls=m["episode/falls"], lr=f"{alg.learning_rate:.1e}",
+                        sps=f"{row['samples_per_s']:.0f}")
+        if cfg.runner.eval_every and (self.iteration % cfg.runner.eval_every == 0 or self.iteration == total):
+            row |= self.periodic_evaluation()
+            for k in ("tracking_error", "yaw_deviation", "falls"):
+                writer.add_scalar(f"eval/{k}", row[f"eval_{k}"], self.iteration)
+        if self._saves_after(self.iteration, total):
+            self.save()
+        if cfg.runner.snapshot_every and (self.iteration % cfg.runner.snapshot_every == 0 or self.iteration == total):
+            save_policy(os.path.join(self.out_dir, "snapshots", f"{self.iteration * n:09d}"),
+                        self.alg.actor.state_dict(), self.policy_config())
 
     def close(self) -> None:
         self.env.close()
