@@ -10,7 +10,7 @@ import torch
 from conftest import tiny_config
 
 from hopftrack.errors import UsageError
-from hopftrack.learn.trainer import Trainer
+from hopftrack.learn.trainer import EpisodeStats, Trainer
 
 
 def _params(trainer):
@@ -426,12 +426,12 @@ def _stored_means_match_actor(trainer) -> list[tuple[int, bool]]:
     are the learner's actor's now (the data came from the policy the update starts from)."""
     seen, update = [], trainer._update
 
-    def checked():
+    def checked(*args):
         st = trainer.alg.storage
         with torch.inference_mode():
             mean = trainer.alg.actor(st.observations[0], stochastic_output=False)
         seen.append((trainer.iteration, torch.equal(mean, st.distribution_params[0][0])))
-        return update()
+        return update(*args)
 
     trainer._update = checked
     return seen
@@ -465,3 +465,35 @@ def test_overlapped_run_is_deterministic_and_resumes_exactly(tmp_path):
     assert torch.equal(full, resumed)
     _, sequential, _ = _train(tmp_path / "d", steps=6 * 16 * 8, **{"runner.save_every": 3})
     assert not torch.equal(full, sequential)
+
+
+def test_decouple_behavior_makes_the_policy_now_proximal_and_weighs_advantages(tmp_path):
+    """Decoupled PPO: after the actor moved away from the one that acted, the stored log-probs
+    and distribution are the actor's now and each advantage is scaled by min(1, pi_now / pi_acted);
+    with the actor that acted, nothing changes (up to float rounding)."""
+    t = Trainer(tiny_config(seed=5), str(tmp_path / "r"), quiet=True)
+    try:
+        alg = t.alg
+        t._collect(alg, t.venv.get_observations(), EpisodeStats())
+        st = alg.storage
+        old_lp, old_adv = st.actions_log_prob.clone(), st.advantages.clone()
+        same = alg.decouple_behavior()
+        assert same["behavior_weight"] == pytest.approx(1.0, abs=1e-5)
+        assert torch.allclose(st.actions_log_prob, old_lp, atol=1e-5) and torch.allclose(st.advantages, old_adv, atol=1e-5)
+        with torch.no_grad():
+            for p in alg.actor.parameters():
+                p.add_(0.05 * torch.randn_like(p))  # "the update ran meanwhile"
+        acted_lp, acted_adv = st.actions_log_prob.clone(), st.advantages.clone()
+        out = alg.decouple_behavior()
+        with torch.inference_mode():
+            obs = st.observations.flatten(0, 1)
+            mean = alg.actor(obs)
+            std = alg.actor.distribution.std_param
+            now = torch.distributions.Normal(mean, std).log_prob(st.actions.flatten(0, 1)).sum(-1)
+        assert torch.allclose(st.actions_log_prob.flatten(), now, atol=1e-4)
+        assert torch.allclose(st.distribution_params[0].flatten(0, 1), mean)
+        w = torch.exp(now - acted_lp.flatten()).clamp(max=1.0)
+        assert torch.allclose(st.advantages.flatten(), acted_adv.flatten() * w, atol=1e-5)
+        assert 0.0 < out["behavior_weight"] < 1.0 and 0.0 < out["behavior_truncated"] < 1.0
+    finally:
+        t.close()

@@ -69,6 +69,10 @@ class PPOConfig(Section):
     policy from before that update: each update then learns from a rollout one iteration old
     (its stored log-probabilities are those of the policy that acted); a checkpoint waits for
     the pipeline to drain (docs/training.md)"""
+    overlap_correction: bool = True
+    """with ppo.overlap: the update's proximal policy is the policy now, each advantage weighed
+    by min(1, pi_now / pi_acted) (decoupled PPO; PMTGPPO.decouple_behavior); false: the one-
+    iteration-old log-probabilities as they are (measured: docs/training.md)"""
 
     @model_validator(mode="after")
     def _lr_bounds_ordered(self):

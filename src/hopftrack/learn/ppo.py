@@ -86,6 +86,33 @@ class PMTGPPO(PPO):
         if symmetry_cfg:
             self.symmetry = PaperSymmetry(**symmetry_cfg)
 
+    def decouple_behavior(self, max_weight: float = 1.0) -> dict[str, float]:
+        """Decoupled PPO (Hilton et al. 2022, "Batch size-invariance for policy optimization"):
+        the rollout in storage was collected by a behaviour policy ``pi_b`` older than the
+        actor now (``ppo.overlap``). The update's proximal policy becomes the actor now,
+        ``pi_prox``: its log-probabilities and distribution replace the stored ones, so that the
+        clipped ratio ``pi / pi_prox`` and the adaptive schedule's KL start from it, and each
+        advantage is weighed by the importance weight ``min(max_weight, pi_prox(a|s) / pi_b(a|s))``
+        (truncated as V-trace's rho-bar, Espeholt et al. 2018):
+
+            L = E_b[ w min(r A, clip(r, 1 - eps, 1 + eps) A) ],   r = pi / pi_prox,   w = min(w_max, pi_prox / pi_b)
+
+        The value targets stay those of the behaviour data. Returns the weights' mean and the
+        share of them truncated."""
+        st = self.storage
+        shape = st.actions_log_prob.shape  # (steps, envs, 1)
+        with torch.inference_mode():
+            mean = self.actor(st.observations.flatten(0, 1))  # deterministic output: the mean
+            self.actor.distribution.update(mean)
+            log_prob = self.actor.get_output_log_prob(st.actions.flatten(0, 1)).view(shape)
+            ratio = torch.exp(log_prob - st.actions_log_prob)
+            weight = ratio.clamp(max=max_weight)
+            st.actions_log_prob.copy_(log_prob)
+            for stored, new in zip(st.distribution_params, self.actor.output_distribution_params):
+                stored.copy_(new.expand(mean.shape).reshape(stored.shape))
+            st.advantages = st.advantages * weight
+        return {"behavior_weight": float(weight.mean()), "behavior_truncated": float((ratio > max_weight).float().mean())}
+
     def adapt_learning_rate(self, kl_mean: torch.Tensor) -> None:
         """rsl_rl's adaptive-KL rule (``PPO.update``) within our bounds."""
         if kl_mean > self.desired_kl * 2.0:

@@ -402,13 +402,16 @@ class Trainer:
             alg.compute_returns(obs)
         return obs
 
-    def _update(self) -> dict:
+    def _update(self, lagged: bool = False) -> dict:
+        """The PPO update of the rollout in storage; ``lagged``: it was collected by the policy
+        from before the last update (``ppo.overlap``), corrected for when ``ppo.overlap_correction``."""
         alg, cfg = self.alg, self.cfg
         torch.set_num_threads(self.threads[1])
+        correction = alg.decouple_behavior() if lagged and cfg.ppo.overlap_correction else {}
         warmup = self.iteration < cfg.ppo.critic_warmup_iterations  # only the critic learns
         for param in alg.actor.parameters():
             param.requires_grad_(not warmup)
-        return alg.update()
+        return alg.update() | correction
 
     def _saves_after(self, iteration: int, total: int) -> bool:
         return iteration % self.cfg.runner.save_every == 0 or iteration == total
@@ -445,6 +448,7 @@ class Trainer:
         pipeline drains). Returns (obs, the updated rollout's stats, the update's losses, the
         collection's and the update's seconds, the next rollout's (stats, seconds) or None)."""
         alg, col = self.alg, self.collector
+        lagged = pending is not None  # collected while the last update ran, by the policy from before it
         if pending is None:  # nothing in hand: the run's start, after a checkpoint, a resumed run
             col.actor.load_state_dict(alg.actor.state_dict())
             col.critic.load_state_dict(alg.critic.state_dict())
@@ -461,7 +465,7 @@ class Trainer:
         def update():
             t = time.perf_counter()
             try:
-                out["losses"] = self._update()
+                out["losses"] = self._update(lagged)
             except BaseException as exc:  # re-raised in the main thread
                 out["error"] = exc
             out["s"] = time.perf_counter() - t
