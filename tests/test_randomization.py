@@ -143,7 +143,8 @@ def test_suite_cli_writes_json_markdown_and_plot(cli, tmp_path, tiny_policy, mon
 
     monkeypatch.setattr(robustness, "CONDITIONS", robustness.CONDITIONS[:1] + robustness.CONDITIONS[-1:])
     monkeypatch.setattr(robustness.robustness_suite, "__defaults__",
-                        (robustness.PAPER_SPEEDS, 20.0, 0, None, robustness.CONDITIONS[:1] + robustness.CONDITIONS[-1:], None))
+                        (robustness.PAPER_SPEEDS, 20.0, 0, None, robustness.CONDITIONS[:1] + robustness.CONDITIONS[-1:], None,
+                         None))
     r = cli("eval", "--policy", tiny_policy, "--suite", "robust", "--seconds", "0.6", "--speeds", "0.4,1.0",
             "--json", tmp_path / "s.json", "--markdown", tmp_path / "s.md", "--plot", tmp_path / "s.png")
     assert r.returncode == 0, r.stderr
@@ -196,6 +197,21 @@ def test_suite_batches_only_the_conditions_that_draw_nothing_and_their_numbers_d
     picked = [CONDITIONS[i] for i in (0, 7)]  # nominal, latency 20 ms (no per-env models)
     assert run_batch(policy, picked, speeds, 0.5) == [run_condition(policy, o, speeds, 0.5) for _, o in picked]
     assert all(len(b) == 1 for b in plan_batches(policy, CONDITIONS, 3))
+
+
+def test_suite_on_two_processes_gives_the_numbers_of_one(tiny_policy):
+    """The batches on forked worker processes: the same suite, float for float, in the same order
+    (and the progress callback sees the conditions in their order)."""
+    from hopftrack.evaluate.robustness import CONDITIONS, robustness_suite
+    from hopftrack.learn.policy import load_policy
+
+    policy = load_policy(tiny_policy)
+    picked = [CONDITIONS[i] for i in (0, 1, 8, 9)]  # nominal, friction 0.4, noise, a push: three batches
+    seen = []
+    two = robustness_suite(policy, (0.2, 0.6), 0.6, conditions=picked, workers=2,
+                           progress=lambda r: seen.append(r["condition"]))
+    assert two == robustness_suite(policy, (0.2, 0.6), 0.6, conditions=picked, workers=1)
+    assert seen == [c[0] for c in picked]
 
 
 def test_load_robot_applies_our_physics_to_another_mjcf_and_says_what_changed(tmp_path):

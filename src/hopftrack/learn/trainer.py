@@ -424,7 +424,7 @@ class Trainer:
         switch = sys.getswitchinterval()
         if self.collector is not None:
             self.collector.train_mode()
-            sys.setswitchinterval(5e-4)  # the two threads hand the GIL over often (measured: docs/training.md)
+            sys.setswitchinterval(5e-4)  # below Python's 5 ms: the two threads pass the interpreter lock more often
         try:
             while self.iteration < total:
                 t0 = time.perf_counter()
