@@ -34,18 +34,25 @@ from hopftrack.errors import UsageError
 BENCH = Bench(__file__, __doc__)
 
 CHILD = r"""
-import json, sys, time
+import json, resource, sys, time
 from hopftrack.learn.policy import load_policy
 suite, policy, seconds, out = sys.argv[1:5]
+
+
+def cpu_s():  # this process and its finished children (the suite's worker processes)
+    ch = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return time.process_time() + ch.ru_utime + ch.ru_stime
+
+
 if suite == "robust":
     from hopftrack.evaluate.robustness import robustness_suite as run
 else:
     from hopftrack.evaluate.speed_range import range_suite as run
 p = load_policy(None if policy == "default" else policy)
 kw = {} if seconds == "default" else {"seconds": float(seconds)}
-t, c = time.perf_counter(), time.process_time()
+t, c = time.perf_counter(), cpu_s()
 r = run(p, **kw)
-wall, cpu = time.perf_counter() - t, time.process_time() - c
+wall, cpu = time.perf_counter() - t, cpu_s() - c
 r.pop("policy", None)
 if isinstance(r.get("protocol"), dict):
     r["protocol"].pop("policy", None)  # the paths differ between checkouts
