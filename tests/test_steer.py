@@ -263,8 +263,13 @@ def test_steer_suite_runs_and_scores(steer_policy, tmp_path):
     from hopftrack.evaluate.steer import plot_tracks, steer_suite, steer_table
     from hopftrack.learn.policy import load_policy
 
-    res = steer_suite(load_policy(steer_policy), seconds=4.0, conditions=[CONDITIONS[3]])
+    parts = []
+    res = steer_suite(load_policy(steer_policy), seconds=4.0, conditions=[CONDITIONS[0], CONDITIONS[3]],
+                      workers=2, progress=lambda part, rows: parts.append((part, len(rows))))
     assert len(res["grid"]) == 29 and len(res["paths"]) == 4 and len(res["conditions"]) == 4
+    assert parts == [("grid", 29), ("steps", 7), ("spot", 2), ("paths", 4), ("condition", 4)]  # nominal: the paths
+    alone = steer_suite(load_policy(steer_policy), seconds=4.0, conditions=[CONDITIONS[0], CONDITIONS[3]], workers=1)
+    np.testing.assert_equal(res, alone)  # the parts on two processes: the numbers of one
     assert {"yaw_rate_error", "lateral_error", "cross_track_rms", "spot_drift", "conditions_falls"} <= set(res["summary"])
     assert "payload +3 kg" in steer_table(res)
     png = plot_tracks(res["tracks"], str(tmp_path / "s.png"))

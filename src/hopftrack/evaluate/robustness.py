@@ -12,14 +12,13 @@ until the 0.3 s running mean of v_x is back within 0.05 m/s of the target). Push
 from __future__ import annotations
 
 import json
-import multiprocessing
-from concurrent.futures import ProcessPoolExecutor, as_completed
 
 import numpy as np
 
 from hopftrack.env.config import CONTROL_HZ
 from hopftrack.env.metrics import recovery_time, run_metrics
 from hopftrack.evaluate.protocol import PAPER_SPEEDS, check_seconds, evaluation_env, run_policy
+from hopftrack.evaluate.workers import run_tasks
 from hopftrack.files import atomic_savefig
 
 
@@ -160,60 +159,19 @@ def _condition_result(s: dict, first: int, speeds, randomized: bool) -> dict:
     return out
 
 
-#: What the suite's worker processes run (set before they fork: they inherit it).
-_JOB: dict = {}
-
-
-def _run_job_batch(k: int) -> list[dict]:
-    j = _JOB
-    return run_batch(j["policy"], [j["conditions"][i] for i in j["batches"][k]], j["speeds"], j["seconds"],
-                     j["seed"], j["robot"])
-
-
-def suite_workers(batches: list[list[int]]) -> int:
-    """Processes for the suite's env batches: one per CPU this process may use, at most one per
-    batch. A batch's env step is mostly Python (a sensor-model policy's conditions all draw
-    noise, so each runs alone in a batch of 6 envs): threads would share the interpreter lock,
-    processes do not. Unlike MuJoCo's threads (which meet at every step, so a thread more than
-    the free cores waits for a core each time: ``protocol.physics_threads``), the processes never
-    wait for each other, so a busy core costs them only its share."""
-    if len(batches) < 2:
-        return 1
-    from hopftrack.cores import usable_cpus
-
-    return max(1, min(len(usable_cpus()), len(batches)))
-
-
-def _batch_results(policy, conditions, batches, speeds, seconds, seed, robot, workers: int):
-    """(batch index, its results) as each batch finishes: in this process, or on ``workers``
-    forked processes (each batch runs exactly as it would here: the same numbers)."""
-    if workers <= 1:
-        for k, batch in enumerate(batches):
-            yield k, run_batch(policy, [conditions[i] for i in batch], speeds, seconds, seed, robot)
-        return
-    _JOB.update(policy=policy, conditions=conditions, batches=batches, speeds=speeds, seconds=seconds, seed=seed,
-                robot=robot)
-    try:
-        with ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("fork")) as pool:
-            futures = {pool.submit(_run_job_batch, k): k for k in range(len(batches))}
-            for f in as_completed(futures):
-                yield futures[f], f.result()
-    finally:
-        _JOB.clear()
-
-
 def robustness_suite(policy, speeds=PAPER_SPEEDS, seconds: float = 20.0, seed: int = 0, robot=None,
                      conditions=CONDITIONS, progress=None, workers: int | None = None) -> dict:
     """Every condition's protocol (see the module). The conditions that draw nothing share env
-    batches (:func:`plan_batches`); the batches run on ``workers`` processes (None:
-    :func:`suite_workers`; 1: this process). The numbers do not depend on either."""
+    batches (:func:`plan_batches`); the batches run on ``workers`` processes
+    (:func:`hopftrack.evaluate.workers.run_tasks`; None: one per CPU, 1: this process). The
+    numbers depend on neither."""
     seconds = check_seconds(seconds)
     speeds = [float(v) for v in speeds]
     batches = plan_batches(policy, conditions, len(speeds))
-    workers = suite_workers(batches) if workers is None else workers
+    tasks = [(run_batch, (policy, [conditions[i] for i in b], speeds, seconds, seed, robot), {}) for b in batches]
     done: dict[int, dict] = {}
     results = []
-    for k, batch_results in _batch_results(policy, conditions, batches, speeds, seconds, seed, robot, workers):
+    for k, batch_results in run_tasks(tasks, workers):
         for i, r in zip(batches[k], batch_results):
             name, overrides = conditions[i]
             done[i] = {"condition": name, "overrides": overrides, **r}

@@ -27,11 +27,12 @@ import numpy as np
 
 from hopftrack.control import wrap_angle
 from hopftrack.env.config import CONTROL_HZ
+from hopftrack.errors import UsageError
 from hopftrack.evaluate.path import COURSES, PurePursuit, build_path, cross_track, path_length
 from hopftrack.evaluate.protocol import START_SECONDS, check_seconds, evaluation_env, evaluation_run_env, torch_threads
-from hopftrack.learn.policy import non_finite_rows
-from hopftrack.errors import UsageError
+from hopftrack.evaluate.workers import in_order, run_tasks
 from hopftrack.files import atomic_savefig
+from hopftrack.learn.policy import non_finite_rows
 
 YAW_RATES = (-1.5, -1.0, -0.5, 0.5, 1.0, 1.5)
 TURN_SPEEDS = (0.0, 0.5, 1.0)
@@ -202,9 +203,12 @@ def follow(policy, course: str, speeds=PATH_SPEEDS, env_cfg=None, seed: int = 0,
     return rows, {"path": path, "xy": s["xy"], "odom_xy": s["odom_xy"], "alive": s["alive"], "speeds": speeds}
 
 
-def steer_suite(policy, seconds: float = 20.0, seed: int = 0, robot=None, conditions=None, progress=None) -> dict:
+def steer_suite(policy, seconds: float = 20.0, seed: int = 0, robot=None, conditions=None, progress=None,
+                workers: int | None = None) -> dict:
     """Every part of the suite (module docstring); ``conditions`` (name, env overrides) for the
-    paths (default: the robustness suite's)."""
+    paths (default: the robustness suite's). The parts are independent runs, on ``workers``
+    processes (:func:`hopftrack.evaluate.workers.run_tasks`; None: one per CPU, 1: this
+    process); the numbers do not depend on it. ``progress(part, rows)`` in the parts' order."""
     from hopftrack.evaluate.robustness import CONDITIONS
 
     check_steering(policy)
@@ -212,28 +216,39 @@ def steer_suite(policy, seconds: float = 20.0, seed: int = 0, robot=None, condit
     if seconds <= START_SECONDS + 1.0:
         raise UsageError(f"--seconds {seconds:g}: the steer suite needs more than {START_SECONDS + 1:g} s per command")
     say = progress or (lambda *a: None)
-    out = {"policy": policy.source, "seconds": seconds, "goals": GOALS}
-    out["grid"] = grid(policy, seconds, seed, robot)
-    say("grid", out["grid"])
-    out["steps"] = step_changes(policy, seed, robot)
-    say("steps", out["steps"])
-    out["spot"] = spot_turn(policy, seed, robot)
-    say("spot", out["spot"])
-    out["paths"], out["tracks"] = [], {}
-    for course in COURSES:
-        rows, series = follow(policy, course, seed=seed, robot=robot)
-        out["paths"] += rows
-        out["tracks"][course] = series
-    say("paths", out["paths"])
-    out["conditions"] = []
-    for name, overrides in (CONDITIONS if conditions is None else conditions):
-        if not overrides:
-            continue
-        cfg = evaluation_env(policy, **overrides)
-        for course in COURSES:
-            rows, _ = follow(policy, course, env_cfg=cfg, seed=seed, robot=robot)
-            out["conditions"] += [r | {"condition": name} for r in rows]
-        say("condition", [r for r in out["conditions"] if r["condition"] == name])
+    conds = [(name, evaluation_env(policy, **o)) for name, o in (CONDITIONS if conditions is None else conditions) if o]
+    courses = list(COURSES)
+    tasks = [(grid, (policy, seconds, seed, robot), {}), (step_changes, (policy, seed, robot), {}),
+             (spot_turn, (policy, seed, robot), {})]
+    tasks += [(follow, (policy, c), {"seed": seed, "robot": robot}) for c in courses]
+    tasks += [(follow, (policy, c), {"env_cfg": cfg, "seed": seed, "robot": robot}) for _, cfg in conds for c in courses]
+    first_cond = 3 + len(courses)
+
+    def report(k, r):
+        if k < 3:
+            say(("grid", "steps", "spot")[k], r)
+        elif k == first_cond - 1:
+            say("paths", [row for j in range(3, first_cond) for row in done[j][0]])
+        elif k >= first_cond and (k - first_cond) % len(courses) == len(courses) - 1:
+            c = (k - first_cond) // len(courses)
+            say("condition", [row | {"condition": conds[c][0]}
+                              for j in range(first_cond + c * len(courses), k + 1) for row in done[j][0]])
+
+    done: dict = {}
+
+    def keep(k, r):
+        done[k] = r
+        report(k, r)
+
+    in_order(run_tasks(tasks, workers), keep)
+    out = {"policy": policy.source, "seconds": seconds, "goals": GOALS,
+           "grid": done[0], "steps": done[1], "spot": done[2], "paths": [], "tracks": {}, "conditions": []}
+    for j, c in enumerate(courses, start=3):
+        out["paths"] += done[j][0]
+        out["tracks"][c] = done[j][1]
+    for j in range(first_cond, len(tasks)):
+        name = conds[(j - first_cond) // len(courses)][0]
+        out["conditions"] += [r | {"condition": name} for r in done[j][0]]
     out["summary"] = summary(out)
     return out
 
