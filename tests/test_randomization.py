@@ -249,3 +249,23 @@ def test_free_cores_and_the_evaluation_physics_threads(monkeypatch):
 
     monkeypatch.setattr(cores, "_idle_and_total", no_proc)
     assert cores.free_cores(0.0) == len(cores.usable_cpus())  # nothing to measure: the CPU count
+
+
+def _square(x):
+    return x * x
+
+
+def _fail(x):
+    raise ValueError(f"task {x} failed")
+
+
+def test_run_tasks_on_workers_gives_every_result_and_raises_a_task_s_error():
+    from hopftrack.evaluate.workers import in_order, run_tasks
+
+    tasks = [(_square, (k,), {}) for k in range(6)]
+    seen = []
+    done = in_order(run_tasks(tasks, workers=2), lambda k, r: seen.append(k))
+    assert done == {k: k * k for k in range(6)} and seen == list(range(6))
+    assert dict(run_tasks(tasks, workers=1)) == done
+    with pytest.raises(ValueError, match="task 1 failed"):
+        dict(run_tasks([(_square, (0,), {}), (_fail, (1,), {})], workers=2))

@@ -43,12 +43,13 @@ def run_tasks(tasks: list[tuple[Callable, tuple, dict]], workers: int | None = N
             yield k, f(*args, **kwargs)
         return
     _TASKS[:] = tasks
+    pool = ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("fork"))
     try:
-        with ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("fork")) as pool:
-            futures = {pool.submit(_call, k): k for k in range(len(tasks))}
-            for f in as_completed(futures):
-                yield futures[f], f.result()
-    finally:
+        futures = {pool.submit(_call, k): k for k in range(len(tasks))}
+        for f in as_completed(futures):
+            yield futures[f], f.result()  # a task's error is raised here
+    finally:  # also on an error or an early stop: the tasks not started are dropped
+        pool.shutdown(wait=True, cancel_futures=True)
         _TASKS.clear()
 
 
