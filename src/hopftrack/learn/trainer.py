@@ -417,8 +417,8 @@ class Trainer:
         return iteration % self.cfg.runner.save_every == 0 or iteration == total
 
     def _loop(self, writer, bar, total: int) -> None:
-        cfg, alg, venv = self.cfg, self.alg, self.venv
-        obs = venv.get_observations()
+        alg = self.alg
+        obs = self.venv.get_observations()
         alg.train_mode()
         pending = None  # ppo.overlap: (stats, seconds) of the rollout waiting in the collector's storage
         switch = sys.getswitchinterval()
