@@ -264,8 +264,8 @@ def test_run_tasks_on_workers_gives_every_result_and_raises_a_task_s_error():
 
     tasks = [(_square, (k,), {}) for k in range(6)]
     seen = []
-    done = in_order(run_tasks(tasks, workers=2), lambda k, r: seen.append(k))
-    assert done == {k: k * k for k in range(6)} and seen == list(range(6))
+    done = in_order(run_tasks(tasks, workers=2), lambda k, got: seen.append((k, sorted(got)[:k + 1] == list(range(k + 1)))))
+    assert done == {k: k * k for k in range(6)} and seen == [(k, True) for k in range(6)]  # each after those before
     assert dict(run_tasks(tasks, workers=1)) == done
     with pytest.raises(ValueError, match="task 1 failed"):
         dict(run_tasks([(_square, (0,), {}), (_fail, (1,), {})], workers=2))

@@ -224,9 +224,9 @@ def steer_suite(policy, seconds: float = 20.0, seed: int = 0, robot=None, condit
     tasks += [(follow, (policy, c), {"env_cfg": cfg, "seed": seed, "robot": robot}) for _, cfg in conds for c in courses]
     first_cond = 3 + len(courses)
 
-    def report(k, r):
+    def report(k, done):
         if k < 3:
-            say(("grid", "steps", "spot")[k], r)
+            say(("grid", "steps", "spot")[k], done[k])
         elif k == first_cond - 1:
             say("paths", [row for j in range(3, first_cond) for row in done[j][0]])
         elif k >= first_cond and (k - first_cond) % len(courses) == len(courses) - 1:
@@ -234,13 +234,7 @@ def steer_suite(policy, seconds: float = 20.0, seed: int = 0, robot=None, condit
             say("condition", [row | {"condition": conds[c][0]}
                               for j in range(first_cond + c * len(courses), k + 1) for row in done[j][0]])
 
-    done: dict = {}
-
-    def keep(k, r):
-        done[k] = r
-        report(k, r)
-
-    in_order(run_tasks(tasks, workers), keep)
+    done = in_order(run_tasks(tasks, workers), report)
     out = {"policy": policy.source, "seconds": seconds, "goals": GOALS,
            "grid": done[0], "steps": done[1], "spot": done[2], "paths": [], "tracks": {}, "conditions": []}
     for j, c in enumerate(courses, start=3):

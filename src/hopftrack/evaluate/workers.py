@@ -53,14 +53,15 @@ def run_tasks(tasks: list[tuple[Callable, tuple, dict]], workers: int | None = N
         _TASKS.clear()
 
 
-def in_order(results: Iterator[tuple[int, Any]], on_next: Callable[[int, Any], None]) -> dict[int, Any]:
-    """Collects :func:`run_tasks`' results, calling ``on_next(k, result)`` in the tasks' order,
-    each as soon as those before it are done (a progress report in order); returns them by index."""
+def in_order(results: Iterator[tuple[int, Any]], on_next: Callable[[int, dict[int, Any]], None]) -> dict[int, Any]:
+    """Collects :func:`run_tasks`' results by index, calling ``on_next(k, done)`` in the tasks'
+    order, each as soon as task ``k`` and those before it are in ``done`` (a progress report in
+    order); returns ``done``."""
     done: dict[int, Any] = {}
     nxt = 0
     for k, r in results:
         done[k] = r
         while nxt in done:
-            on_next(nxt, done[nxt])
+            on_next(nxt, done)
             nxt += 1
     return done

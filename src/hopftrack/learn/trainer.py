@@ -448,18 +448,16 @@ class Trainer:
         pipeline drains). Returns (obs, the updated rollout's stats, the update's losses, the
         collection's and the update's seconds, the next rollout's (stats, seconds) or None)."""
         alg, col = self.alg, self.collector
+        col.actor.load_state_dict(alg.actor.state_dict())  # the policy the update starts from acts now
+        col.critic.load_state_dict(alg.critic.state_dict())
         lagged = pending is not None  # collected while the last update ran, by the policy from before it
         if pending is None:  # nothing in hand: the run's start, after a checkpoint, a resumed run
-            col.actor.load_state_dict(alg.actor.state_dict())
-            col.critic.load_state_dict(alg.critic.state_dict())
             t = time.perf_counter()
             stats = EpisodeStats()
             obs = self._collect(col, obs, stats)
             pending = (stats, time.perf_counter() - t)
         stats, first_collect_s = pending
         alg.storage, col.storage = col.storage, alg.storage  # the learner takes the rollout
-        col.actor.load_state_dict(alg.actor.state_dict())  # the policy the update starts from acts next
-        col.critic.load_state_dict(alg.critic.state_dict())
         out: dict = {}
 
         def update():
