@@ -196,6 +196,79 @@ def test_grown_actor_acts_as_the_forward_only_one_whatever_the_new_channels():
         grow_inputs(a0.state_dict(), new, old)
 
 
+STEER_DRAWS = {"env.observation.steer": True, "env.command.yaw_rate_range": (-1.0, 1.0),
+               "env.command.yaw_rate_probability": 0.5, "env.command.lateral_range": (-0.3, 0.3),
+               "env.command.lateral_probability": 0.5, "env.reward.weights.lateral": 0.5}
+
+
+def _fine_tune(tmp_path, source, anchor_weight, steps=None):
+    """A tiny steering fine-tune of the forward-only ``source`` (its Trainer, trained and closed)."""
+    from conftest import tiny_config
+    from hopftrack.learn.trainer import Trainer
+
+    extra = {"steps": steps} if steps else {}
+    cfg = tiny_config(**STEER_DRAWS, **extra, init_from=source, **{"ppo.anchor_weight": anchor_weight,
+                                                                   "ppo.learning_rate_min": 1e-3})
+    t = Trainer(cfg, str(tmp_path / f"w{anchor_weight}"), quiet=True)
+    try:
+        t.train()
+    finally:
+        t.close()
+    return t
+
+
+def test_anchor_holds_the_fine_tuned_actor_to_its_source_where_the_command_is_zero(tmp_path, tiny_policy):
+    """The anchor loss is exactly 0 at the fine-tuning's start (the grown actor ignores the new
+    channels), does not read the command columns it zeroes, and a run with it ends closer to the
+    source on command-0 observations than the same run without it."""
+    import torch
+
+    from hopftrack.learn.network import observation_td
+    from hopftrack.learn.policy import load_policy
+
+    source = load_policy(tiny_policy)
+    held = _fine_tune(tmp_path, tiny_policy, 10.0, steps=6 * 16 * 8)
+    free = _fine_tune(tmp_path, tiny_policy, 0.0, steps=6 * 16 * 8)
+    reference, columns, weight = held.alg.anchor
+    assert free.alg.anchor is None and weight == 10.0
+    n = held.alg.actor.obs_dim
+    assert sorted(columns.tolist()) == [n - 2, n - 1]  # lateral_command, yaw_rate_command
+    torch.manual_seed(1)
+    obs = torch.randn(256, n) * 0.5
+    with torch.no_grad():
+        assert float(held.alg.anchor_loss(reference, observation_td(obs))) == 0.0  # the grown source itself
+        spun = obs.clone()
+        spun[:, columns] = torch.randn(256, 2)
+        a = float(held.alg.anchor_loss(held.alg.actor, observation_td(obs)))
+        assert a == float(held.alg.anchor_loss(held.alg.actor, observation_td(spun)))
+        zero = torch.cat([t.venv.get_observations()["policy"] for t in (held, free)])  # states the runs visited
+        zero[:, columns] = 0.0
+        base = torch.as_tensor(source(zero[:, :n - 2].numpy()), dtype=torch.float32)
+        gap = {name: float((t.alg.actor(observation_td(zero)) - base).abs().sum(-1).mean()) for name, t in
+               (("held", held), ("free", free))}
+    assert 0 < gap["held"] < 0.5 * gap["free"], gap
+    from hopftrack.learn.trainer import Trainer
+
+    resumed = Trainer(held.cfg, str(tmp_path / "w10.0"), resume=True, quiet=True)  # the source, as at the start
+    try:
+        assert resumed.alg.anchor[2] == 10.0
+        for k, v in reference.state_dict().items():
+            assert torch.equal(v, resumed.alg.anchor[0].state_dict()[k]), k
+    finally:
+        resumed.close()
+
+
+def test_anchor_needs_a_source_and_the_mirror_loss(cli, tmp_path, tiny_policy):
+    r = cli("train", "--out", tmp_path / "a", "--ppo.anchor-weight", "1")
+    assert r.returncode == 2 and "--init-from" in r.stderr and len(r.stderr.strip().splitlines()) == 1, r.stderr
+    r = cli("train", "--out", tmp_path / "b", "--init-from", tiny_policy, "--method", "shaping",
+            "--ppo.anchor-weight", "1")
+    assert r.returncode == 2 and "mirror loss" in r.stderr, r.stderr
+    r = cli("train", "--out", tmp_path / "c", "--ppo.anchor-weight", "-1")
+    assert r.returncode == 2 and len(r.stderr.strip().splitlines()) == 1, r.stderr
+    assert not any((tmp_path / d).exists() and any((tmp_path / d).iterdir()) for d in "abc")
+
+
 # ------------------------------------------------------------------------------- CLI, export
 @pytest.fixture(scope="module")
 def steer_policy(tmp_path_factory):

@@ -64,6 +64,11 @@ class PPOConfig(Section):
     """iterations at a run's start in which only the critic learns (the actor's weights held):
     a fine-tuning run whose critic starts fresh (--init-from a policy) then does not steer the
     actor by a random value function; 0: none"""
+    anchor_weight: float = Field(0.0, ge=0.0, le=100.0)
+    """weight of the anchor loss added to the PPO loss (``PMTGPPO.anchor_loss``): the actor with the
+    inputs it gained over ``init_from``'s actor (the steering commands) set to 0 is held to that
+    actor, so a policy fine-tuned to steer walks straight as its source did; needs init_from and
+    the mirror loss (method symmetry or full, symmetry_alpha > 0); 0: off"""
     overlap: bool = False
     """collect the next rollout while the PPO update runs (two threads, one per core), with the
     policy from before that update: each update then learns from a rollout one iteration old
@@ -172,6 +177,13 @@ class TrainConfig(Section):
         if n % self.ppo.num_mini_batches:
             raise ValueError(f"ppo.num_mini_batches={self.ppo.num_mini_batches} must divide env.num_envs x "
                              f"ppo.num_steps_per_env = {n}")
+        return self
+
+    @model_validator(mode="after")
+    def _anchor_has_source(self):
+        if self.ppo.anchor_weight > 0 and (self.init_from is None or not self.symmetry or self.ppo.symmetry_alpha <= 0):
+            raise ValueError("ppo.anchor_weight > 0 holds the actor to init_from's actor beside the mirror loss: "
+                             "give --init-from and method symmetry or full (symmetry_alpha > 0), or set it to 0")
         return self
 
     @model_validator(mode="after")

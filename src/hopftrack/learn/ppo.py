@@ -85,6 +85,30 @@ class PMTGPPO(PPO):
         self.learning_rate_max = learning_rate_max
         if symmetry_cfg:
             self.symmetry = PaperSymmetry(**symmetry_cfg)
+        self.anchor = None  # set_anchor
+
+    def set_anchor(self, reference: torch.nn.Module, new_inputs, weight: float) -> None:
+        """Hold the actor to ``reference`` (a frozen actor: the fine-tuning's source) with
+        :meth:`anchor_loss` at ``weight``; ``new_inputs``: the observation columns the source did
+        not have, set to 0 for the comparison. Needs the mirror loss (the anchor joins its term)."""
+        if self.symmetry is None or not self.symmetry.use_mirror_loss or self.symmetry.mirror_loss_coeff <= 0:
+            raise ValueError("the anchor loss needs the mirror loss on (method symmetry or full, symmetry_alpha > 0)")
+        for param in reference.parameters():
+            param.requires_grad_(False)
+        self.anchor = (reference.eval(), torch.as_tensor(list(new_inputs), dtype=torch.long), float(weight))
+
+    def anchor_loss(self, actor, observations) -> torch.Tensor:
+        """``L_anchor = mean_i sum_j |pi(s_i^0)_j - pi_0(s_i)_j|``: the actor's mean action on the
+        observation with its new inputs at 0 (``s^0``: no steering command), against the source
+        actor's ``pi_0`` (which does not read them), L1 per sample as the paper's mirror loss,
+        averaged over the mini-batch. Added to the PPO loss with ``ppo.anchor_weight``: where the
+        command is 0 the fine-tuned policy stays the policy it started from."""
+        reference, columns, _ = self.anchor
+        obs = observations.detach().clone()
+        obs["policy"][:, columns] = 0.0
+        with torch.no_grad():
+            target = reference(obs)
+        return (actor(obs) - target).abs().sum(-1).mean()
 
     def decouple_behavior(self, max_weight: float = 1.0) -> dict[str, float]:
         """Decoupled PPO (Hilton et al. 2022, "Batch size-invariance for policy optimization"):
@@ -135,11 +159,28 @@ class PMTGPPO(PPO):
             self.adapt_learning_rate(kl_mean)
             return torch.full_like(kl, self.desired_kl)  # rsl_rl's rule then changes nothing
 
+        anchors: list[float] = []
+        if self.anchor is not None:  # rsl_rl adds mirror_loss_coeff * the symmetry term: the anchor joins it
+            sym = self.symmetry
+            scale = self.anchor[2] / sym.mirror_loss_coeff
+
+            def with_anchor(actor, batch, original_batch_size):
+                loss = PaperSymmetry.compute_loss(sym, actor, batch, original_batch_size)
+                anchor = self.anchor_loss(actor, batch.observations[:original_batch_size])
+                anchors.append(float(anchor.detach()))
+                return loss + scale * anchor
+
+            sym.compute_loss = with_anchor
         self.actor.get_kl_divergence = recorded  # rsl_rl computes KL once per mini-batch
         try:
             losses = super().update()
         finally:
             del self.actor.get_kl_divergence
+            if self.anchor is not None:
+                del self.symmetry.compute_loss
         if kls:
             losses["kl"] = sum(kls) / len(kls)
+        if anchors:
+            losses["anchor"] = sum(anchors) / len(anchors)
+            losses["symmetry"] -= scale * losses["anchor"]  # the mirror term alone, as without the anchor
         return losses

@@ -202,6 +202,8 @@ class Trainer:
         self.history: list[dict] = []
         if ckpt is not None:
             self._restore(ckpt)
+            if cfg.ppo.anchor_weight > 0:  # the source's actor, as the run's start held it
+                self._set_anchor(cfg.init_from)
             # a kill between the checkpoint and the policy export leaves a stale policy/: repair it
             save_policy(os.path.join(self.out_dir, "policy"), self.alg.actor.state_dict(), self.policy_config())
         else:  # spread episode ends over time (as rsl_rl's init_at_random_ep_len)
@@ -209,6 +211,8 @@ class Trainer:
             if cfg.init_from is not None:
                 try:
                     self._init_weights(cfg.init_from)
+                    if cfg.ppo.anchor_weight > 0:
+                        self._set_anchor(cfg.init_from)
                 except UsageError:
                     self.env.close()
                     abandon(self._lock, out_dir)  # nothing half-written: the folder only if this run made it
@@ -256,29 +260,43 @@ class Trainer:
         self.iteration = int(ck["iteration"])
         self.history = history
 
-    def _init_weights(self, source: str) -> None:
-        """Fine-tuning: the actor (and, from a run folder, the critic) of ``source`` start this run;
-        its optimizer, schedule and env start fresh. The networks must have the same shapes."""
+    def _source_networks(self, source: str) -> tuple[dict, dict | None, list[int]]:
+        """``source``'s actor (grown to this run's observation, :func:`grow_inputs`) and critic (a
+        run folder's; None from a policy), and the observation columns its actor did not read."""
         ckpt_file = os.path.join(source, CHECKPOINT)
         if os.path.isdir(source) and os.path.exists(ckpt_file):
             ck, _ = load_run_checkpoint(ckpt_file)
-            actor, critic = ck["actor"], ck["critic"]
-        else:
+            return ck["actor"], ck["critic"], []
+        try:
+            policy = load_policy(source)
+        except UsageError as exc:
+            raise UsageError(f"init_from: {exc}") from None
+        if getattr(policy, "actor", None) is None:  # ExportedPolicy (ONNX) is a Policy without torch weights
+            raise UsageError(f"init_from {source!r} is an export (ONNX); pass the policy or run folder it came from")
+        actor, new_columns = policy.actor.state_dict(), []
+        old, new = obs_layout(policy.config.env.observation), obs_layout(self.cfg.env.observation)
+        if old != new:
             try:
-                policy = load_policy(source)
-            except UsageError as exc:
-                raise UsageError(f"init_from: {exc}") from None
-            if getattr(policy, "actor", None) is None:  # ExportedPolicy (ONNX) is a Policy without torch weights
-                raise UsageError(f"init_from {source!r} is an export (ONNX); pass the policy or run folder it came from")
-            actor, critic = policy.actor.state_dict(), None
-            old, new = obs_layout(policy.config.env.observation), obs_layout(self.cfg.env.observation)
-            if old != new:
-                try:
-                    actor = grow_inputs(actor, old, new)
-                except ValueError as exc:
-                    raise UsageError(f"init_from {source!r}: its observation does not fit this run's ({exc})") from None
-                self.notes.append(f"init_from: the new observation channels start with weight 0 "
-                                  f"({', '.join(r[0] for r in new if r[0] not in {o[0] for o in old})})")
+                actor = grow_inputs(actor, old, new)
+            except ValueError as exc:
+                raise UsageError(f"init_from {source!r}: its observation does not fit this run's ({exc})") from None
+            known, i = {o[0] for o in old}, 0
+            for name, n, *_ in new:
+                if name not in known:
+                    new_columns += range(i, i + n)
+                i += n
+        return actor, None, new_columns
+
+    def _init_weights(self, source: str) -> None:
+        """Fine-tuning: the actor (and, from a run folder, the critic) of ``source`` start this run;
+        its optimizer, schedule and env start fresh. The networks must have the same shapes."""
+        actor, critic, new_columns = self._source_networks(source)
+        if new_columns:
+            layout, names, i = obs_layout(self.cfg.env.observation), [], 0
+            for name, n, *_ in layout:
+                names += [name] if i in new_columns else []
+                i += n
+            self.notes.append(f"init_from: the new observation channels start with weight 0 ({', '.join(names)})")
         try:
             self.alg.actor.load_state_dict(actor)
             if critic is not None:
@@ -287,6 +305,16 @@ class Trainer:
             raise UsageError(f"init_from {source!r}: its networks do not fit this run's (observation "
                              f"channels or policy sizes differ: {str(exc).splitlines()[0][:100]})") from None
         self.notes.append(f"init_from: the actor{' and critic' if critic is not None else ''} of {source!r}")
+
+    def _set_anchor(self, source: str) -> None:
+        """``ppo.anchor_weight``: the update holds the actor to ``source``'s (PMTGPPO.anchor_loss)."""
+        actor, _, new_columns = self._source_networks(source)
+        reference = build_actor(self.cfg.policy, obs_dim(self.cfg.env.observation), ACTION_DIM)
+        try:
+            reference.load_state_dict(actor)
+        except (RuntimeError, KeyError, TypeError) as exc:
+            raise UsageError(f"init_from {source!r}: its actor does not fit this run's ({str(exc).splitlines()[0][:100]})") from None
+        self.alg.set_anchor(reference, new_columns, self.cfg.ppo.anchor_weight)
 
     def policy_config(self) -> dict:
         return policy_metadata(self.cfg, self.iteration)
