@@ -351,3 +351,43 @@ def test_evaluations_of_a_terrain_trained_policy_run_on_the_plane(tiny_policy, t
     policy = load_policy(out)
     assert policy.config.env.terrain.active and not evaluation_env(policy).terrain.active
     assert evaluation_env(policy, terrain={"types": {"slope": 1.0}}).terrain.types == {"slope": 1.0}
+
+
+# ------------------------------------------------------------------------------ stumble reflex
+def test_stumble_trigger_fires_in_the_swing_window_and_holds_until_touchdown():
+    from hopftrack.control.terms import stumble_trigger
+
+    def phase(u, swing=True):  # the unit oscillator at x = u, in swing (z < 0) or stance
+        return np.array([u]), np.array([-np.sqrt(1 - u * u) if swing else np.sqrt(1 - u * u)])
+
+    fire = lambda st, u, f, swing=True: stumble_trigger(np.array([st]), *phase(u, swing), np.array([f]), 25.0, -0.7, 0.6)[0]  # noqa: E731
+    assert fire(0, 0.0, 40.0) == 1.0  # mid-swing, a contact: stumbled
+    assert fire(0, 0.0, 20.0) == 0.0  # below the force threshold
+    assert fire(0, -0.9, 80.0) == 0.0  # just after lift-off: the foot still unloading
+    assert fire(0, 0.8, 80.0) == 0.0  # the swing's end: an early touchdown on higher ground
+    assert fire(1, 0.8, 0.0) == 1.0  # held through the rest of the swing
+    assert fire(1, 0.5, 80.0, swing=False) == 0.0  # the stance clears it
+
+
+def test_stumble_reflex_lifts_only_the_stumbled_swing_leg_and_needs_the_robot_s_sensors():
+    from hopftrack.config import ConfigError
+    from hopftrack.env.config import EnvConfig
+    from hopftrack.env.locomotion import make_env
+
+    with pytest.raises(ConfigError, match="sensors.estimator"):
+        EnvConfig().replace(**{"control.terms": {"stumble_reflex": {}}})
+    cfg = EnvConfig().replace(**{"num_envs": 1, "sensors.estimator": True, "control.terms": {"stumble_reflex": {"knee": 0.5}}})
+    env = make_env(cfg)
+    env.reset_all()
+    core = env.control
+    core.tg.x[:] = np.array([[0.0, 1.0, 0.0, 1.0]])  # FR and RR mid-swing (z = -1), FL and RL in stance
+    core.tg.z[:] = np.array([[-1.0, 0.0, -1.0, 0.0]])
+    core.state["stumbled"][:] = np.array([[1.0, 0.0, 0.0, 0.0]])  # FR met something
+    term = next(t for t in core.terms if t.name == "stumble_reflex")
+    offsets = np.zeros((1, 12))
+    term.offsets(core, offsets)
+    r = core.robot
+    want = np.zeros(12)
+    want[r.knee[0]] = r.knee_sign * 0.5
+    np.testing.assert_allclose(offsets[0], want)
+    env.close()

@@ -83,6 +83,13 @@ class ControlParams:
     terms: dict = dataclasses.field(default_factory=dict)
     estimator: EstimatorParams | None = None
 
+    def __post_init__(self):
+        for name in self.terms:
+            lacking = sorted(set(getattr(TERMS.get(name), "sensors", ())) - set(self.sensors))
+            if lacking:
+                raise ValueError(f"term {name} reads {', '.join(lacking)}, which only the robot's sensors give: "
+                                 "turn the state estimator on (env.sensors.estimator)")
+
     def to_dict(self) -> dict:
         """Plain JSON values (controller.json's ``control``)."""
         d = dataclasses.asdict(self)
@@ -153,6 +160,7 @@ class ControllerCore:
             for name, shape in ESTIMATOR_STATE.items():
                 self.state[name] = np.zeros((num_envs, *shape))
         self.trunk = None  # the trunk state of the last observation (the estimate, or the sensors')
+        self.sensors = None  # the sensor values of the last observation (the terms that read the robot's)
         self.command = np.zeros(num_envs)  # v_c of the last observation
         self.steer = np.zeros((num_envs, 2))  # the steering command (v_y,c, omega_c) of the last observation
 
@@ -248,6 +256,7 @@ class ControllerCore:
         target = np.asarray(target, dtype=np.float64)
         fresh = np.asarray(fresh, bool)
         self.steer[:] = 0.0 if steer is None else steer
+        self.sensors = sensors
         self.trunk = sensors if self.estimator is None else self.estimator.update(self.state, sensors, fresh)
         for term in self.terms:
             term.prepare(self, target, fresh)

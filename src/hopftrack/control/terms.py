@@ -552,3 +552,60 @@ class Steer(Term):
             amp = core.amplitude[:, None]
             extra = lift_scale(np.hypot(amp + fore, side), tg.lift_ramp) - lift_scale(amp, tg.lift_ramp)
             offsets[:, r.knee] += r.knee_sign * tg.knee_amplitude * np.maximum(extra, 0.0) * np.maximum(-core.tg.z, 0.0)
+
+
+def stumble_trigger(stumbled, x, z, force, threshold: float, start: float, end: float):
+    """The stumble corrective reflex's per-leg state (..., 4): a swing leg (``z < 0``) whose foot
+    force exceeds ``threshold`` (N) between the swing's ``start`` and ``end`` (the unit phase's
+    ``x / r``: -1 at lift-off, 0 mid-swing, 1 touchdown; a foot still unloading just after
+    lift-off, or landing early on higher ground at the swing's end, is no stumble) has stumbled
+    (1) until its stance begins (``z >= 0``: 0). ``x, z`` the oscillator states."""
+    r = np.maximum(np.hypot(x, z), 1e-9)
+    u = x / r
+    hit = (z < 0.0) & (u > start) & (u < end) & (np.asarray(force, dtype=np.float64) > threshold)
+    return np.where(z >= 0.0, 0.0, np.maximum(stumbled, hit.astype(np.float64)))
+
+
+@register
+class StumbleReflex(Term):
+    """The stumble corrective reflex of blind walking machines (a swing foot that meets an
+    obstacle is lifted higher, as in cats and CPG walkers): :func:`stumble_trigger` from the
+    robot's foot force sensors, then, for the rest of that swing, an extra knee flexion
+    ``knee (hold + (1 - hold) |z| / r)`` on top of the TG's lift. Reads ``foot_force``: needs
+    the state estimator's sensors."""
+
+    @dataclasses.dataclass(frozen=True)
+    class Params:
+        knee: float = 0.4
+        """extra knee flexion (rad) at mid-swing of a stumbled leg"""
+        force: float = 25.0
+        """foot force (N) that counts as a contact in swing"""
+        start: float = -0.7
+        """the swing's part where a contact triggers it: from the unit phase's x / r = start (-1 lift-off, 0 mid-swing)"""
+        end: float = 0.6
+        """... to x / r = end (1 touchdown)"""
+        hold: float = 1.0
+        """1: the extra flexion held until touchdown (the foot lands on what it met with it); 0: shaped
+        as the TG's lift, |z| / r (the foot comes back down before it is past the obstacle)"""
+
+        def __post_init__(self):
+            if not (0 < self.knee <= 1.5 and self.force > 0 and -1 <= self.start < self.end <= 1 and 0 <= self.hold <= 1):
+                raise ValueError("term stumble_reflex: need 0 < knee <= 1.5 rad, force > 0 N, -1 <= start < end <= 1, "
+                                 "0 <= hold <= 1")
+
+    name = "stumble_reflex"
+    state = {"stumbled": (4,)}
+    sensors = ("foot_force",)
+
+    def prepare(self, core, target, fresh):
+        st = core.state["stumbled"]
+        st[fresh] = 0.0
+        force = core.sensors["foot_force"]
+        st[:] = stumble_trigger(st, core.tg.x, core.tg.z, force, self.p.force, self.p.start, self.p.end)
+
+    def offsets(self, core, offsets):
+        r = core.robot
+        x, z = core.tg.x, core.tg.z
+        swing = np.maximum(-z, 0.0) / np.maximum(np.hypot(x, z), 1e-9)
+        swing = (self.p.hold + (1.0 - self.p.hold) * swing) * (z < 0.0)  # this step's TG phase: none once it lands
+        offsets[:, r.knee] += r.knee_sign * self.p.knee * core.state["stumbled"] * swing

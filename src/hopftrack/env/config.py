@@ -18,7 +18,7 @@ import numpy as np
 from pydantic import Field, field_validator, model_validator
 
 from hopftrack.config import Section, get_path
-from hopftrack.control.terms import make_params
+from hopftrack.control.terms import TERMS, make_params
 from hopftrack.env.randomization import RandomizationConfig
 from hopftrack.env.rewards import RewardConfig
 from hopftrack.env.sensors import SensorConfig
@@ -263,6 +263,14 @@ class EnvConfig(Section):
         if self.command.steers and not self.observation.steer:
             raise ValueError("command.lateral_range / yaw_rate_range draw steering commands the policy cannot see; "
                              "set observation.steer true")
+        return self
+
+    @model_validator(mode="after")
+    def _term_sensors(self):
+        for name in sorted(self.terms_by_field() | set(self.control.terms)):
+            if getattr(TERMS.get(name), "sensors", ()) and not self.sensors.estimator:
+                raise ValueError(f"term {name} reads {', '.join(TERMS[name].sensors)}, which only the robot's sensors "
+                                 "give: set sensors.estimator true")
         return self
 
     @model_validator(mode="after")
