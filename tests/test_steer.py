@@ -269,6 +269,35 @@ def test_anchor_needs_a_source_and_the_mirror_loss(cli, tmp_path, tiny_policy):
     assert not any((tmp_path / d).exists() and any((tmp_path / d).iterdir()) for d in "abc")
 
 
+def test_a_steering_policy_is_evaluated_without_steering_draws(steer_policy, tiny_policy):
+    """The forward protocol (and every suite built on evaluation_env) commands v_y,c = omega_c = 0
+    to a steering policy: the training's random steering draws are off. So go1_sense's actor grown
+    to the steering inputs, in a steering policy's env, walks the protocol exactly as go1_sense."""
+    from hopftrack.learn.network import build_actor, grow_inputs
+    from hopftrack.learn.policy import Policy, load_policy
+    from hopftrack.env.observation import ACTION_DIM, obs_dim
+    from hopftrack.env.observation import obs_layout as layout_of
+    from hopftrack.evaluate.protocol import evaluate, evaluation_run_env
+
+    steer = load_policy(steer_policy)
+    assert steer.config.env.command.steers  # it was trained with steering draws
+    env = evaluation_run_env(steer, 4, 400)
+    env.set_target_speed(np.full(4, 0.5))
+    obs = env.reset_all()
+    for _ in range(60):
+        assert not env.target_steer.any()
+        obs, *_ = env.step(steer(obs))
+    env.close()
+    source = load_policy(tiny_policy)
+    actor = build_actor(steer.config.policy, obs_dim(steer.config.env.observation), ACTION_DIM)
+    actor.load_state_dict(grow_inputs(source.actor.state_dict(), layout_of(source.config.env.observation),
+                                      layout_of(steer.config.env.observation)))
+    grown = Policy(actor, steer.config, "grown")
+    a, b = evaluate(source, speeds=(0.4, 1.0), seconds=3.0), evaluate(grown, speeds=(0.4, 1.0), seconds=3.0)
+    for k in ("tracking_error", "yaw_deviation"):  # the same up to float32 rounding (the grown layer's sums)
+        assert b[k] == pytest.approx(a[k], rel=1e-6, abs=1e-9), k
+
+
 # ------------------------------------------------------------------------------- CLI, export
 @pytest.fixture(scope="module")
 def steer_policy(tmp_path_factory):

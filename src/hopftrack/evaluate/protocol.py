@@ -104,11 +104,18 @@ def physics_threads(num_envs: int) -> int:
     return max(1, min(free_cores(), num_envs // ENVS_PER_THREAD))
 
 
+#: What an evaluation leaves out of the training env: the randomisation, the terrain (the flat
+#: plane: evaluations set their own conditions, e.g. the terrain suite its ground), and the
+#: training's random steering draws (a steering policy walks with v_y,c = omega_c = 0 unless the
+#: evaluation commands otherwise, ``LocomotionEnv.set_steer``: the paper's task).
+EVALUATION_OFF = {"randomization": {}, "terrain": {}, "command.lateral_probability": 0.0,
+                  "command.yaw_rate_probability": 0.0}
+
+
 def evaluation_env(policy, **changes) -> EnvConfig:
-    """The env the policy was trained in, without the training's randomisation and terrain (on
-    the flat plane: evaluations set their own conditions, e.g. the terrain suite its ground), with
+    """The env the policy was trained in, without what :data:`EVALUATION_OFF` names, with
     ``changes`` (dotted paths) applied."""
-    return policy.config.env.replace(**({"randomization": {}, "terrain": {}} | changes))
+    return policy.config.env.replace(**(EVALUATION_OFF | changes))
 
 
 def run_policy(policy, targets: np.ndarray, seconds: float, env_cfg: EnvConfig | None = None,
