@@ -163,6 +163,20 @@ def test_replace_validates_and_keeps_the_rest():
         cfg.num_envs = 5  # frozen
 
 
+def test_replace_never_writes_into_the_values_it_is_given():
+    """A section given as a value, then a dotted path into it: the caller's dict stays as it was
+    (the evaluations' shared "randomization off" took each condition's settings before)."""
+    from hopftrack.evaluate.protocol import EVALUATION_OFF
+
+    off = {"randomization": {}}
+    EnvConfig().replace(**off, **{"randomization.friction": (0.4, 0.4)})
+    assert off == {"randomization": {}}
+    before = dict(EVALUATION_OFF)
+    for o in ({"randomization.friction": [0.4, 0.4]}, {"randomization.push_velocity": [1.0, 1.0]}):
+        EnvConfig().replace(**(EVALUATION_OFF | o))
+    assert EVALUATION_OFF == before and EVALUATION_OFF["randomization"] == {}
+
+
 def test_every_section_forbids_unknown_keys_and_nan():
     for cls in Section.registry.values():
         assert cls.model_config["extra"] == "forbid" and cls.model_config["allow_inf_nan"] is False

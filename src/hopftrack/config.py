@@ -15,6 +15,7 @@ turned into one line here (:func:`format_error`), so the CLI's contract (one lin
 
 from __future__ import annotations
 
+import copy
 import json
 import math
 import os
@@ -49,7 +50,7 @@ class Section(BaseModel):
         """``data`` (a nested dict, e.g. from JSON) with dotted ``overrides`` applied, validated."""
         tree = deep_merge({}, data or {})
         for path, value in (overrides or {}).items():
-            set_path(tree, path, value)
+            set_path(tree, path, copy.deepcopy(value))  # a later dotted path writes into it: never the caller's
         if not isinstance(tree, dict):
             raise ConfigError("config: expected a JSON object of fields")
         try:
