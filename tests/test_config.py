@@ -392,7 +392,7 @@ def test_every_shipped_policy_has_a_recipe():
     from hopftrack.recipes import load_recipes
 
     assert sorted(load_recipes()) == shipped_policies()
-    assert os.path.basename(DEFAULT_POLICY) == "go1_sense"
+    assert os.path.basename(DEFAULT_POLICY) == "go1_steer"
 
 
 @pytest.mark.parametrize("name", ["go1_full", "go1_robust", "go1_robust_fp", "go1_track", "go1_level", "go1_range",

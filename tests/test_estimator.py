@@ -209,7 +209,7 @@ def test_a_push_shows_on_the_accelerometer_and_in_the_estimate():
 
 @pytest.mark.slow
 def test_the_default_export_reads_the_robots_sensors_only(tmp_path):
-    """go1_sense's export: controller.json carries the estimator, the step reads exactly the
+    """The default's export (go1_steer: go1_sense's actor taught to steer): controller.json carries the estimator, the step reads exactly the
     LowState's fields, a missing one is a ControllerError naming it, and a NaN one too."""
     import json
 

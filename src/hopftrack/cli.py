@@ -208,10 +208,6 @@ def cmd_eval(args) -> int:
     if args.plot and not args.suite:
         raise UsageError("--plot belongs to a suite: add --suite robust, range, steer or terrain")
     check_robot_args(args)
-    if args.suite == "steer" and args.policy is None:
-        from hopftrack.evaluate.steer import STEER_POLICY
-
-        args.policy = STEER_POLICY  # the default policy does not steer
     policy = load_policy(args.policy)
     from hopftrack.runinfo import mujoco_mismatch
 
@@ -375,10 +371,6 @@ def cmd_demo(args) -> int:
     if args.video is not None:
         check_video_path(args.video)
         select_gl_backend()  # before anything imports mujoco
-    if args.path is not None and args.policy is None:
-        from hopftrack.evaluate.steer import STEER_POLICY
-
-        args.policy = STEER_POLICY  # the default policy does not steer
     _demo.run_demo(args.policy, args.out, profile, args.seconds_per_step, args.eval_seconds, args.video,
                    force=args.force, path=args.path, terrain=terrain)
     return 0
@@ -530,8 +522,8 @@ def _version() -> str:
 FORCE_HELP = ("write into --out even if it is not empty and was not written by hopftrack (no .hopftrack marker); "
               "nothing is deleted")
 POLICY_HELP = ("policy folder, run folder, checkpoint.pt, export folder (export --out) or the name of a "
-               "shipped policy (go1_sense, go1_range, go1_track, go1_level, go1_robust_fp, go1_robust, go1_full); "
-               "default: go1_sense")
+               "shipped policy (go1_steer, go1_sense, go1_range, go1_track, go1_level, go1_robust_fp, go1_robust, "
+               "go1_full); default: go1_steer")
 
 
 def _tg_parser(sub) -> None:
@@ -582,7 +574,7 @@ def _eval_parser(sub) -> None:
                     help="robust: the protocol under friction, payload, servo gains, latency, noise and pushes; "
                          "range: every target 0-1.5 m/s (the policy's range) and step responses; "
                          "steer: yaw rates and lateral speeds, step changes, turning on the spot, and following "
-                         "two paths (also under the robust conditions); its default policy is go1_steer; "
+                         "two paths (also under the robust conditions; a steering policy); "
                          "terrain: slopes, rough ground, steps and stairs at five levels x the speeds, step crossings "
                          "and stair climbs (docs/terrain.md)")
     ev.add_argument("--json", default=None, metavar="FILE", help="write the results as JSON here")
@@ -647,8 +639,7 @@ def _demo_parser(sub) -> None:
     de.add_argument("--seconds-per-step", type=float, default=5.0, help="seconds each profile speed is held")
     de.add_argument("--eval-seconds", type=float, default=50.0, help="seconds per target in the evaluation (paper: 50)")
     de.add_argument("--video", default=None, metavar="MP4", help="also render the profile run to this MP4 (offscreen, 640x360, 30 fps)")
-    de.add_argument("--path", default=None, metavar="COURSE", help="also follow a path with a steering policy (default "
-                    "go1_steer): course (20 m, two 90-degree turns and a U-turn) or circle (r 2 m); writes path.png "
+    de.add_argument("--path", default=None, metavar="COURSE", help="also follow a path (a steering policy): course (20 m, two 90-degree turns and a U-turn) or circle (r 2 m); writes path.png "
                     "and path.json")
     de.add_argument("--terrain", default=None, metavar="TYPE[:LEVEL]", help=TERRAIN_HELP + "; the speed profile runs "
                     "there (the protocol stays on flat ground) and terrain.png shows the ground and the track")

@@ -49,14 +49,10 @@ GOALS = {"yaw_rate_error": 0.08, "lateral_error": 0.04, "cross_track_rms": 0.10,
          "spot_drift": 0.3}
 
 
-#: The policy the steer suite and ``demo --path`` run when none is given.
-STEER_POLICY = "go1_steer"
-
-
 def check_steering(policy) -> None:
     if not policy.config.env.observation.steer:
         raise UsageError(f"policy {policy.source!r} takes forward-speed commands only (observation.steer is off); "
-                         "the steer suite needs a steering policy (go1_steer, the steer suite's and demo --path's default)")
+                         "the steer suite needs a steering policy (go1_steer, the default)")
 
 
 ODOMETRY = ("robot", "true")

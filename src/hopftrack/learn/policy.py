@@ -22,7 +22,7 @@ from hopftrack.learn.integrity import check_state
 from hopftrack.learn.network import build_actor, observation_td
 
 POLICIES_DIR = os.path.join(os.path.dirname(os.path.dirname(__file__)), "policies")
-DEFAULT_POLICY = os.path.join(POLICIES_DIR, "go1_sense")
+DEFAULT_POLICY = os.path.join(POLICIES_DIR, "go1_steer")
 
 
 class Policy:
