@@ -577,7 +577,7 @@ class StumbleReflex(Term):
     @dataclasses.dataclass(frozen=True)
     class Params:
         knee: float = 0.4
-        """extra knee flexion (rad) at mid-swing of a stumbled leg"""
+        """extra knee flexion (rad) of a stumbled leg (its peak at mid-swing when hold is 0)"""
         force: float = 25.0
         """foot force (N) that counts as a contact in swing"""
         start: float = -0.7
