@@ -31,7 +31,7 @@ from .layout import ACTION, ACTION_DIM, OBS_LAYOUT, ROBOT_SENSORS, SENSORS, layo
 from .oscillator import Oscillators
 from .params import TGParams, clip, reference_speed
 from .rotations import wrap_angle
-from .terms import TERMS, make_params
+from .terms import TERMS, check_term_sensors, make_params
 
 
 def joint_targets(nominal, tg_offsets, residual, residual_scale, lower, upper):
@@ -84,11 +84,7 @@ class ControlParams:
     estimator: EstimatorParams | None = None
 
     def __post_init__(self):
-        for name in self.terms:
-            lacking = sorted(set(getattr(TERMS.get(name), "sensors", ())) - set(self.sensors))
-            if lacking:
-                raise ValueError(f"term {name} reads {', '.join(lacking)}, which only the robot's sensors give: "
-                                 "turn the state estimator on (env.sensors.estimator)")
+        check_term_sensors(self.terms, self.sensors, "turn the state estimator on (env.sensors.estimator)")
 
     def to_dict(self) -> dict:
         """Plain JSON values (controller.json's ``control``)."""

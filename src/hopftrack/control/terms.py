@@ -242,6 +242,15 @@ def register(cls: type[Term]) -> type[Term]:
     return cls
 
 
+def check_term_sensors(names, sensors, fix: str) -> None:
+    """ValueError (one line ending in ``fix``) if a term of ``names`` reads a sensor (its class's
+    ``sensors``) that ``sensors`` (the names the controller reads) lacks."""
+    for name in sorted(names):
+        lacking = sorted(set(getattr(TERMS.get(name), "sensors", ())) - set(sensors))
+        if lacking:
+            raise ValueError(f"term {name} reads {', '.join(lacking)}, which only the robot's sensors give: {fix}")
+
+
 def _check_value(where: str, value, kind):
     """``value`` as the field type ``kind`` (float, int, str or a tuple of floats), or ValueError."""
     kind = str(kind)

@@ -18,7 +18,8 @@ import numpy as np
 from pydantic import Field, field_validator, model_validator
 
 from hopftrack.config import Section, get_path
-from hopftrack.control.terms import TERMS, make_params
+from hopftrack.control.layout import ROBOT_SENSORS, SENSORS
+from hopftrack.control.terms import check_term_sensors, make_params
 from hopftrack.env.randomization import RandomizationConfig
 from hopftrack.env.rewards import RewardConfig
 from hopftrack.env.sensors import SensorConfig
@@ -267,10 +268,8 @@ class EnvConfig(Section):
 
     @model_validator(mode="after")
     def _term_sensors(self):
-        for name in sorted(self.terms_by_field() | set(self.control.terms)):
-            if getattr(TERMS.get(name), "sensors", ()) and not self.sensors.estimator:
-                raise ValueError(f"term {name} reads {', '.join(TERMS[name].sensors)}, which only the robot's sensors "
-                                 "give: set sensors.estimator true")
+        check_term_sensors(self.terms_by_field() | set(self.control.terms),
+                           ROBOT_SENSORS if self.sensors.estimator else SENSORS, "set sensors.estimator true")
         return self
 
     @model_validator(mode="after")

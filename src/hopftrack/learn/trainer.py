@@ -22,6 +22,7 @@ import numpy as np
 import torch
 
 from hopftrack.config import get_path, leaf_fields
+from hopftrack.control.layout import layout_slices
 from hopftrack.env.locomotion import make_env
 from hopftrack.env.observation import ACTION_DIM, obs_dim, obs_layout
 from hopftrack.env.physics import default_threads
@@ -260,43 +261,37 @@ class Trainer:
         self.iteration = int(ck["iteration"])
         self.history = history
 
-    def _source_networks(self, source: str) -> tuple[dict, dict | None, list[int]]:
+    def _source_networks(self, source: str) -> tuple[dict, dict | None, dict[str, range]]:
         """``source``'s actor (grown to this run's observation, :func:`grow_inputs`) and critic (a
-        run folder's; None from a policy), and the observation columns its actor did not read."""
+        run folder's; None from a policy), and the observation channels its actor did not read
+        (name -> their columns)."""
         ckpt_file = os.path.join(source, CHECKPOINT)
         if os.path.isdir(source) and os.path.exists(ckpt_file):
             ck, _ = load_run_checkpoint(ckpt_file)
-            return ck["actor"], ck["critic"], []
+            return ck["actor"], ck["critic"], {}
         try:
             policy = load_policy(source)
         except UsageError as exc:
             raise UsageError(f"init_from: {exc}") from None
         if getattr(policy, "actor", None) is None:  # ExportedPolicy (ONNX) is a Policy without torch weights
             raise UsageError(f"init_from {source!r} is an export (ONNX); pass the policy or run folder it came from")
-        actor, new_columns = policy.actor.state_dict(), []
+        actor, added = policy.actor.state_dict(), {}
         old, new = obs_layout(policy.config.env.observation), obs_layout(self.cfg.env.observation)
         if old != new:
             try:
                 actor = grow_inputs(actor, old, new)
             except ValueError as exc:
                 raise UsageError(f"init_from {source!r}: its observation does not fit this run's ({exc})") from None
-            known, i = {o[0] for o in old}, 0
-            for name, n, *_ in new:
-                if name not in known:
-                    new_columns += range(i, i + n)
-                i += n
-        return actor, None, new_columns
+            known = {o[0] for o in old}
+            added = {name: range(sl.start, sl.stop) for name, sl in layout_slices(new).items() if name not in known}
+        return actor, None, added
 
     def _init_weights(self, source: str) -> None:
         """Fine-tuning: the actor (and, from a run folder, the critic) of ``source`` start this run;
         its optimizer, schedule and env start fresh. The networks must have the same shapes."""
-        actor, critic, new_columns = self._source_networks(source)
-        if new_columns:
-            layout, names, i = obs_layout(self.cfg.env.observation), [], 0
-            for name, n, *_ in layout:
-                names += [name] if i in new_columns else []
-                i += n
-            self.notes.append(f"init_from: the new observation channels start with weight 0 ({', '.join(names)})")
+        actor, critic, added = self._source_networks(source)
+        if added:
+            self.notes.append(f"init_from: the new observation channels start with weight 0 ({', '.join(added)})")
         try:
             self.alg.actor.load_state_dict(actor)
             if critic is not None:
@@ -308,13 +303,13 @@ class Trainer:
 
     def _set_anchor(self, source: str) -> None:
         """``ppo.anchor_weight``: the update holds the actor to ``source``'s (PMTGPPO.anchor_loss)."""
-        actor, _, new_columns = self._source_networks(source)
+        actor, _, added = self._source_networks(source)
         reference = build_actor(self.cfg.policy, obs_dim(self.cfg.env.observation), ACTION_DIM)
         try:
             reference.load_state_dict(actor)
         except (RuntimeError, KeyError, TypeError) as exc:
             raise UsageError(f"init_from {source!r}: its actor does not fit this run's ({str(exc).splitlines()[0][:100]})") from None
-        self.alg.set_anchor(reference, new_columns, self.cfg.ppo.anchor_weight)
+        self.alg.set_anchor(reference, [c for cols in added.values() for c in cols], self.cfg.ppo.anchor_weight)
 
     def policy_config(self) -> dict:
         return policy_metadata(self.cfg, self.iteration)
