@@ -112,7 +112,7 @@ def test_other_terms_by_hand():
 
 def test_total_reward_paper_weights():
     terms = {"vel": 0.8, "ori": 0.6, "motion": 0.4, "smooth": 2.0, "balance": 0.5, "torque": 100.0, "roll": 0.3, "pitch": 0.2,
-             "yaw": 0.1, "lateral": 0.9}
+             "yaw": 0.1, "lateral": 0.9, "collision": 2.0}
     # 0.8 + 0.5*0.6 + 0.2*0.4 - 0.001*2 - 0.2*0.5 - 0.00002*100
     assert R.total_reward(terms) == pytest.approx(0.8 + 0.3 + 0.08 - 0.002 - 0.1 - 0.002)
     w = R.RewardWeights(vel=2.0, ori=0.0, motion=0.0, smooth=0.0, balance=0.0, torque=0.0)
@@ -127,6 +127,8 @@ def test_total_reward_paper_weights():
     assert R.total_reward(terms) - R.total_reward(terms, R.RewardWeights(yaw=-10.0)) == pytest.approx(10.0 * 0.1)
     assert R.RewardWeights().lateral == 0.0  # nor lateral tracking (steering's)
     assert R.total_reward(terms, R.RewardWeights(lateral=0.5)) - R.total_reward(terms) == pytest.approx(0.45)
+    assert R.RewardWeights().collision == 0.0  # nor a collision term (uneven ground's)
+    assert R.total_reward(terms) - R.total_reward(terms, R.RewardWeights(collision=-0.5)) == pytest.approx(1.0)
 
 
 def test_env_reward_is_the_weighted_sum_of_its_terms(robot):
@@ -135,7 +137,8 @@ def test_env_reward_is_the_weighted_sum_of_its_terms(robot):
         for k in range(5):
             _, reward, _, _, info = env.step(smooth_action(k, 2))
         t = info["reward_terms"]
-        assert set(t) == {"vel", "ori", "motion", "smooth", "balance", "torque", "roll", "pitch", "yaw", "lateral"}
+        assert set(t) == {"vel", "ori", "motion", "smooth", "balance", "torque", "roll", "pitch", "yaw", "lateral",
+                          "collision"}
         np.testing.assert_allclose(reward, R.total_reward(t), rtol=0, atol=1e-12)
         np.testing.assert_array_equal(t["roll"], np.abs(info["roll"]))
         np.testing.assert_array_equal(t["pitch"], np.abs(info["pitch"]))
@@ -257,7 +260,8 @@ def test_gym_env_reset_options_step_and_final_obs():
     for k in range(5):
         obs, reward, term, trunc, info = env.step(a)
         assert isinstance(reward, float) and set(info["reward_terms"]) == {
-            "vel", "ori", "motion", "smooth", "balance", "torque", "roll", "pitch", "yaw", "lateral"}
+            "vel", "ori", "motion", "smooth", "balance", "torque", "roll", "pitch", "yaw", "lateral",
+                          "collision"}
     assert trunc and not term and info["time_outs"]
     # the episode's last observation, not the next episode's first (whose previous action is 0)
     np.testing.assert_allclose(obs[S["prev_action"]], 0.25)

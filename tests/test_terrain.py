@@ -391,3 +391,78 @@ def test_stumble_reflex_lifts_only_the_stumbled_swing_leg_and_needs_the_robot_s_
     want[r.knee[0]] = r.knee_sign * 0.5
     np.testing.assert_allclose(offsets[0], want)
     env.close()
+
+
+# ------------------------------------------------------------- thighs on edges, the knee residual
+def test_a_thigh_on_an_edge_is_a_fall_only_under_the_flat_floor_criterion():
+    from hopftrack.env.rewards import collision_penalty
+    from hopftrack.env.termination import FallCriteria, fallen
+    from hopftrack.robot.model import CONTACT_BODIES
+
+    contacts = np.zeros((3, len(CONTACT_BODIES)), bool)
+    contacts[1, CONTACT_BODIES.index("RL_thigh")] = True
+    contacts[2, CONTACT_BODIES.index("FR_hip")] = True
+    upright, rpy = np.full(3, 0.28), np.zeros((3, 3))
+    assert fallen(upright, rpy, contacts).tolist() == [False, True, True]
+    assert fallen(upright, rpy, contacts, FallCriteria(thigh_contact=False)).tolist() == [False, False, True]
+    assert fallen(upright, rpy, contacts.any(axis=1)).tolist() == [False, True, True]  # the (N,) form as before
+    thighs = contacts[:, [CONTACT_BODIES.index(f"{leg}_thigh") for leg in ("FR", "FL", "RR", "RL")]]
+    assert collision_penalty(thighs.astype(float)).tolist() == [0.0, 1.0, 0.0]
+    assert collision_penalty(0.0) == 0.0
+
+
+def test_the_thigh_contact_is_read_from_mujoco_and_charged():
+    """state.thigh_contact reads MuJoCo's contacts: standing, no thigh touches; the robot lowered
+    until its thighs are in the floor, they all do. R_collision counts them (0 when standing)."""
+    from hopftrack.env.rewards import collision_penalty
+
+    cfg = EnvConfig().replace(**{"num_envs": 2, "physics.nthread": 1, "episode.init_joint_noise": 0.0,
+                                 "episode.fall.thigh_contact": False, "reward.weights.collision": -0.5})
+    env = LocomotionEnv(cfg, seed=0)
+    _, _, term, _, info = env.step(np.zeros((2, 14)))
+    assert not term.any() and info["reward_terms"]["collision"].tolist() == [0.0, 0.0]
+    qpos, qvel = env.physics.qpos.copy(), np.zeros_like(env.physics.qvel)
+    qpos[1, env.state.free_q + 2] = 0.06  # trunk origin 6 cm over the floor: the thighs reach into it
+    env.physics.set_state([0, 1], qpos, qvel)
+    assert env.state.thigh_contact[0].tolist() == [0.0] * 4 and env.state.thigh_contact[1].tolist() == [1.0] * 4
+    assert collision_penalty(env.state.thigh_contact).tolist() == [0.0, 4.0]
+    env.close()
+
+
+def test_fine_tuning_to_another_knee_residual_scale_starts_with_the_same_joint_targets(tiny_policy, tmp_path):
+    """``rescale_residuals``: the fine-tune's actor at its start, on the same robot state, commands
+    the source's joint targets and the source's exploration in joint space."""
+    import torch
+
+    from conftest import tiny_config
+    from hopftrack.control.layout import ACTION, layout_slices
+    from hopftrack.env.observation import obs_layout
+    from hopftrack.learn.network import observation_td
+    from hopftrack.learn.policy import load_policy
+    from hopftrack.learn.trainer import Trainer
+    from hopftrack.robot.model import KNEE_JOINTS
+
+    source = load_policy(tiny_policy)
+    t = Trainer(tiny_config(init_from=tiny_policy, **{"env.action.knee_residual_scale": 0.3}), str(tmp_path / "k"),
+                quiet=True)
+    try:
+        old = source.config.env.action.joint_residual_scales()
+        new = t.cfg.env.action.joint_residual_scales()
+        assert new[list(KNEE_JOINTS)].tolist() == [0.3] * 4 and old[list(KNEE_JOINTS)].tolist() == [0.1] * 4
+        rng = np.random.default_rng(0)
+        obs = rng.normal(size=(64, t.alg.actor.obs_dim)) * 0.5
+        prev = layout_slices(obs_layout(t.cfg.env.observation))["prev_action"]
+        obs_new = obs.copy()
+        obs_new[:, prev.start:prev.start + 12] *= old / new  # the last action in the new units
+        a_old = source(obs)
+        with torch.inference_mode():
+            a_new = t.alg.actor(observation_td(torch.as_tensor(obs_new, dtype=torch.float32))).numpy()
+        r = ACTION["residual"]
+        np.testing.assert_allclose(a_new[:, r] * new, a_old[:, r] * old, atol=1e-5)
+        np.testing.assert_allclose(a_new[:, 12:], a_old[:, 12:], atol=1e-5)
+        std_old = source.actor.state_dict()["distribution.std_param"].numpy()[:12]
+        std_new = t.alg.actor.state_dict()["distribution.std_param"].numpy()[:12]
+        np.testing.assert_allclose(std_new * new, std_old * old, rtol=1e-6)
+        assert not np.allclose(a_new[:, r], a_old[:, r])  # the knee rows did change
+    finally:
+        t.close()

@@ -25,7 +25,7 @@ from hopftrack.env.rewards import RewardConfig
 from hopftrack.env.sensors import SensorConfig
 from hopftrack.env.terrain import TerrainConfig
 from hopftrack.env.termination import FallCriteria
-from hopftrack.robot.model import ABAD_JOINTS, DEFAULT_KD, DEFAULT_KP, DEFAULT_TIMESTEP
+from hopftrack.robot.model import ABAD_JOINTS, KNEE_JOINTS, DEFAULT_KD, DEFAULT_KP, DEFAULT_TIMESTEP
 from hopftrack.tg import TGConfig
 
 #: Control rate of the policy and the TG (Hz): the one place it is written.
@@ -74,6 +74,12 @@ class ActionConfig(Section):
     moves only thigh and knee, so the ab/ad residual is all the policy has to step sideways: a
     1 m/s sideways push needs a ~0.17 m wider stance (capture point v sqrt(h / g) at h = 0.3 m),
     ~0.5 rad of ab/ad, where 0.1 rad gives 3 cm (docs/robustness.md)"""
+    knee_residual_scale: float | None = Field(None, ge=0.0, le=1.0)
+    """rad per unit of residual action on the four knee joints (null: residual_scale). The TG's
+    swing lifts the foot by its fixed knee flexion A_k (0.4 rad, about 7 cm); 0.1 rad of residual
+    adds about 2 cm, too little to lift a foot over a 10 cm riser (docs/terrain.md). A policy
+    fine-tuned from one with another scale starts acting as its source did
+    (``learn.network.rescale_residuals``)"""
 
     foot_placement_gain: float = Field(0.0, ge=0.0, le=3.0)
     """rad of hip ab/ad per m/s of measured lateral trunk speed, added to the ab/ad targets of
@@ -117,6 +123,8 @@ class ActionConfig(Section):
         scales = np.full(12, self.residual_scale)
         if self.abduction_residual_scale is not None:
             scales[list(ABAD_JOINTS)] = self.abduction_residual_scale
+        if self.knee_residual_scale is not None:
+            scales[list(KNEE_JOINTS)] = self.knee_residual_scale
         return scales
 
 

@@ -203,7 +203,7 @@ class Go1SpeedEnv(gymnasium.Env):
 
     ``step(action)`` returns ``(obs, reward, terminated, truncated, info)``; on the step that
     ends an episode ``obs`` is that episode's last observation. ``info``: ``reward_terms``
-    (dict of the ten unweighted terms above), ``v_robot``, ``v_target``, ``v_ref``, ``v_lateral``,
+    (dict of the eleven unweighted terms above), ``v_robot``, ``v_target``, ``v_ref``, ``v_lateral``,
     ``yaw_rate``, ``steer_target`` (v_y,c, omega_c),
     ``amplitude`` (A_h', rad), ``period`` (T', s), ``tracking_error`` (|v_R - v_T|), ``yaw``,
     ``roll``, ``pitch``, ``foot_contact`` (4,), ``fell``, ``time_outs``, ``nan_reset``; with

@@ -377,7 +377,8 @@ class LocomotionEnv:
             v_lateral=st.base_linvel[:, 1], lateral_command=self.target_steer[:, 0],
             yaw_rate_command=self.target_steer[:, 1],
             pitch=rpy[:, 1], angvel=st.base_angvel,
-            phase_stance=self.control.tg.stance(), foot_contact=st.foot_contact, action=self.actions,
+            phase_stance=self.control.tg.stance(), foot_contact=st.foot_contact, thigh_contact=st.thigh_contact,
+            action=self.actions,
             prev_action=self.prev_actions, prev_prev_action=self.prev_prev_actions, torque=st.torque)
         terms = reward_terms(inputs, self.cfg.reward)
         reward = total_reward(terms, self.cfg.reward.weights)
@@ -417,7 +418,7 @@ class LocomotionEnv:
             roll_g, pitch_g = self.terrain.tilt(grades)
             rpy_ground = rpy - np.stack([roll_g, pitch_g, np.zeros_like(roll_g)], axis=1)
         terms, reward = self._rewards(v_r, v_ref, rpy_ground, yaw_error, broken)
-        fell = fallen(self.base_height(), rpy, st.body_contact, self.cfg.episode.fall) & ~broken
+        fell = fallen(self.base_height(), rpy, st.body_contacts, self.cfg.episode.fall) & ~broken
         terminated = fell | broken
         truncated = (self.episode_length >= self.cfg.episode.length) & ~terminated
         if self.terrain is not None:  # leaving the lane ends the episode as a time-out

@@ -4,8 +4,8 @@
 the signed weights of :class:`RewardWeights` (penalties negative); the defaults are the paper's:
 ``R = R_vel + 0.5 R_ori + 0.2 R_motion - 0.001 R_smooth - 0.2 R_balance - 0.00002 R_torque``
 (and ours, off by default: ``R_roll`` and ``R_pitch``, the trunk's angles, ``R_yaw``, the
-heading error, and ``R_lateral``, the lateral-speed tracking of a steering command; with a
-yaw-rate command, ``R_ori`` tracks it).
+heading error, ``R_lateral``, the lateral-speed tracking of a steering command, and
+``R_collision``, thighs touching the ground; with a yaw-rate command, ``R_ori`` tracks it).
 Vectors are reduced with the L1 norm (sum of absolute values). The reward table of the docs
 and docstrings is generated from the registry (:func:`reward_table`).
 """
@@ -47,6 +47,8 @@ class RewardWeights(Section):
     """weight of R_yaw (heading error yaw - yaw0; ours, 0 = the paper's reward)"""
     lateral: float = Field(0.0, ge=-1e3, le=1e3)
     """weight of R_lateral (lateral-speed tracking; ours, for steering: 0 = the paper's reward)"""
+    collision: float = Field(0.0, ge=-1e3, le=1e3)
+    """weight of R_collision (thighs touching anything; ours, for uneven ground: 0 = the paper's reward)"""
 
 
 #: Which speed sets C: "robot" is the paper's C = 1 / (2 |v_R|); "target" uses C = 1 / (2 |v_T|).
@@ -151,6 +153,14 @@ def heading_penalty(yaw_error):
     return np.abs(yaw_error)
 
 
+def collision_penalty(thigh_contact):
+    """``R_collision = sum_legs I_thigh`` (the number of thighs touching anything): legged_gym's
+    collision penalty on the thighs, for ground where a thigh on an edge need not end the
+    episode (``episode.fall.thigh_contact`` false)."""
+    t = np.asarray(thigh_contact, dtype=np.float64)
+    return t.sum(axis=-1) if t.ndim else t
+
+
 def torque_penalty(torque):
     """``R_torque = |tau|`` (L1 over the joints)."""
     return np.sum(np.abs(torque), axis=-1)
@@ -176,6 +186,7 @@ class RewardInputs:
     v_lateral: np.ndarray | float = 0.0  # trunk-frame lateral speed v_y (m/s)
     lateral_command: np.ndarray | float = 0.0  # v_y,c (m/s)
     yaw_rate_command: np.ndarray | float = 0.0  # omega_c (rad/s)
+    thigh_contact: np.ndarray | float = 0.0  # (N, 4) 1 where a thigh touches anything
 
 
 @dataclasses.dataclass(frozen=True)
@@ -208,6 +219,8 @@ REWARD_TERMS: tuple[RewardTerm, ...] = (
                lambda i, c: heading_penalty(i.yaw_error)),
     RewardTerm("lateral", "exp(-10 abs(v_y - v_y,c)) (lateral-speed tracking; ours, for steering, weight 0 = the paper's)",
                lambda i, c: lateral_reward(i.v_lateral, i.lateral_command)),
+    RewardTerm("collision", "sum_legs I_thigh (thighs touching anything; ours, weight 0 = the paper's)",
+               lambda i, c: collision_penalty(i.thigh_contact)),
 )
 
 

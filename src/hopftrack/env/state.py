@@ -6,6 +6,10 @@ import numpy as np
 
 from hopftrack.control.rotations import cross, quat_to_rpy
 from hopftrack.env.physics import BatchedPhysics
+from hopftrack.robot.model import CONTACT_BODIES, LEGS
+
+#: Columns of the thighs in ``RobotState.body_contacts`` (FR, FL, RR, RL).
+THIGH_COLUMNS = [CONTACT_BODIES.index(f"{leg}_thigh") for leg in LEGS]
 
 
 def rotate_to_body(q: np.ndarray, v: np.ndarray) -> np.ndarray:
@@ -62,8 +66,18 @@ class RobotState:
         return (self.p.sensordata[:, self.robot.sensor["foot_contact"]] > 0).astype(np.float64)
 
     @property
+    def body_contacts(self):
+        """(N, 9) bool: each body of ``CONTACT_BODIES`` (trunk, then hip and thigh per leg) touching anything."""
+        return self.p.sensordata[:, self.robot.sensor["body_contact"]] > 0
+
+    @property
     def body_contact(self):
-        return np.any(self.p.sensordata[:, self.robot.sensor["body_contact"]] > 0, axis=1)
+        return np.any(self.body_contacts, axis=1)
+
+    @property
+    def thigh_contact(self):
+        """(N, 4) 1.0 where a leg's thigh touches anything (FR, FL, RR, RL)."""
+        return self.body_contacts[:, THIGH_COLUMNS].astype(np.float64)
 
     @property
     def torque(self):

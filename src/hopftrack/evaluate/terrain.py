@@ -19,6 +19,9 @@ risers), whatever it was trained on:
    succeeds when the trunk passes the end of its first staircase (up and down, or down and up)
    without a fall.
 
+A fall is the trunk or a hip touching anything, the trunk below 0.15 m over the ground under it,
+or roll or pitch beyond 0.8 rad (:data:`SUITE_FALL`); a thigh on a step edge is a collision,
+reported per run as ``thigh_contact_share`` (the share of its steps with a thigh touching).
 The issue's goals are checked in ``result["goals"]``.
 """
 
@@ -36,6 +39,9 @@ from hopftrack.files import atomic_savefig
 SUITE_TERRAIN = {"types": {t: 1.0 for t in TERRAIN_TYPES}, "levels": TerrainConfig().levels, "curriculum": False,
                  "length": 40.0,
                  "width": 6.0}
+#: The fall on uneven ground: trunk or hip contact, the trunk too low or tilted; a thigh on a step
+#: edge is a collision (counted as ``thigh_contact_share``), not a fall (``FallCriteria.thigh_contact``).
+SUITE_FALL = {"episode.fall.thigh_contact": False}
 SUITE_TYPES = ("slope", "rough", "steps", "stairs")
 SUITE_LEVELS = (1, 3, 5, 7, 9)
 #: A level passes when no run falls and each run's mean speed is within this of its target (m/s).
@@ -63,10 +69,10 @@ def run_on_terrain(policy, kinds, levels, speeds, seconds: float, seed: int = 0,
     """One batch: env i walks at ``speeds[i]`` on ground of type ``kinds[i]`` at ``levels[i]``.
     Returns the protocol's series plus ``v_ground`` (steps, N), ``x`` (steps, N) the trunk's
     position along the lane, and ``heights`` (N, ncol) each lane's centre line."""
-    cfg = evaluation_env(policy, terrain=SUITE_TERRAIN)
+    cfg = evaluation_env(policy, terrain=SUITE_TERRAIN, **SUITE_FALL)
     steps = int(round(seconds * CONTROL_HZ))
     n = len(speeds)
-    extra = {"v_ground": np.zeros((steps, n)), "x": np.zeros((steps, n))}
+    extra = {"v_ground": np.zeros((steps, n)), "x": np.zeros((steps, n)), "thigh": np.zeros((steps, n), bool)}
     lanes = {}
 
     def setup(env):
@@ -80,6 +86,7 @@ def run_on_terrain(policy, kinds, levels, speeds, seconds: float, seed: int = 0,
         qvel = env.physics.qvel[:, st.free_v:st.free_v + 3]
         extra["v_ground"][k] = t.speed_along_ground(st.base_pos[:, :2], st.rpy[:, 2], qvel)
         extra["x"][k] = st.base_pos[:, 0]
+        extra["thigh"][k] = st.thigh_contact.any(axis=1)
 
     s = run_policy(policy, np.asarray(speeds, float), seconds, env_cfg=cfg, seed=seed, on_step=on_step,
                    robot=robot, setup=setup)
@@ -105,7 +112,8 @@ def grid(policy, seconds: float, speeds=PAPER_SPEEDS, seed: int = 0, robot=None)
                      "tracking_error": m["tracking_error"], "mean_speed_error": m["mean_speed_error"],
                      "mean_speed": m["mean_speed"], "max_pitch": m["max_pitch"], "max_roll": m["max_roll"],
                      "fell": bool(not s["alive"][-1, i]) or bool(s["policy_failed"][i]),
-                     "walked": float(s["x"][a, i][-1] - s["x"][0, i])})
+                     "walked": float(s["x"][a, i][-1] - s["x"][0, i]),
+                     "thigh_contact_share": float(s["thigh"][a, i].mean())})
     return rows
 
 
@@ -151,6 +159,7 @@ def special(policy, seed: int = 0, robot=None) -> dict:
     s = run_on_terrain(policy, kinds, [top] * len(kinds), speeds, SPECIAL_SECONDS, seed + 1, robot)
     step_h = value_at(cfg, "steps", top)[0] / 100
     crossings, step_falls, success = 0, 0, []
+    thigh = s["thigh"].mean(axis=0)
     for i, kind in enumerate(kinds):
         alive = s["alive"][:, i]
         a = _alive_slice(alive)
@@ -163,10 +172,11 @@ def special(policy, seed: int = 0, robot=None) -> dict:
         else:
             success.append(bool(not fell and x1 >= _first_staircase_end(s["heights"][i], s["lane_x"])))
     return {"steps": {"height_cm": round(100 * step_h, 2), "speed": CROSSING_SPEED, "runs": CROSSING_RUNS,
-                      "seconds": SPECIAL_SECONDS, "crossings": crossings, "falls": step_falls},
+                      "seconds": SPECIAL_SECONDS, "crossings": crossings, "falls": step_falls,
+                      "thigh_contact_share": float(thigh[:CROSSING_RUNS].mean())},
             "stairs": {"riser_cm": round(value_at(cfg, "stairs", top)[0], 2), "speed": STAIR_SPEED, "runs": STAIR_RUNS,
                        "seconds": SPECIAL_SECONDS, "success": float(np.mean(success)),
-                       "successes": int(sum(success))}}
+                       "successes": int(sum(success)), "thigh_contact_share": float(thigh[CROSSING_RUNS:].mean())}}
 
 
 def terrain_suite(policy, seconds: float = 20.0, seed: int = 0, robot=None, progress=None) -> dict:

@@ -9,11 +9,15 @@ from __future__ import annotations
 import contextlib
 import io
 
+import numpy as np
+
 import torch
 from tensordict import TensorDict
 
 from hopftrack.learn.config import PolicyNetConfig
 
+#: rsl_rl's ``EmpiricalNormalization`` eps: it normalises ``(x - mean) / (std + eps)``.
+NORMALIZER_EPS = 1e-2
 #: rsl_rl observation groups: the actor and the critic both see the full observation.
 OBS_GROUPS = {"actor": ["policy"], "critic": ["critic"]}
 
@@ -76,4 +80,38 @@ def grow_inputs(state: dict, old_layout, new_layout) -> dict:
             out[key] = g
         else:
             out[key] = t
+    return out
+
+
+def rescale_residuals(state: dict, old_scales, new_scales, prev_action: slice) -> dict:
+    """An actor's weights (``state_dict``) for joint residuals of other scales (rad per unit,
+    (12,) each, ``env.action.joint_residual_scales``) that command the same joint targets: with
+    ``k_j = old_j / new_j`` the output rows and the Gaussian's std of residual j are multiplied by
+    ``k_j``, and so are the observation normaliser's mean and std of its column in the
+    observation's ``prev_action`` channel (its std so that ``std + eps`` scales by ``k_j``, rsl_rl's
+    normalisation being ``(x - mean) / (std + eps)``: the first layer then sees the same
+    normalised input; a joint whose scale is 0 on either side is left as it is). Where the old action was within [-1, 1] the new policy acts as
+    the old one did; the new scale only widens what it can reach."""
+    old, new = np.asarray(old_scales, dtype=np.float64), np.asarray(new_scales, dtype=np.float64)
+    k = torch.as_tensor(np.where((old > 0) & (new > 0), old / np.where(new > 0, new, 1.0), 1.0))
+    out = dict(state)
+    last = max((key for key in state if key.startswith("mlp.") and key.endswith(".weight")),
+               key=lambda key: int(key.split(".")[1]))
+    bias = last[: -len("weight")] + "bias"
+    cols = list(range(prev_action.start, prev_action.start + len(k)))
+    for key, t in state.items():
+        t = t.clone()
+        kk = k.to(t.dtype)
+        if key == last:
+            t[: len(k)] *= kk[:, None]
+        elif key in (bias, "distribution.std_param"):
+            t[: len(k)] *= kk
+        elif key == "obs_normalizer._mean":
+            t[..., cols] *= kk
+        out[key] = t
+    if "obs_normalizer._std" in state:  # (x - mean) / (std + eps): std + eps scales by k
+        std = out["obs_normalizer._std"]
+        std[..., cols] = k.to(std.dtype) * (std[..., cols] + NORMALIZER_EPS) - NORMALIZER_EPS
+        out["obs_normalizer._var"] = out["obs_normalizer._var"].clone()
+        out["obs_normalizer._var"][..., cols] = std[..., cols] ** 2
     return out

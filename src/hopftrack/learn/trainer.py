@@ -32,7 +32,7 @@ from hopftrack.learn.checkpoint import (
     load_run_checkpoint, policy_metadata, previous_generation, save_checkpoint, save_policy,
 )
 from hopftrack.learn.config import TrainConfig, changed_fields, from_saved
-from hopftrack.learn.network import OBS_GROUPS, actor_spec, build_actor, grow_inputs, mlp_spec
+from hopftrack.learn.network import OBS_GROUPS, actor_spec, build_actor, grow_inputs, mlp_spec, rescale_residuals
 from hopftrack.learn.policy import Policy, load_policy
 from hopftrack.learn.ppo import PMTGPPO
 from hopftrack.outdir import abandon, check_owned, take
@@ -284,6 +284,10 @@ class Trainer:
                 raise UsageError(f"init_from {source!r}: its observation does not fit this run's ({exc})") from None
             known = {o[0] for o in old}
             added = {name: range(sl.start, sl.stop) for name, sl in layout_slices(new).items() if name not in known}
+        old_scales = policy.config.env.action.joint_residual_scales()
+        new_scales = self.cfg.env.action.joint_residual_scales()
+        if not np.allclose(old_scales, new_scales):  # the same joint targets in the new units
+            actor = rescale_residuals(actor, old_scales, new_scales, layout_slices(new)["prev_action"])
         return actor, None, added
 
     def _init_weights(self, source: str) -> None:

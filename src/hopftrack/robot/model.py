@@ -48,6 +48,10 @@ JOINT_NAMES = tuple(f"{leg}_{j}" for leg in LEGS for j in JOINTS_PER_LEG)
 ABAD_JOINTS = tuple(i for i, name in enumerate(JOINT_NAMES) if name.endswith("_hip"))
 #: Canonical indices of the four thigh joints, and which legs are on the left (+y) side.
 THIGH_JOINTS = tuple(i for i, name in enumerate(JOINT_NAMES) if name.endswith("_thigh"))
+#: Canonical indices of the four knee (calf) joints.
+KNEE_JOINTS = tuple(i for i, name in enumerate(JOINT_NAMES) if name.endswith("_calf"))
+#: The bodies of the ``body_contact`` sensor block, in its order.
+CONTACT_BODIES = ("trunk",) + tuple(f"{leg}_{p}" for leg in LEGS for p in ("hip", "thigh"))
 LEFT_LEGS = tuple(leg[1] == "L" for leg in LEGS)
 #: Which legs are at the front.
 FRONT_LEGS = tuple(leg[0] == "F" for leg in LEGS)
