@@ -187,6 +187,28 @@ def test_curriculum_rule():
     t.commanded[:] = 0.5
     t.update_levels(np.arange(6), np.zeros(6), np.array([True] + [False] * 5), np.random.default_rng(0))
     assert list(t.level) == [4, 5, 5, 5, 5, 5]
+    # an early fall: 1.5 m walked of the 2 m commanded until then, but 5 m of the whole episode's
+    t.level[:] = 3
+    t.commanded[:] = 2.0
+    fell = np.ones(6, bool)
+    t.update_levels(np.arange(3), np.full(3, 1.5), fell[:3], np.random.default_rng(0), to_come=3.0)
+    t.update_levels(np.arange(3, 6), np.full(3, 1.5), fell[3:], np.random.default_rng(0))
+    assert list(t.level) == [2, 2, 2, 4, 4, 4]
+    env.close()
+
+
+def test_the_curriculum_counts_the_whole_episode_s_command():
+    """The env passes the distance still to come (target speed x the steps left) at an early end:
+    a robot that falls right after the start pad is demoted, not promoted."""
+    env = terrain_env({"stairs": 1.0}, n=2, init_level=0)
+    env.terrain.level[:] = 5
+    env.target_speed[:] = 0.5
+    env.terrain.commanded[:] = 0.0
+    env.episode_length[:] = 300  # 3 s into an episode of 10 s
+    env.terrain.commanded[:] = 1.5  # it was commanded 1.5 m, and walked 1 m: two thirds of it
+    env.physics.qpos[:, env.state.free_q] = env.terrain.start_x + 1.0
+    env._auto_reset(np.array([True, False]), np.array([True, False]), {})
+    assert env.terrain.level.tolist() == [4, 5]
     env.close()
 
 

@@ -399,7 +399,8 @@ class LocomotionEnv:
             info["final_envs"] = done
             if self.terrain is not None:  # the curriculum: how far the ending episodes walked
                 walked = self.state.base_pos[done, 0] - self.terrain.start_x[done]
-                self.terrain.update_levels(done, walked, fell[done], self.rng)
+                left = np.maximum(self.cfg.episode.length - self.episode_length[done], 0) * self.dt
+                self.terrain.update_levels(done, walked, fell[done], self.rng, self.target_speed[done] * left)
             self._reset(done)
 
     def step(self, action: np.ndarray):

@@ -35,7 +35,10 @@ stairs    4-8 steps of riser ``lerp(stair_riser, d)`` and tread in ``stair_tread
   ``PROMOTE_MIN_DISTANCE``) goes one level up, even if it fell after that; one that fell before,
   or walked less than half that, goes one down; past the top level it draws a random level (so
   the top envs do not forget the easier ground; legged_gym's rule, with the commanded distance
-  in place of the lane's length); with ``speed_cap`` the target speeds drawn on an uneven lane
+  in place of the lane's length). The commanded distance is the whole episode's: what was
+  commanded until the episode ended plus the last target speed over the steps it had left
+  (legged_gym's ``|v_c| x episode length``), so an episode that falls at the first riser is not
+  promoted for having walked, until then, what it was commanded until then; with ``speed_cap`` the target speeds drawn on an uneven lane
   shrink with its difficulty, to ``speed_cap`` at the top level;
 * "height" is relative to the ground under the trunk (:meth:`Terrain.height_at`): the critic's
   base height and the fall criterion's read it; the robot's own estimator measures it from the
@@ -86,8 +89,8 @@ class TerrainConfig(Section):
     init_level: int = Field(0, ge=0, le=99)
     """each env starts at a level drawn from 0 .. init_level"""
     curriculum: bool = True
-    """move an env one level up when it walks promote_fraction of its commanded distance, one down when it falls
-    before that or walks less than half of it"""
+    """move an env one level up when it walks promote_fraction of the distance its whole episode is
+    commanded, one down when it falls before that or walks less than half of it"""
     promote_fraction: float = Field(0.5, gt=0.0, le=1.0)
     """fraction of the commanded distance an episode must walk to go one level up"""
     length: float = Field(24.0, ge=4.0, le=200.0)
@@ -416,12 +419,13 @@ class Terrain:
         self.held = True
         self.fixed_seed = None if seed is None else int(seed) + np.arange(n)
 
-    def update_levels(self, envs, distance, fell, rng: np.random.Generator) -> None:
-        """The curriculum at the end of the episodes of ``envs``: ``distance`` walked (m, along x)
-        and whether each fell."""
+    def update_levels(self, envs, distance, fell, rng: np.random.Generator, to_come=0.0) -> None:
+        """The curriculum at the end of the episodes of ``envs``: ``distance`` walked (m, along x),
+        whether each fell, and ``to_come`` the distance (m) the episode would still have been
+        commanded had it run its full length (the last target speed x the time left)."""
         if self.held or not self.cfg.curriculum or envs.size == 0:
             return
-        cmd = self.commanded[envs]
+        cmd = self.commanded[envs] + to_come
         f = self.cfg.promote_fraction
         up = (cmd >= PROMOTE_MIN_DISTANCE) & (distance >= f * cmd)
         down = ~up & (fell | ((cmd >= PROMOTE_MIN_DISTANCE) & (distance < 0.5 * f * cmd)))

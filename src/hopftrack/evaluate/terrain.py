@@ -65,11 +65,13 @@ def value_at(cfg: TerrainConfig, kind: str, level: int) -> tuple[float, str]:
             "steps": (100 * d * cfg.step_max, "cm"), "stairs": (100 * (lo + d * (hi - lo)), "cm")}[kind]
 
 
-def run_on_terrain(policy, kinds, levels, speeds, seconds: float, seed: int = 0, robot=None) -> dict:
-    """One batch: env i walks at ``speeds[i]`` on ground of type ``kinds[i]`` at ``levels[i]``.
+def run_on_terrain(policy, kinds, levels, speeds, seconds: float, seed: int = 0, robot=None,
+                   fall: dict = SUITE_FALL) -> dict:
+    """One batch: env i walks at ``speeds[i]`` on ground of type ``kinds[i]`` at ``levels[i]``,
+    falls judged by ``fall`` (dotted ``episode.fall`` settings; the suite's by default).
     Returns the protocol's series plus ``v_ground`` (steps, N), ``x`` (steps, N) the trunk's
     position along the lane, and ``heights`` (N, ncol) each lane's centre line."""
-    cfg = evaluation_env(policy, terrain=SUITE_TERRAIN, **SUITE_FALL)
+    cfg = evaluation_env(policy, terrain=SUITE_TERRAIN, **fall)
     steps = int(round(seconds * CONTROL_HZ))
     n = len(speeds)
     extra = {"v_ground": np.zeros((steps, n)), "x": np.zeros((steps, n)), "thigh": np.zeros((steps, n), bool)}
@@ -150,13 +152,14 @@ def _first_staircase_end(heights, lane_x) -> float:
     return float(lane_x[back[0]]) if back.size else float("inf")
 
 
-def special(policy, seed: int = 0, robot=None) -> dict:
-    """Parts 2 and 3 in one batch: steps crossings at CROSSING_SPEED, stairs at STAIR_SPEED."""
+def special(policy, seed: int = 0, robot=None, fall: dict = SUITE_FALL) -> dict:
+    """Parts 2 and 3 in one batch: steps crossings at CROSSING_SPEED, stairs at STAIR_SPEED
+    (falls judged by ``fall``, as :func:`run_on_terrain`)."""
     cfg = suite_terrain()
     top = cfg.levels - 1
     kinds = ["steps"] * CROSSING_RUNS + ["stairs"] * STAIR_RUNS
     speeds = [CROSSING_SPEED] * CROSSING_RUNS + [STAIR_SPEED] * STAIR_RUNS
-    s = run_on_terrain(policy, kinds, [top] * len(kinds), speeds, SPECIAL_SECONDS, seed + 1, robot)
+    s = run_on_terrain(policy, kinds, [top] * len(kinds), speeds, SPECIAL_SECONDS, seed + 1, robot, fall)
     step_h = value_at(cfg, "steps", top)[0] / 100
     crossings, step_falls, success = 0, 0, []
     thigh = s["thigh"].mean(axis=0)
