@@ -67,6 +67,10 @@ def slope_speeds(policy) -> dict:
     return {"runs": out, "error": float(np.mean([r["error"] for r in out]))}
 
 
+def _speed(v) -> str:
+    return "-" if v is None else f"{v:.2f}"
+
+
 def main(argv=None) -> int:
     ap = BENCH.parser(policies="option", default_policy="go1_steer")
     args = BENCH.parse(ap, argv)
@@ -91,7 +95,7 @@ def main(argv=None) -> int:
         r = slope_speeds(with_changes(base, changes))
         result["slopes"].append({"changes": changes, **r})
         print(f"15-degree slopes, {changes or 'as shipped'}: error {r['error']:.3f}; " + ", ".join(
-            f"{x['target']}: up {x['up']:.2f} down {x['down']:.2f}" for x in r["runs"]), flush=True)
+            f"{x['target']}: up {_speed(x['up'])} down {_speed(x['down'])}" for x in r["runs"]), flush=True)
     BENCH.save(args, result)
     return 0
 
