@@ -38,8 +38,8 @@ stairs    4-8 steps of riser ``lerp(stair_riser, d)`` and tread in ``stair_tread
   in place of the lane's length). The commanded distance is the whole episode's: what was
   commanded until the episode ended plus the last target speed over the steps it had left
   (legged_gym's ``|v_c| x episode length``), so an episode that falls at the first riser is not
-  promoted for having walked, until then, what it was commanded until then; with ``speed_cap`` the target speeds drawn on an uneven lane
-  shrink with its difficulty, to ``speed_cap`` at the top level;
+  promoted for having walked, until then, what it was commanded until then; with ``speed_cap``
+  the target speeds drawn on an uneven lane shrink with its difficulty, to ``speed_cap`` at the top level;
 * "height" is relative to the ground under the trunk (:meth:`Terrain.height_at`): the critic's
   base height and the fall criterion's read it; the robot's own estimator measures it from the
   stance feet, as on flat ground. The reward's roll and pitch (``R_roll``, ``R_pitch``) are the

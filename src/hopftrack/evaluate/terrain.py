@@ -162,7 +162,7 @@ def special(policy, seed: int = 0, robot=None, fall: dict = SUITE_FALL) -> dict:
     s = run_on_terrain(policy, kinds, [top] * len(kinds), speeds, SPECIAL_SECONDS, seed + 1, robot, fall)
     step_h = value_at(cfg, "steps", top)[0] / 100
     crossings, step_falls, success = 0, 0, []
-    thigh = s["thigh"].mean(axis=0)
+    thigh = np.array([s["thigh"][_alive_slice(s["alive"][:, i]), i].mean() for i in range(len(kinds))])
     for i, kind in enumerate(kinds):
         alive = s["alive"][:, i]
         a = _alive_slice(alive)
