@@ -415,6 +415,37 @@ def test_stumble_reflex_lifts_only_the_stumbled_swing_leg_and_needs_the_robot_s_
     env.close()
 
 
+def test_the_foot_force_channels_read_the_robot_s_force_sensors_and_mirror_by_legs():
+    """observation.foot_force: four channels, the force sensors / scale; over a trot in place the
+    feet carry the robot's weight (sum over legs, time-averaged: m g / scale, within the sensors'
+    per-foot gains 0.8-1.2); the mirror swaps FR<->FL, RR<->RL; refused without the estimator."""
+    from hopftrack.control.terms import foot_force_channels
+    from hopftrack.env.locomotion import make_env
+
+    with pytest.raises(ConfigError, match="sensors.estimator"):
+        EnvConfig().replace(**{"observation.foot_force": 100.0})
+    with pytest.raises(ConfigError, match="foot_force"):
+        EnvConfig().replace(**{"observation.foot_force": 0.0, "sensors.estimator": True})
+    with pytest.raises(ConfigError, match="switch it on by observation.foot_force"):  # the policy's inputs follow env.observation
+        EnvConfig().replace(**{"sensors.estimator": True, "control.terms": {"foot_force": {"scale": 100.0}}})
+    np.testing.assert_allclose(foot_force_channels([-5.0, 50.0, 250.0, 900.0], 100.0), [0.0, 0.5, 2.5, 3.0])
+    env = make_env(EnvConfig().replace(**{"num_envs": 2, "sensors.estimator": True, "observation.foot_force": 100.0}))
+    sl = env.control.slices["foot_force"]
+    assert env.obs_layout[-1][0] == "foot_force" and sl.stop == env.obs_dim
+    env.reset_all()
+    total = []
+    for i in range(200):
+        obs, *_ = env.step(np.zeros((2, 14)))
+        np.testing.assert_allclose(obs[:, sl], foot_force_channels(env.control.sensors["foot_force"], 100.0))
+        if i >= 50:
+            total.append(obs[:, sl].sum(axis=1))
+    weight = float(env.robot.model.body_subtreemass[env.robot.trunk_body]) * 9.81 / 100.0
+    assert 0.75 * weight < np.mean(total) < 1.25 * weight, (np.mean(total), weight)
+    x = np.arange(env.obs_dim, dtype=float)[None]
+    np.testing.assert_array_equal(env.mirror.mirror_observation(x)[0, sl], x[0, sl][[1, 0, 3, 2]])
+    env.close()
+
+
 # ------------------------------------------------------------- thighs on edges, the knee residual
 def test_a_thigh_on_an_edge_is_a_fall_only_under_the_flat_floor_criterion():
     from hopftrack.env.rewards import collision_penalty

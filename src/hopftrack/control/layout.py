@@ -24,6 +24,7 @@ EXTRA_CHANNELS = {
     "speed_error_ema": ("moving averages of the measured v_c - v_x (v_c: the target_speed channel), one per time constant [m/s]", "kept"),
     "lateral_command": ("commanded lateral speed v_y,c, trunk frame, + = left [m/s]", "negated"),
     "yaw_rate_command": ("commanded yaw rate omega_c, + = turning left [rad/s]", "negated"),
+    "foot_force": ("foot force sensor readings / observation.foot_force, clipped to 0..3, per leg FR, FL, RR, RL", "legs swapped"),
 }
 ACTION_LAYOUT = (
     ("residual", 12, "joint residuals, canonical joint order, x residual_scale [rad]", "legs swapped, ab/ad negated"),
@@ -70,16 +71,18 @@ def layout_slices(layout) -> dict[str, slice]:
     return out
 
 
-def obs_layout(speed_error_ema=(), steer: bool = False) -> tuple:
+def obs_layout(speed_error_ema=(), steer: bool = False, foot_force: bool = False) -> tuple:
     """The layout of an observation: OBS_LAYOUT plus the speed-error channels, one per time
     constant in ``speed_error_ema`` (s), then (``steer``) the lateral-speed and yaw-rate
-    commands."""
+    commands, then (``foot_force``) the feet's force readings (the terms' registry order)."""
     extra = ()
     if speed_error_ema:
         what, mirror = EXTRA_CHANNELS["speed_error_ema"]
         extra += (("speed_error_ema", len(speed_error_ema), what, mirror),)
     if steer:
         extra += tuple((name, 1, *EXTRA_CHANNELS[name]) for name in STEER_CHANNELS)
+    if foot_force:
+        extra += (("foot_force", 4, *EXTRA_CHANNELS["foot_force"]),)
     return OBS_LAYOUT + extra
 
 
@@ -87,8 +90,8 @@ def obs_layout(speed_error_ema=(), steer: bool = False) -> tuple:
 STEER_CHANNELS = ("lateral_command", "yaw_rate_command")
 
 
-def obs_dim(speed_error_ema=(), steer: bool = False) -> int:
-    return sum(row[1] for row in obs_layout(speed_error_ema, steer))
+def obs_dim(speed_error_ema=(), steer: bool = False, foot_force: bool = False) -> int:
+    return sum(row[1] for row in obs_layout(speed_error_ema, steer, foot_force))
 
 
 #: Slices of the action vector by name (``a[:, ACTION["tg_amplitude"]]``).

@@ -242,6 +242,12 @@ def register(cls: type[Term]) -> type[Term]:
     return cls
 
 
+def adds_channels(name: str) -> bool:
+    """Whether term ``name`` adds observation channels (then only its config field switches it on:
+    the policy's input size follows ``env.observation``)."""
+    return TERMS[name].channels is not Term.channels
+
+
 def check_term_sensors(names, sensors, fix: str) -> None:
     """ValueError (one line ending in ``fix``) if a term of ``names`` reads a sensor (its class's
     ``sensors``) that ``sensors`` (the names the controller reads) lacks."""
@@ -618,3 +624,44 @@ class StumbleReflex(Term):
         swing = np.maximum(-z, 0.0) / np.maximum(np.hypot(x, z), 1e-9)
         swing = (self.p.hold + (1.0 - self.p.hold) * swing) * (z < 0.0)  # this step's TG phase: none once it lands
         offsets[:, r.knee] += r.knee_sign * self.p.knee * core.state["stumbled"] * swing
+
+
+#: The foot force channels' upper clip (units of ``scale``).
+FOOT_FORCE_CLIP = 3.0
+
+
+def foot_force_channels(force, scale: float):
+    """The foot force observation channels (..., 4): ``clip(F_i / scale, 0, 3)`` of the force
+    sensor readings ``F_i`` (N); a trotting Go1 foot carries about 60-120 N, an impact's spike
+    is clipped."""
+    return clip(np.asarray(force, dtype=np.float64) / scale, 0.0, FOOT_FORCE_CLIP)
+
+
+@register
+class FootForce(Term):
+    """Observation channels: the robot's foot force sensors (:func:`foot_force_channels`), per
+    leg. With the TG's phase in the observation, a load on a swing foot (it met a riser) or none
+    on a stance foot (the ground fell away) is visible in one step, a blind robot's touch. Reads
+    ``foot_force``: needs the state estimator's sensors."""
+
+    @dataclasses.dataclass(frozen=True)
+    class Params:
+        scale: float = 100.0
+        """N per unit of the channel"""
+
+        def __post_init__(self):
+            if not 1.0 <= self.scale <= 1000.0:
+                raise ValueError("term foot_force: need 1 <= scale <= 1000 N")
+
+    name = "foot_force"
+    state = {"foot_force": (4,)}
+    sensors = ("foot_force",)
+
+    def channels(self):
+        return obs_layout(foot_force=True)[-1:]
+
+    def prepare(self, core, target, fresh):
+        core.state["foot_force"][:] = foot_force_channels(core.sensors["foot_force"], self.p.scale)
+
+    def write(self, core, obs):
+        obs[:, core.slices["foot_force"]] = core.state["foot_force"]

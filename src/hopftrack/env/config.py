@@ -19,7 +19,7 @@ from pydantic import Field, field_validator, model_validator
 
 from hopftrack.config import Section, get_path
 from hopftrack.control.layout import ROBOT_SENSORS, SENSORS
-from hopftrack.control.terms import check_term_sensors, make_params
+from hopftrack.control.terms import adds_channels, check_term_sensors, make_params
 from hopftrack.env.randomization import RandomizationConfig
 from hopftrack.env.rewards import RewardConfig
 from hopftrack.env.sensors import SensorConfig
@@ -199,6 +199,10 @@ class ObservationConfig(Section):
     steer term (the heading reference turns with the yaw-rate command; the TG strides for the
     commanded twist, ``action.steer_stride_gain``); false: forward speed only (the paper's task)"""
 
+    foot_force: float | None = Field(None, ge=1.0, le=1000.0)
+    """N per unit: the robot's foot force sensors as four channels, reading / this clipped to 0..3
+    (e.g. 100; a trotting foot carries 60-120 N; needs sensors.estimator); null: none"""
+
     @field_validator("speed_error_ema")
     @classmethod
     def _taus(cls, v):
@@ -242,6 +246,7 @@ TERM_CONFIG = {
     "amplitude_rate": ("tg.amplitude_rate", lambda c: {"rate": c.tg.amplitude_rate}),
     "heading_stride": ("action.heading_correction_tau", lambda c: {"tau": c.action.heading_correction_tau}),
     "heading_turn": ("action.heading_turn_gain", lambda c: {"gain": c.action.heading_turn_gain}),
+    "foot_force": ("observation.foot_force", lambda c: {"scale": c.observation.foot_force}),
     "steer": ("observation.steer", lambda c: {"gain": c.action.steer_stride_gain, "lateral_limit": LATERAL_RANGE[1],
                                               "yaw_rate_limit": YAW_RATE_RANGE[1]}),
     "foot_placement": ("action.foot_placement_gain", lambda c: {
@@ -286,6 +291,14 @@ class EnvConfig(Section):
         if both:
             raise ValueError(f"control.terms names {both[0]}, which {TERM_CONFIG[both[0]][0]} already switches on; "
                              "set one of the two")
+        return self
+
+    @model_validator(mode="after")
+    def _channels_by_field(self):
+        for name in self.control.terms:
+            if name in TERM_CONFIG and adds_channels(name):
+                raise ValueError(f"control.terms names {name}, which adds observation channels: switch it on by "
+                                 f"{TERM_CONFIG[name][0]} instead (the policy's inputs follow env.observation)")
         return self
 
     def terms_by_field(self) -> set[str]:

@@ -20,7 +20,7 @@ def obs_layout(observation=None) -> tuple:
     (an ``ObservationConfig``) switches on."""
     if observation is None:
         return layout.obs_layout()
-    return layout.obs_layout(observation.speed_error_ema, observation.steer)
+    return layout.obs_layout(observation.speed_error_ema, observation.steer, observation.foot_force is not None)
 
 
 def obs_dim(observation=None) -> int:
@@ -43,8 +43,9 @@ def action_mirror_map(robot: Robot) -> tuple[np.ndarray, np.ndarray]:
 
 def observation_mirror_map(robot: Robot, layout=OBS_LAYOUT) -> tuple[np.ndarray, np.ndarray]:
     """(perm, sign) with ``psi_o(o) = o[perm] * sign``, built from the layout and the robot
-    (a row whose mirror rule is "negated", as the steering commands, changes sign; the other
-    optional channels, forward-speed errors, are kept)."""
+    (a row whose mirror rule is "negated", as the steering commands, changes sign; one whose
+    rule is "legs swapped", as the foot forces, has its legs swapped; the other optional
+    channels, forward-speed errors, are kept)."""
     s = obs_slices(layout)
     n = sum(row[1] for row in layout)
     perm = np.arange(n)
@@ -59,6 +60,8 @@ def observation_mirror_map(robot: Robot, layout=OBS_LAYOUT) -> tuple[np.ndarray,
     for name, size, _, rule in layout:
         if rule == "negated":
             sign[s[name]] = -1.0
+        elif rule == "legs swapped" and size == 4:
+            perm[s[name]] = s[name].start + robot.leg_mirror
     ap, asg = action_mirror_map(robot)
     perm[s["prev_action"]] = s["prev_action"].start + ap
     sign[s["prev_action"]] = asg

@@ -11,10 +11,9 @@ import re
 
 from hopftrack.config import default_of, leaf_fields, type_name
 from hopftrack.control.layout import ROBOT_SENSOR_DOC, ROBOT_SENSORS, SENSOR_DOC, SENSORS
-from hopftrack.control.terms import TERMS
+from hopftrack.control.terms import TERMS, adds_channels
 from hopftrack.env.config import TERM_CONFIG, EnvConfig
 from hopftrack.env.observation import ACTION_LAYOUT, EXTRA_CHANNELS, OBS_LAYOUT
-from hopftrack.control.layout import STEER_CHANNELS
 from hopftrack.env.rewards import reward_table
 
 
@@ -36,8 +35,9 @@ def optional_channels_table() -> str:
     """The channels ``env.observation`` can append after the base layout (in this order)."""
     rows = ["", "Optional channels, appended in this order when `env.observation` switches them on:", "",
             "| name | size | quantity | under left/right mirror |", "|---|---|---|---|"]
-    rows += [f"| `{name}` | " + ("1, with `env.observation.steer`" if name in STEER_CHANNELS
-                                 else f"one per `env.observation.{name}` entry") + f" | {_md(what)} | {_md(mirror)} |"
+    size = {"speed_error_ema": "one per `env.observation.speed_error_ema` entry",
+            "foot_force": "4 (a leg each), with `env.observation.foot_force`"}
+    rows += [f"| `{name}` | " + size.get(name, "1, with `env.observation.steer`") + f" | {_md(what)} | {_md(mirror)} |"
              for name, (what, mirror) in EXTRA_CHANNELS.items()]
     return "\n".join(rows) + "\n"
 
@@ -53,8 +53,9 @@ def terms_table() -> str:
         what = re.sub(r":\w+:`([^`]+)`", r"`\1`", " ".join((cls.__doc__ or "").split())).replace("``", "`")
         params = ", ".join(f"`{f.name}`" + ("" if f.default is dataclasses.MISSING else f" ({f.default})")
                            for f in dataclasses.fields(cls.Params))
-        switch = (f"`env.{TERM_CONFIG[name][0]}` is set, or" if name in TERM_CONFIG else "") \
-            + " `env.control.terms` names it"
+        switch = f"`env.{TERM_CONFIG[name][0]}` is set" if name in TERM_CONFIG else ""
+        if not adds_channels(name):  # a term with observation channels only by its field
+            switch += (", or" if switch else "") + " `env.control.terms` names it"
         rows.append(f"| `{name}` | {_md(what)} | {params} | {switch} |")
     return "\n".join(rows) + "\n"
 
