@@ -26,7 +26,7 @@ FLAT_SPEEDS = (0.2, 0.5, 0.8, 1.0, 1.2, 1.5)
 def with_reflex(policy, params: dict) -> Policy:
     """The policy's weights with the reflex term (``params``) added to its controller."""
     terms = dict(policy.config.env.control.terms) | {"stumble_reflex": params}
-    return Policy(policy.actor, policy.config.replace(**{"env.control.terms": terms}), policy.source)
+    return policy.with_changes(**{"env.control.terms": terms})
 
 
 def flat_triggers(policy, seconds: float = 10.0) -> list[float]:

@@ -17,7 +17,6 @@ import numpy as np
 
 from _runner import Bench
 from hopftrack.evaluate.terrain import SUITE_FALL, run_on_terrain, special
-from hopftrack.learn.policy import Policy
 from hopftrack.robot import load_robot
 from hopftrack.robot.model import KNEE_JOINTS
 
@@ -43,10 +42,6 @@ def foot_lift(flexions) -> list[float]:
         return float(d.geom_xpos[foot, 2])
 
     return [z(f) - z(0.0) for f in flexions]
-
-
-def with_changes(policy, changes: dict) -> Policy:
-    return Policy(policy.actor, policy.config.replace(**changes), policy.source)
 
 
 def slope_speeds(policy) -> dict:
@@ -86,13 +81,13 @@ def main(argv=None) -> int:
     result["special"] = []
     for knee in KNEE_AMPLITUDES:
         for label, fall in (("flat floor", FLAT_FALL), ("suite", SUITE_FALL)):
-            r = special(with_changes(base, {"env.tg.knee_amplitude": knee}), fall=fall)
+            r = special(base.with_changes(**{"env.tg.knee_amplitude": knee}), fall=fall)
             result["special"].append({"knee_amplitude": knee, "criterion": label, **r})
             print(f"A_k {knee}, {label} criterion: steps {r['steps']['crossings']} crossings, {r['steps']['falls']} "
                   f"falls; stairs {r['stairs']['successes']}/{r['stairs']['runs']}", flush=True)
     result["slopes"] = []
     for changes in BANDS:
-        r = slope_speeds(with_changes(base, changes))
+        r = slope_speeds(base.with_changes(**changes))
         result["slopes"].append({"changes": changes, **r})
         print(f"15-degree slopes, {changes or 'as shipped'}: error {r['error']:.3f}; " + ", ".join(
             f"{x['target']}: up {_speed(x['up'])} down {_speed(x['down'])}" for x in r["runs"]), flush=True)

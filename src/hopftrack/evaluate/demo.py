@@ -94,9 +94,9 @@ def run_profile(policy, profile, seconds_per_step: float, record_qpos: bool = Fa
 
     setup, env_cfg = None, None
     if terrain is not None:
-        from hopftrack.evaluate.terrain import SUITE_FALL, SUITE_TERRAIN
+        from hopftrack.evaluate.terrain import suite_ground
 
-        env_cfg = evaluation_env(policy, terrain=SUITE_TERRAIN, **SUITE_FALL)
+        env_cfg = evaluation_env(policy, **suite_ground())
 
         def setup(env):
             env.terrain.hold([terrain[0]], [terrain[1]], seed=0)

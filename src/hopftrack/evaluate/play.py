@@ -136,9 +136,9 @@ def play(policy_path: str | None, speed: float = 0.6, seconds: float | None = No
 
     ground = {}
     if terrain is not None:
-        from hopftrack.evaluate.terrain import SUITE_FALL, SUITE_TERRAIN
+        from hopftrack.evaluate.terrain import suite_ground
 
-        ground = {"terrain": SUITE_TERRAIN} | SUITE_FALL
+        ground = suite_ground()
     env = make_env(evaluation_env(policy, **{"num_envs": 1, "episode.length": 10 ** 9,
                                              "episode.init_joint_noise": 0.0, "physics.nthread": 1} | ground))
     if terrain is not None:

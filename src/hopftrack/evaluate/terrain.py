@@ -57,6 +57,13 @@ def suite_terrain() -> TerrainConfig:
     return TerrainConfig.model_validate(SUITE_TERRAIN)
 
 
+def suite_ground(fall: dict = SUITE_FALL) -> dict:
+    """The env changes (for ``evaluation_env``) that put a policy on the suite's ground, its falls
+    judged by ``fall`` (dotted ``episode.fall`` settings): the suite's, ``demo --terrain``'s and
+    ``play --terrain``'s."""
+    return {"terrain": SUITE_TERRAIN} | fall
+
+
 def value_at(cfg: TerrainConfig, kind: str, level: int) -> tuple[float, str]:
     """The size of a type's feature at a level: (value, unit) (slope in degrees, heights in cm)."""
     d = float(difficulty(level, cfg.levels))
@@ -71,7 +78,7 @@ def run_on_terrain(policy, kinds, levels, speeds, seconds: float, seed: int = 0,
     falls judged by ``fall`` (dotted ``episode.fall`` settings; the suite's by default).
     Returns the protocol's series plus ``v_ground`` (steps, N), ``x`` (steps, N) the trunk's
     position along the lane, and ``heights`` (N, ncol) each lane's centre line."""
-    cfg = evaluation_env(policy, terrain=SUITE_TERRAIN, **fall)
+    cfg = evaluation_env(policy, **suite_ground(fall))
     steps = int(round(seconds * CONTROL_HZ))
     n = len(speeds)
     extra = {"v_ground": np.zeros((steps, n)), "x": np.zeros((steps, n)), "thigh": np.zeros((steps, n), bool)}

@@ -44,6 +44,11 @@ class Policy:
     def make_env(self, seed: int = 0, **changes):
         return make_env(self.env_config(**changes), seed=seed)
 
+    def with_changes(self, **changes) -> "Policy":
+        """The same weights under a config with ``changes`` (dotted paths from the config's root,
+        e.g. ``env.tg.knee_amplitude``) applied: a probe, not a policy folder (``configure`` writes one)."""
+        return Policy(self.actor, self.config.replace(**changes), self.source)
+
 
 def non_finite_rows(actions: np.ndarray) -> np.ndarray:
     """(N,) bool: the rows of a batch of actions holding a NaN or inf. The env would turn them into
