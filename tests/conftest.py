@@ -1,6 +1,12 @@
 import os
 
 import pytest
+from hypothesis import settings
+
+# the property-based tests draw the same examples on every run (deterministic tests; CI fails
+# only on a change, never on a draw)
+settings.register_profile("hopftrack", derandomize=True)
+settings.load_profile("hopftrack")
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 

@@ -112,6 +112,9 @@ REVIEWED = [
     ("env.control.terms", {"heading_turn": {"gain": 0.5, "bogus": 1}}), ("env.control.terms", "x"),
     ("env.control.terms", {"foot_placement": {"gain": 0.5, "legs": "front"}}),
     ("env.control.terms", {"speed_error_ema": {"taus": [0.2, float("inf")]}}),
+    # a term whose field needs the robot's sensors; a switch's true / false given for a number
+    ("env.observation.foot_force", 100.0), ("env.observation.foot_force", True), ("env.action.residual_scale", True),
+    ("seed", False), ("policy.hidden_dims", [True, 64]), ("env.observation.speed_error_ema", [0.2, False]),
 ]
 
 

@@ -45,6 +45,18 @@ class Section(BaseModel):
         super().__init_subclass__(**kwargs)
         Section.registry[cls.__name__] = cls
 
+    @pydantic.field_validator("*", mode="before")
+    @classmethod
+    def _no_switch_for_a_number(cls, value, info):
+        """``true`` / ``false`` given for a field that is not a switch (pydantic would read 1 / 0)."""
+        annotation = cls.model_fields[info.field_name].annotation
+        if isinstance(value, bool) and not _admits_bool(annotation):
+            raise ValueError(f"a number expected, not {json.dumps(value)} (this field is no switch)")
+        if (typing.get_origin(annotation) is tuple and isinstance(value, (list, tuple))
+                and not _admits_bool(typing.get_args(annotation)[0]) and any(isinstance(v, bool) for v in value)):
+            raise ValueError("a list of numbers expected, not of true / false")
+        return value
+
     @classmethod
     def build(cls, data: dict | None = None, overrides: dict | None = None):
         """``data`` (a nested dict, e.g. from JSON) with dotted ``overrides`` applied, validated."""
@@ -67,6 +79,19 @@ class Section(BaseModel):
     def replace(self, **changes: Any):
         """A validated copy with ``changes`` applied; keys may be dotted paths (``"tg.beta"``)."""
         return type(self).build(self.to_dict(), changes)
+
+
+def _admits_bool(annotation) -> bool:
+    """Whether a field of type ``annotation`` takes ``true`` / ``false`` as such (``bool``, a union
+    or literal holding it, or a type that is no plain number)."""
+    if annotation is bool or annotation is Any:
+        return True
+    args = typing.get_args(annotation)
+    if typing.get_origin(annotation) is typing.Literal:
+        return any(isinstance(a, bool) for a in args)
+    if args and typing.get_origin(annotation) is not tuple:
+        return any(_admits_bool(a) for a in args if a is not type(None))
+    return annotation not in (int, float)
 
 
 # ----------------------------------------------------------------------------- errors

@@ -248,13 +248,15 @@ def adds_channels(name: str) -> bool:
     return TERMS[name].channels is not Term.channels
 
 
-def check_term_sensors(names, sensors, fix: str) -> None:
+def check_term_sensors(names, sensors, fix: str, where: dict | None = None) -> None:
     """ValueError (one line ending in ``fix``) if a term of ``names`` reads a sensor (its class's
-    ``sensors``) that ``sensors`` (the names the controller reads) lacks."""
+    ``sensors``) that ``sensors`` (the names the controller reads) lacks; ``where`` (term -> the
+    setting that switched it on) starts the line with that setting."""
     for name in sorted(names):
         lacking = sorted(set(getattr(TERMS.get(name), "sensors", ())) - set(sensors))
         if lacking:
-            raise ValueError(f"term {name} reads {', '.join(lacking)}, which only the robot's sensors give: {fix}")
+            at = f"{where[name]}: " if where and name in where else ""
+            raise ValueError(f"{at}term {name} reads {', '.join(lacking)}, which only the robot's sensors give: {fix}")
 
 
 def _check_value(where: str, value, kind):

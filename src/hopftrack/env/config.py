@@ -281,8 +281,10 @@ class EnvConfig(Section):
 
     @model_validator(mode="after")
     def _term_sensors(self):
-        check_term_sensors(self.terms_by_field() | set(self.control.terms),
-                           ROBOT_SENSORS if self.sensors.estimator else SENSORS, "set sensors.estimator true")
+        where = {name: "env.control.terms" for name in self.control.terms}
+        where.update({name: f"env.{TERM_CONFIG[name][0]}" for name in self.terms_by_field()})
+        check_term_sensors(set(where), ROBOT_SENSORS if self.sensors.estimator else SENSORS,
+                           "set env.sensors.estimator true", where)
         return self
 
     @model_validator(mode="after")
