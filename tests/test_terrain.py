@@ -23,6 +23,7 @@ def step_ground(*a):
 def stair_ground(*a):
     return TERRAIN_TYPES["stairs"].ground(*a)
 from hopftrack.errors import UsageError
+from hopftrack.learn.config import TrainConfig
 
 ALL = {t: 1.0 for t in TERRAIN_TYPES}
 
@@ -333,6 +334,27 @@ def test_speed_cap_shrinks_the_draws_with_the_difficulty():
     env.set_target_speed(1.2)  # a fixed command is not capped
     assert np.allclose(env.draw_targets(np.arange(4)), 1.2)
     env.close()
+
+
+def test_speed_max_draws_a_type_s_targets_from_a_lower_range_at_every_level():
+    """A type's ``speed_max`` scales the uniform draw into 0 .. speed_max on its lanes (spread over
+    that range, not piled at its top), at every level; other lanes draw as before, the same numbers."""
+    kw = dict(n=4, init_level=0)
+    env, ref = (terrain_env({"flat": 1.0, "stairs": 1.0}, **kw, **extra) for extra in ({"speed_max": {"stairs": 0.6}}, {}))
+    stairs = env.terrain.type == env.terrain.names.index("stairs")
+    assert stairs.any() and (~stairs).any() and np.array_equal(stairs, ref.terrain.type == ref.terrain.names.index("stairs"))
+    for t in (env.terrain, ref.terrain):
+        t.level[:] = [0, 9, 0, 9]
+    v = np.array([env.draw_targets(np.arange(4)) for _ in range(300)])
+    w = np.array([ref.draw_targets(np.arange(4)) for _ in range(300)])
+    assert np.array_equal(v[:, ~stairs], w[:, ~stairs])  # the other lanes: untouched
+    on = v[:, stairs]
+    assert on.max() <= 0.6 + 1e-12 and np.mean(on > 0.5) < 0.3 and 0.2 < on[on > 0].mean() < 0.4
+    assert np.allclose(on[w[:, stairs] > 0], (0.6 / 1.5) * w[:, stairs][w[:, stairs] > 0])  # the same draw, scaled
+    env.close(), ref.close()
+    for bad in ({"stairz": 0.5}, {"stairs": 0.0}, {"stairs": -1.0}, {"stairs": float("nan")}, {"stairs": True}):
+        with pytest.raises(ConfigError, match="speed_max"):
+            TrainConfig.build({}, {"env.terrain.speed_max": bad, "env.terrain.types": {"stairs": 1.0}})
 
 
 def test_suite_scoring_pieces():

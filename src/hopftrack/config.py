@@ -52,9 +52,11 @@ class Section(BaseModel):
         annotation = cls.model_fields[info.field_name].annotation
         if isinstance(value, bool) and not _admits_bool(annotation):
             raise ValueError(f"a number expected, not {json.dumps(value)} (this field is no switch)")
-        if (typing.get_origin(annotation) is tuple and isinstance(value, (list, tuple))
-                and not _admits_bool(typing.get_args(annotation)[0]) and any(isinstance(v, bool) for v in value)):
-            raise ValueError("a list of numbers expected, not of true / false")
+        origin, args = typing.get_origin(annotation), typing.get_args(annotation)
+        items = value if origin is tuple and isinstance(value, (list, tuple)) else \
+            value.values() if origin is dict and isinstance(value, dict) else ()
+        if items and not _admits_bool(args[0 if origin is tuple else 1]) and any(isinstance(v, bool) for v in items):
+            raise ValueError("numbers expected, not true / false")
         return value
 
     @classmethod

@@ -172,13 +172,17 @@ class LocomotionEnv:
 
     def draw_targets(self, envs: np.ndarray) -> np.ndarray:
         """Target speeds for ``envs`` from the env's generator (``env.command``; on uneven lanes
-        at most ``Terrain.speed_cap``), or the ones :meth:`set_target_speed` fixed."""
+        up to ``Terrain.speed_max`` and at most ``Terrain.speed_cap``), or the ones
+        :meth:`set_target_speed` fixed."""
         c = self.cfg.command
         lo, hi = c.speed_range
         v = self.rng.uniform(lo, hi, size=envs.size)
+        top = hi if self.terrain is None else np.maximum(self.terrain.speed_max(envs, hi), lo)
+        if hi > lo:  # a lane type's lower top: the same uniform draw, scaled into lo .. top
+            v = lo + (v - lo) * (top - lo) / (hi - lo)
         if c.slow_probability > 0:  # more slow walking than a uniform draw gives (draws as before at 0)
             slow = self.rng.uniform(*c.slow_range, size=envs.size)
-            v = np.where(self.rng.uniform(size=envs.size) < c.slow_probability, np.clip(slow, lo, hi), v)
+            v = np.where(self.rng.uniform(size=envs.size) < c.slow_probability, np.clip(slow, lo, top), v)
         if c.zero_probability > 0:  # standing still is a command of its own, not a rare draw
             v = np.where(self.rng.uniform(size=envs.size) < c.zero_probability, 0.0, v)
         if self.terrain is not None:  # the uneven lanes' speed cap (before any fixed command: that is kept)

@@ -40,6 +40,8 @@ stairs    4-8 steps of riser ``lerp(stair_riser, d)`` and tread in ``stair_tread
   (legged_gym's ``|v_c| x episode length``), so an episode that falls at the first riser is not
   promoted for having walked, until then, what it was commanded until then; with ``speed_cap``
   the target speeds drawn on an uneven lane shrink with its difficulty, to ``speed_cap`` at the top level;
+  with ``speed_max`` a type's lanes draw their targets from a lower range at every level (a
+  fast draw on stairs is a fall at any riser, which would hold its lanes at level 0);
 * "height" is relative to the ground under the trunk (:meth:`Terrain.height_at`): the critic's
   base height and the fall criterion's read it; the robot's own estimator measures it from the
   stance feet, as on flat ground. The reward's roll and pitch (``R_roll``, ``R_pitch``) are the
@@ -114,6 +116,21 @@ class TerrainConfig(Section):
     speed_cap: float | None = Field(None, ge=0.0, le=10.0)
     """m/s: the highest target speed drawn on a lane at the top level, from the command range's top at difficulty 0
     down (linear in the difficulty; flat lanes and fixed commands are not capped; null: no cap)"""
+
+    speed_max: dict[str, float] = {}
+    """terrain type -> m/s: the highest target speed drawn on its lanes at every level (the command
+    range's uniform draw scaled into lo .. this), e.g. {"stairs": 0.6, "steps": 0.8}; types not named:
+    the command range"""
+
+    @field_validator("speed_max")
+    @classmethod
+    def _speed_max(cls, v):
+        for name, top in v.items():
+            if name not in TERRAIN_TYPES:
+                raise ValueError(f"unknown terrain type {name!r}; choose from {', '.join(TERRAIN_TYPES)}")
+            if not (np.isfinite(top) and 0 < top <= 10):
+                raise ValueError(f"speed_max {name}={top}: must be a speed in (0, 10] m/s")
+        return v
 
     @field_validator("types")
     @classmethod
@@ -433,6 +450,12 @@ class Terrain:
         top = level >= self.cfg.levels
         level[top] = rng.integers(0, self.cfg.levels, int(top.sum()))
         self.level[envs] = np.clip(level, 0, self.cfg.levels - 1)
+
+    def speed_max(self, envs: np.ndarray, top: float) -> np.ndarray:
+        """The top of each env's speed draw: its type's ``speed_max`` (at most ``top``, the command
+        range's), or ``top`` for a type not named."""
+        tops = np.array([min(self.cfg.speed_max.get(name, top), top) for name in self.names])
+        return tops[self.type[envs]]
 
     def speed_cap(self, envs: np.ndarray, top: float) -> np.ndarray:
         """The highest target speed drawn on each env's lane: ``top`` (the command range's) less
