@@ -80,6 +80,18 @@ GRADE_HALF_WINDOW = 0.3
 ROUGH_CELL = 0.1
 
 
+def level_change(distance, commanded, fell, promote_fraction: float) -> np.ndarray:
+    """The curriculum's verdict on finished episodes (int array: +1 up, 0 stay, -1 down): up when
+    the walked ``distance`` (m) is at least ``promote_fraction`` of the whole episode's
+    ``commanded`` distance (and that at least ``PROMOTE_MIN_DISTANCE``), even after a fall; down
+    when it fell before that, or walked less than half of that fraction."""
+    distance, commanded, fell = np.asarray(distance), np.asarray(commanded), np.asarray(fell, bool)
+    f = promote_fraction
+    up = (commanded >= PROMOTE_MIN_DISTANCE) & (distance >= f * commanded)
+    down = ~up & (fell | ((commanded >= PROMOTE_MIN_DISTANCE) & (distance < 0.5 * f * commanded)))
+    return up.astype(np.int64) - down.astype(np.int64)
+
+
 class TerrainConfig(Section):
     """Uneven ground (``hopftrack.env.terrain``; off: the flat plane)."""
 
@@ -442,11 +454,8 @@ class Terrain:
         commanded had it run its full length (the last target speed x the time left)."""
         if self.held or not self.cfg.curriculum or envs.size == 0:
             return
-        cmd = self.commanded[envs] + to_come
-        f = self.cfg.promote_fraction
-        up = (cmd >= PROMOTE_MIN_DISTANCE) & (distance >= f * cmd)
-        down = ~up & (fell | ((cmd >= PROMOTE_MIN_DISTANCE) & (distance < 0.5 * f * cmd)))
-        level = self.level[envs] + up.astype(np.int64) - down.astype(np.int64)
+        level = self.level[envs] + level_change(distance, self.commanded[envs] + to_come, fell,
+                                                self.cfg.promote_fraction)
         top = level >= self.cfg.levels
         level[top] = rng.integers(0, self.cfg.levels, int(top.sum()))
         self.level[envs] = np.clip(level, 0, self.cfg.levels - 1)

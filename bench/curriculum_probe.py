@@ -1,0 +1,94 @@
+"""What the terrain curriculum sees: each policy on the curriculum's own ground (a preset's terrain,
+default robust_terrain_lift's: risers of 3-10 cm over 10 levels) at levels x target speeds, one
+whole episode (20 s) per cell, with the suite's fall criterion; per cell the share of the
+commanded distance walked, the fall, and the curriculum's verdict on that episode
+(``level_change``: up, stay, down). A lane type whose fast draws fall at every level holds its
+lanes at level 0 whatever the policy learns at the speeds the goals ask for. docs/terrain.md
+quotes it.
+
+    .venv/bin/python bench/curriculum_probe.py runs/x/policy go1_sense --type stairs
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from _runner import Bench
+from hopftrack.config import load_config_text
+from hopftrack.env.config import CONTROL_HZ
+from hopftrack.env.terrain import TERRAIN_TYPES, level_change
+from hopftrack.errors import UsageError
+from hopftrack.evaluate.protocol import evaluation_env, run_policy
+from hopftrack.evaluate.terrain import SUITE_FALL
+from hopftrack.learn.config import TrainConfig
+
+BENCH = Bench(__file__, __doc__)
+SECONDS = 20.0
+
+
+def probe(policy, terrain: dict, kind: str, levels, speeds, seed: int = 3) -> list[dict]:
+    """One batch: every level x speed on lanes of ``kind`` (``terrain``: a TerrainConfig's fields)."""
+    cells = [(lv, v) for lv in levels for v in speeds]
+    cfg = evaluation_env(policy, terrain=terrain | {"curriculum": False}, **SUITE_FALL)
+    steps = int(round(SECONDS * CONTROL_HZ))
+    x = np.zeros((steps + 1, len(cells)))
+
+    def setup(env):
+        env.terrain.hold([kind] * len(cells), [lv for lv, _ in cells])
+
+    def on_step(k, env):
+        x[min(k, steps)] = env.state.base_pos[:, 0]
+
+    s = run_policy(policy, np.array([v for _, v in cells]), SECONDS, env_cfg=cfg, seed=seed, on_step=on_step,
+                   setup=setup)
+    rows = []
+    for i, (lv, v) in enumerate(cells):
+        alive = s["alive"][:, i]
+        last = max(int(alive.sum()) - 1, 0)
+        back = np.flatnonzero(np.diff(x[: last + 1, i]) < -1.0)  # the lane's end: a time-out, then a new lane
+        end = int(back[0]) if back.size else last
+        walked = float(x[end, i] - x[0, i])
+        fell = bool(not alive[-1]) and not back.size
+        verdict = int(level_change([walked], [v * SECONDS], [fell], terrain.get("promote_fraction", 0.5))[0])
+        rows.append({"level": lv, "target": v, "walked_fraction": round(walked / (v * SECONDS), 3), "fell": fell,
+                     "seconds": round(last / CONTROL_HZ, 2), "verdict": verdict})
+    return rows
+
+
+def main(argv=None) -> int:
+    ap = BENCH.parser(policies="positional", name=None)
+    ap.add_argument("--type", default="stairs", help="lane type (default stairs)")
+    ap.add_argument("--config", default="robust_terrain_lift", help="the preset or file whose terrain is probed")
+    ap.add_argument("--levels", default="0,1,2,4,6,9", help="comma-separated levels")
+    ap.add_argument("--speeds", default="0.3,0.6,1.0,1.4", help="comma-separated target speeds (m/s)")
+    args = BENCH.parse(ap, argv)
+    if args.type not in TERRAIN_TYPES or args.type == "flat":
+        raise UsageError(f"--type {args.type!r}: choose from {', '.join(t for t in TERRAIN_TYPES if t != 'flat')}")
+    terrain = TrainConfig.build(load_config_text(args.config)).env.terrain
+    try:
+        levels = [int(v) for v in args.levels.split(",")]
+        speeds = [float(v) for v in args.speeds.split(",")]
+    except ValueError:
+        raise UsageError("--levels and --speeds: comma-separated numbers, e.g. --levels 0,2,4 --speeds 0.3,0.6") from None
+    if not levels or not all(0 <= lv < terrain.levels for lv in levels):
+        raise UsageError(f"--levels: each in 0..{terrain.levels - 1}")
+    if not speeds or not all(0.05 <= v <= 1.5 for v in speeds):
+        raise UsageError("--speeds: each in 0.05..1.5 m/s")
+    args.name = args.name or f"curriculum_probe_{args.type}"
+    fields = terrain.to_dict() | {"types": {args.type: 1.0}}
+    result = {"type": args.type, "config": args.config, "seconds": SECONDS, "policies": {}}
+    for name, policy in BENCH.policies(args.policies):
+        rows = probe(policy, fields, args.type, levels, speeds)
+        result["policies"][name] = rows
+        print(f"{name} on {args.type} (walked share of the commanded distance; F fell; verdict +/=/-):")
+        for lv in levels:
+            cells = [r for r in rows if r["level"] == lv]
+            print(f"  level {lv}: " + "  ".join(
+                f"{r['target']:.1f} m/s {r['walked_fraction']:.2f}{' F' if r['fell'] else ''} "
+                f"{'+=-'[1 - r['verdict']]}" for r in cells), flush=True)
+    BENCH.save(args, result)
+    return 0
+
+
+if __name__ == "__main__":
+    BENCH.run(main)
