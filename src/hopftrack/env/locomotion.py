@@ -178,8 +178,8 @@ class LocomotionEnv:
         lo, hi = c.speed_range
         v = self.rng.uniform(lo, hi, size=envs.size)
         top = hi if self.terrain is None else np.maximum(self.terrain.speed_max(envs, hi), lo)
-        if hi > lo:  # a lane type's lower top: the same uniform draw, scaled into lo .. top
-            v = lo + (v - lo) * (top - lo) / (hi - lo)
+        if hi > lo:  # a lane type's lower top: the same uniform draw, scaled into lo .. top (others: as drawn)
+            v = np.where(top < hi, lo + (v - lo) * (top - lo) / (hi - lo), v)
         if c.slow_probability > 0:  # more slow walking than a uniform draw gives (draws as before at 0)
             slow = self.rng.uniform(*c.slow_range, size=envs.size)
             v = np.where(self.rng.uniform(size=envs.size) < c.slow_probability, np.clip(slow, lo, top), v)
