@@ -92,6 +92,17 @@ def level_change(distance, commanded, fell, promote_fraction: float) -> np.ndarr
     return up.astype(np.int64) - down.astype(np.int64)
 
 
+def _per_type(values: dict, ok, message: str) -> dict:
+    """``values`` (terrain type -> number) if every key is a terrain type and every value finite
+    and ``ok``; else ValueError (``message`` formatted with the type and the value)."""
+    for name, x in values.items():
+        if name not in TERRAIN_TYPES:
+            raise ValueError(f"unknown terrain type {name!r}; choose from {', '.join(TERRAIN_TYPES)}")
+        if not (np.isfinite(x) and ok(x)):
+            raise ValueError(message.format(name, x))
+    return values
+
+
 class TerrainConfig(Section):
     """Uneven ground (``hopftrack.env.terrain``; off: the flat plane)."""
 
@@ -137,21 +148,12 @@ class TerrainConfig(Section):
     @field_validator("speed_max")
     @classmethod
     def _speed_max(cls, v):
-        for name, top in v.items():
-            if name not in TERRAIN_TYPES:
-                raise ValueError(f"unknown terrain type {name!r}; choose from {', '.join(TERRAIN_TYPES)}")
-            if not (np.isfinite(top) and 0 < top <= 10):
-                raise ValueError(f"speed_max {name}={top}: must be a speed in (0, 10] m/s")
-        return v
+        return _per_type(v, lambda top: 0 < top <= 10, "speed_max {}={}: must be a speed in (0, 10] m/s")
 
     @field_validator("types")
     @classmethod
     def _known_types(cls, v):
-        for name, share in v.items():
-            if name not in TERRAIN_TYPES:
-                raise ValueError(f"unknown terrain type {name!r}; choose from {', '.join(TERRAIN_TYPES)}")
-            if not (np.isfinite(share) and share >= 0):
-                raise ValueError(f"terrain share {name}={share}: must be a number >= 0")
+        _per_type(v, lambda share: share >= 0, "terrain share {}={}: must be a number >= 0")
         if v and sum(v.values()) <= 0:
             raise ValueError("terrain shares sum to 0; give at least one type a share > 0")
         return v
