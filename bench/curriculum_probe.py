@@ -1,6 +1,6 @@
 """What the terrain curriculum sees: each policy on the curriculum's own ground (a preset's terrain,
 default robust_terrain_lift's: risers of 3-10 cm over 10 levels) at levels x target speeds, one
-whole episode (20 s) per cell, with the suite's fall criterion; per cell the share of the
+whole training episode (the policy's ``episode.length``: 20 s) per cell, with the suite's fall criterion; per cell the share of the
 commanded distance walked, the fall, and the curriculum's verdict on that episode
 (``level_change``: up, stay, down). A lane type whose fast draws fall at every level holds its
 lanes at level 0 whatever the policy learns at the speeds the goals ask for. docs/terrain.md
@@ -23,14 +23,14 @@ from hopftrack.evaluate.terrain import SUITE_FALL
 from hopftrack.learn.config import TrainConfig
 
 BENCH = Bench(__file__, __doc__)
-SECONDS = 20.0
 
 
 def probe(policy, terrain: dict, kind: str, levels, speeds, seed: int = 3) -> list[dict]:
     """One batch: every level x speed on lanes of ``kind`` (``terrain``: a TerrainConfig's fields)."""
     cells = [(lv, v) for lv in levels for v in speeds]
+    steps = policy.config.env.episode.length  # the episode the curriculum judges in training
+    seconds = steps / CONTROL_HZ
     cfg = evaluation_env(policy, terrain=terrain | {"curriculum": False}, **SUITE_FALL)
-    steps = int(round(SECONDS * CONTROL_HZ))
     x = np.zeros((steps + 1, len(cells)))
 
     def setup(env):
@@ -39,7 +39,7 @@ def probe(policy, terrain: dict, kind: str, levels, speeds, seed: int = 3) -> li
     def on_step(k, env):
         x[min(k, steps)] = env.state.base_pos[:, 0]
 
-    s = run_policy(policy, np.array([v for _, v in cells]), SECONDS, env_cfg=cfg, seed=seed, on_step=on_step,
+    s = run_policy(policy, np.array([v for _, v in cells]), seconds, env_cfg=cfg, seed=seed, on_step=on_step,
                    setup=setup)
     rows = []
     for i, (lv, v) in enumerate(cells):
@@ -49,8 +49,8 @@ def probe(policy, terrain: dict, kind: str, levels, speeds, seed: int = 3) -> li
         end = int(back[0]) if back.size else last
         walked = float(x[end, i] - x[0, i])
         fell = bool(not alive[-1]) and not back.size
-        verdict = int(level_change([walked], [v * SECONDS], [fell], terrain.get("promote_fraction", 0.5))[0])
-        rows.append({"level": lv, "target": v, "walked_fraction": round(walked / (v * SECONDS), 3), "fell": fell,
+        verdict = int(level_change([walked], [v * seconds], [fell], terrain["promote_fraction"])[0])
+        rows.append({"level": lv, "target": v, "walked_fraction": round(walked / (v * seconds), 3), "fell": fell,
                      "seconds": round(last / CONTROL_HZ, 2), "verdict": verdict})
     return rows
 
@@ -76,7 +76,7 @@ def main(argv=None) -> int:
         raise UsageError("--speeds: each in 0.05..1.5 m/s")
     args.name = args.name or f"curriculum_probe_{args.type}"
     fields = terrain.to_dict() | {"types": {args.type: 1.0}}
-    result = {"type": args.type, "config": args.config, "seconds": SECONDS, "policies": {}}
+    result = {"type": args.type, "config": args.config, "policies": {}}
     for name, policy in BENCH.policies(args.policies):
         rows = probe(policy, fields, args.type, levels, speeds)
         result["policies"][name] = rows
