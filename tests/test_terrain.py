@@ -98,6 +98,47 @@ def test_height_lookup_is_mujocos_surface():
     env.close()
 
 
+def _contacts(m, d, midphase: bool) -> list:
+    if midphase:
+        m.opt.disableflags &= ~int(mujoco.mjtDisableBit.mjDSBL_MIDPHASE)
+    else:
+        m.opt.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_MIDPHASE)
+    mujoco.mj_forward(m, d)
+    m.opt.disableflags &= ~int(mujoco.mjtDisableBit.mjDSBL_MIDPHASE)
+    return sorted((int(c.geom1), int(c.geom2), *np.round(c.pos, 9), round(float(c.dist), 9))
+                  for c in d.contact[:d.ncon])
+
+
+def test_the_midphase_finds_every_contact_of_the_moved_ground():
+    """The ground moves at every reset (boxes placed, the heightfield given the lane's own
+    elevation range or parked), and the world body's bounding-volume tree is refreshed over it by
+    hand: with it MuJoCo's midphase must find exactly the contacts the all-pairs search finds (a
+    stale or too tight bound would drop some), for a robot pressed into the ground at many places
+    of each lane, after a reset onto another type (parked pieces left behind)."""
+    env = terrain_env(ALL, n=5, seed=4)
+    t = env.terrain
+    for hold in (list(TERRAIN_TYPES), list(TERRAIN_TYPES)[::-1]):
+        t.hold(hold, 9)
+        env.reset_all()
+        rng = np.random.default_rng(1)
+        for i in range(5):
+            m = env.physics.models[i]
+            d = mujoco.MjData(m)
+            touched = set()
+            for x in rng.uniform(1.0, 20.0, 12):
+                d.qpos[:] = env.robot.home_qpos
+                d.qpos[0], d.qpos[1] = x, rng.uniform(-1.0, 1.0)
+                sink = rng.uniform(0.05, 0.2)  # from the feet into the ground to the trunk on it
+                d.qpos[2] = t.height_at(np.array([[x, d.qpos[1]]]), np.array([i]))[0] + env.robot.standing_height - sink
+                with_tree, all_pairs = _contacts(m, d, True), _contacts(m, d, False)
+                assert with_tree == all_pairs and with_tree, (hold[i], x)
+                touched |= {g for c in with_tree for g in c[:2]}
+            ground = set(env.robot.ground_geoms)
+            assert touched & ground, hold[i]
+            assert (t.field_geom in touched) == (hold[i] == "rough"), hold[i]
+    env.close()
+
+
 def test_each_env_has_its_own_ground_and_a_reset_draws_a_new_one():
     env = terrain_env({"rough": 1.0}, n=2)
     h0 = env.terrain.heights.copy()

@@ -78,6 +78,8 @@ SLOPE_BOX = 0.5
 GRADE_HALF_WINDOW = 0.3
 #: The rough ground's noise grid (m).
 ROUGH_CELL = 0.1
+#: The least elevation range (m) a lane's heightfield is given (a flat field still has a top).
+FIELD_MIN_ELEVATION = 1e-3
 
 
 def level_change(distance, commanded, fell, promote_fraction: float) -> np.ndarray:
@@ -398,7 +400,6 @@ class Terrain:
             raise ValueError("the robot model's ground is not this terrain's heightfield; build the robot with "
                              "hopftrack.env.robot_for(config)")
         self.adr = int(m.hfield_adr[self.hfield])
-        self.scale = float(m.hfield_size[self.hfield, 2])
         self.field_geom = robot.ground_geom
         self.boxes = np.array(robot.ground_geoms[1:], dtype=np.int64)
         if self.boxes.size < box_count(cfg):
@@ -415,6 +416,7 @@ class Terrain:
         node_geom = m.bvh_nodeid[adr:adr + num]
         self.box_leaf = self.tree[np.isin(node_geom, self.boxes)]
         self.box_leaf_geom = node_geom[np.isin(node_geom, self.boxes)]
+        self.field_leaf = self.tree[node_geom == self.field_geom]
         # each profile lane's knots, padded with its last height far beyond the lane (exact lookups)
         self.knots = np.zeros((physics.num_envs, 2 * self.boxes.size + 4, 2))
         self.is_profile = np.zeros(physics.num_envs, bool)
@@ -488,6 +490,8 @@ class Terrain:
         self.commanded[envs] = 0.0
 
     def _build(self, envs) -> None:
+        """Writes each env's ground into its model: a profile lane's boxes (the heightfield parked
+        below everything), or rough ground's heightfield, its elevation range the lane's own."""
         lo, hi = HEIGHT_RANGE
         for i in envs:
             t = TERRAIN_TYPES[self.names[self.type[i]]]
@@ -501,14 +505,36 @@ class Terrain:
                 self.knots[i, :k] = out
                 self.knots[i, k:] = (PAD_X, out[-1, 1])
                 self.heights[i] = profile_heights(out, self.grid)
+                self._place_field(m, None)
                 self._place_boxes(m, profile_boxes(out))
-                m.hfield_data[self.adr:self.adr + self.heights[i].size] = 0.0  # the field lies at the bottom
-                m.geom_contype[self.field_geom] = m.geom_conaffinity[self.field_geom] = 0
             else:
                 self.heights[i] = np.clip(out, lo, hi)
+                self._place_field(m, self.heights[i])
                 self._place_boxes(m, np.zeros((0, 5)))
-                m.hfield_data[self.adr:self.adr + out.size] = (self.heights[i].ravel() - lo) / self.scale
-                m.geom_contype[self.field_geom], m.geom_conaffinity[self.field_geom] = self.collide
+
+    def _place_field(self, m, heights: np.ndarray | None) -> None:
+        """Writes ``heights`` (nrow, ncol; m) into the model ``m``'s heightfield, the field's base at
+        their lowest and its elevation range theirs, so that the bounds of the midphase and of
+        MuJoCo's heightfield collision (``geom_aabb``, ``geom_rbound``, the size) hold just this
+        ground: a robot geom above it is dropped by one box test. ``None``: the field is parked
+        below everything, colliding with nothing, its data 0. The bounds are set as the
+        compiler would (the tree's leaf by :meth:`_place_boxes`' refresh)."""
+        f, hid = self.field_geom, self.hfield
+        n = self.grid.nrow * self.grid.ncol
+        if heights is None:
+            base, top = PARKED_Z - 1.0, FIELD_MIN_ELEVATION
+            m.hfield_data[self.adr:self.adr + n] = 0.0
+            m.geom_contype[f] = m.geom_conaffinity[f] = 0
+        else:
+            base = float(heights.min())
+            top = max(float(heights.max()) - base, FIELD_MIN_ELEVATION)
+            m.hfield_data[self.adr:self.adr + n] = (heights.ravel() - base) / top
+            m.geom_contype[f], m.geom_conaffinity[f] = self.collide
+        m.hfield_size[hid, 2] = top
+        m.geom_pos[f, 2] = base
+        hx, hy, _, depth = m.hfield_size[hid]
+        m.geom_aabb[f] = (0.0, 0.0, (top - depth) / 2, hx, hy, (top + depth) / 2)
+        m.geom_rbound[f] = np.linalg.norm([hx, hy, max(top, depth)])
 
     def _place_boxes(self, m, boxes: np.ndarray) -> None:
         """Writes the boxes (rows of :func:`profile_boxes`) into the model ``m``; parks the rest
@@ -538,9 +564,10 @@ class Terrain:
         self._refresh_tree(m)
 
     def _refresh_tree(self, m) -> None:
-        """The world body's bounding-volume tree over the boxes' new places: each box leaf the
-        world-frame bounds of its box (turned about y), each inner node the union of its
-        children's, deepest first (the tree's shape stays the compiler's)."""
+        """The world body's bounding-volume tree over the ground's new places: each box leaf the
+        world-frame bounds of its box (turned about y), the heightfield's leaf its bounds, each
+        inner node the union of its children's, deepest first (the tree's shape stays the
+        compiler's)."""
         g = self.box_leaf_geom
         w, y = m.geom_quat[g, 0], m.geom_quat[g, 2]  # a turn about y only: cos, sin of the angle
         c, s_ = w * w - y * y, 2 * w * y
@@ -550,6 +577,9 @@ class Terrain:
         aabb = m.bvh_aabb
         aabb[self.box_leaf, :3] = m.geom_pos[g]
         aabb[self.box_leaf, 3:] = half
+        f = self.field_geom
+        aabb[self.field_leaf, :3] = m.geom_pos[f] + m.geom_aabb[f, :3]
+        aabb[self.field_leaf, 3:] = m.geom_aabb[f, 3:]
         for d in range(int(self.tree_depth.max()) - 1, -1, -1):
             nodes = self.tree[(self.tree_depth == d) & (self.tree_child[:, 0] >= 0)]
             if nodes.size == 0:
@@ -567,29 +597,29 @@ class Terrain:
         tested against ``mj_ray``); outside the lane, the nearest edge point's."""
         g = self.grid
         envs = np.arange(len(xy)) if envs is None else np.asarray(envs)
-        fx = np.clip((xy[:, 0] - g.x0) / g.res, 0, g.ncol - 1 - 1e-9)
-        fy = np.clip((xy[:, 1] - g.y0) / g.res, 0, g.nrow - 1 - 1e-9)
-        ix, iy = fx.astype(int), fy.astype(int)
-        tx, ty = fx - ix, fy - iy
-        h = self.heights
-        h00, h11 = h[envs, iy, ix], h[envs, iy + 1, ix + 1]
-        h10, h01 = h[envs, iy, ix + 1], h[envs, iy + 1, ix]
-        field = np.where(tx >= ty, h00 + tx * (h10 - h00) + ty * (h11 - h10),
-                         h00 + ty * (h01 - h00) + tx * (h11 - h01))
+        out = np.empty(len(xy))
         prof = self.is_profile[envs]
-        if not prof.any():
-            return field
-        # the polylines of all the envs asked for, searched at once: row r shifted by r * ROW_SHIFT
-        k = self.knots[envs]
-        shift = (np.arange(len(envs)) * ROW_SHIFT)[:, None]
-        flat_x = (k[:, :, 0] + shift).ravel()
-        q = np.clip(xy[:, 0], g.x0, g.x_end) + shift[:, 0]
-        a = np.searchsorted(flat_x, q, side="right") - 1
-        a = np.clip(a, np.arange(len(envs)) * k.shape[1], (np.arange(len(envs)) + 1) * k.shape[1] - 2)
-        xa, xb = flat_x[a], flat_x[a + 1]
-        ha, hb = k[:, :, 1].ravel()[a], k[:, :, 1].ravel()[a + 1]
-        t = np.clip((q - xa) / np.maximum(xb - xa, 1e-12), 0.0, 1.0)
-        return np.where(prof, ha + t * (hb - ha), field)
+        p, f = np.flatnonzero(prof), np.flatnonzero(~prof)
+        if f.size:  # the heightfield's triangles
+            e = envs[f]
+            fx = np.clip((xy[f, 0] - g.x0) / g.res, 0, g.ncol - 1 - 1e-9)
+            fy = np.clip((xy[f, 1] - g.y0) / g.res, 0, g.nrow - 1 - 1e-9)
+            ix, iy = fx.astype(int), fy.astype(int)
+            tx, ty = fx - ix, fy - iy
+            h = self.heights
+            h00, h11 = h[e, iy, ix], h[e, iy + 1, ix + 1]
+            h10, h01 = h[e, iy, ix + 1], h[e, iy + 1, ix]
+            out[f] = np.where(tx >= ty, h00 + tx * (h10 - h00) + ty * (h11 - h10),
+                              h00 + ty * (h01 - h00) + tx * (h11 - h01))
+        if p.size:  # the polylines, all envs' at once: env i's row shifted by i * ROW_SHIFT
+            e = envs[p]
+            k = self.knots.shape[1]
+            shifted = (self.knots[:, :, 0] + (np.arange(len(self.knots)) * ROW_SHIFT)[:, None]).ravel()
+            x = np.clip(xy[p, 0], g.x0, g.x_end)
+            a = np.clip(np.searchsorted(shifted, x + e * ROW_SHIFT, side="right") - 1, e * k, (e + 1) * k - 2)
+            (xa, ha), (xb, hb) = self.knots[e, a - e * k].T, self.knots[e, a + 1 - e * k].T
+            out[p] = ha + np.clip((x - xa) / np.maximum(xb - xa, 1e-12), 0.0, 1.0) * (hb - ha)
+        return out
 
     def grades(self, xy: np.ndarray, yaw: np.ndarray, envs=None,
                half: float = GRADE_HALF_WINDOW) -> tuple[np.ndarray, np.ndarray]:
