@@ -1,10 +1,10 @@
 """What the terrain curriculum sees: each policy on the curriculum's own ground (a preset's terrain,
 default robust_terrain_lift's: risers of 3-10 cm over 10 levels) at levels x target speeds, one
-whole training episode (the policy's ``episode.length``: 20 s) per cell, with the suite's fall criterion; per cell the share of the
-commanded distance walked, the fall, and the curriculum's verdict on that episode
-(``level_change``: up, stay, down). A lane type whose fast draws fall at every level holds its
-lanes at level 0 whatever the policy learns at the speeds the goals ask for. docs/terrain.md
-quotes it.
+whole training episode (the policy's ``episode.length``: 10 s for the shipped ones) per cell, with
+the suite's fall criterion; per cell the share of the commanded distance walked, the fall, and
+the curriculum's verdict on that episode (``level_change``: up, stay, down). A lane type whose
+fast draws fall at every level holds its lanes at level 0 whatever the policy learns at the speeds
+the goals ask for. docs/terrain.md quotes it.
 
     .venv/bin/python bench/curriculum_probe.py runs/x/policy go1_sense --type stairs
 """
@@ -49,7 +49,8 @@ def probe(policy, terrain: dict, kind: str, levels, speeds, seed: int = 3) -> li
         end = int(back[0]) if back.size else last
         walked = float(x[end, i] - x[0, i])
         fell = bool(not alive[-1]) and not back.size
-        verdict = int(level_change([walked], [v * seconds], [fell], terrain["promote_fraction"])[0])
+        verdict = int(level_change([walked], [v * seconds], [fell], terrain["promote_fraction"],
+                                   terrain["start_pad"] - x[0, i])[0])
         rows.append({"level": lv, "target": v, "walked_fraction": round(walked / (v * seconds), 3), "fell": fell,
                      "seconds": round(last / CONTROL_HZ, 2), "verdict": verdict})
     return rows

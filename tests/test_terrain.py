@@ -9,7 +9,7 @@ import pytest
 from hopftrack.config import ConfigError
 from hopftrack.env.config import EnvConfig
 from hopftrack.env.locomotion import LocomotionEnv, robot_for
-from hopftrack.env.terrain import PAD_X, TERRAIN_TYPES, TerrainConfig, difficulty, parse_terrain
+from hopftrack.env.terrain import PAD_X, TERRAIN_TYPES, TerrainConfig, difficulty, level_change, parse_terrain
 
 
 def slope_ground(*a):
@@ -236,6 +236,27 @@ def test_curriculum_rule():
     t.update_levels(np.arange(3), np.full(3, 1.5), fell[:3], np.random.default_rng(0), to_come=3.0)
     t.update_levels(np.arange(3, 6), np.full(3, 1.5), fell[3:], np.random.default_rng(0))
     assert list(t.level) == [2, 2, 2, 4, 4, 4]
+    env.close()
+
+
+def test_the_curriculum_counts_only_the_uneven_ground_past_the_start_pad():
+    """A slow episode that walks the flat start pad and stops at the first riser is not promoted
+    (at 0.2 m/s for 10 s the 1 m pad is half of the 2 m commanded); one that walks half of what it
+    was commanded past the pad is; the pad is the flat ground ahead of where the env started."""
+    env = terrain_env({"stairs": 1.0}, n=4, init_level=0)
+    t = env.terrain
+    assert t.cfg.start_pad == 1.0
+    t.level[:] = 5
+    t.commanded[:] = 2.0
+    t.start_x[:] = [0.0, 0.0, 0.0, 0.5]
+    # the pad only (stuck at the riser); half of the 1 m commanded past it; a quarter (stays); from
+    # 0.5 m ahead of the usual start, 1 m walked is 0.5 m past the pad (commanded there: 1.5 m)
+    t.update_levels(np.arange(4), np.array([1.0, 1.5, 1.25, 1.0]), np.zeros(4, bool), np.random.default_rng(0))
+    assert t.level.tolist() == [4, 6, 5, 5]
+    # the rule itself, with and without a pad
+    assert level_change([1.0], [2.0], [False], 0.5).tolist() == [1]
+    assert level_change([1.0], [2.0], [False], 0.5, pad=1.0).tolist() == [-1]
+    assert level_change([3.0], [5.0], [False], 0.5, pad=1.0).tolist() == [1]
     env.close()
 
 

@@ -33,7 +33,8 @@ stairs    4-8 steps of riser ``lerp(stair_riser, d)`` and tread in ``stair_tread
 * the curriculum (``curriculum``): at the end of an episode an env that walked at least
   ``promote_fraction`` of its commanded distance (and was commanded at least
   ``PROMOTE_MIN_DISTANCE``) goes one level up, even if it fell after that; one that fell before,
-  or walked less than half that, goes one down; past the top level it draws a random level (so
+  or walked less than half that, goes one down; both distances count past the start pad, on the
+  uneven ground only (a slow episode is not promoted for walking the pad); past the top level it draws a random level (so
   the top envs do not forget the easier ground; legged_gym's rule, with the commanded distance
   in place of the lane's length). The commanded distance is the whole episode's: what was
   commanded until the episode ended plus the last target speed over the steps it had left
@@ -82,12 +83,18 @@ ROUGH_CELL = 0.1
 FIELD_MIN_ELEVATION = 1e-3
 
 
-def level_change(distance, commanded, fell, promote_fraction: float) -> np.ndarray:
-    """The curriculum's verdict on finished episodes (int array: +1 up, 0 stay, -1 down): up when
-    the walked ``distance`` (m) is at least ``promote_fraction`` of the whole episode's
-    ``commanded`` distance (and that at least ``PROMOTE_MIN_DISTANCE``), even after a fall; down
-    when it fell before that, or walked less than half of that fraction."""
-    distance, commanded, fell = np.asarray(distance), np.asarray(commanded), np.asarray(fell, bool)
+def level_change(distance, commanded, fell, promote_fraction: float, pad=0.0) -> np.ndarray:
+    """The curriculum's verdict on finished episodes (int array: +1 up, 0 stay, -1 down), on the
+    lane's uneven ground, past the ``pad`` (m) of flat ground ahead of the start: up when the
+    ``distance`` walked there (m) is at least ``promote_fraction`` of what the whole episode
+    commanded there (``commanded`` less the pad, and that at least ``PROMOTE_MIN_DISTANCE``), even
+    after a fall; down when it fell before that, or walked less than half of that fraction. (Counted
+    from the start, a slow episode was promoted for walking the flat pad: at 0.2 m/s for 10 s the
+    1 m pad is half of the 2 m commanded.)"""
+    pad = np.asarray(pad, float)
+    distance = np.maximum(np.asarray(distance, float) - pad, 0.0)
+    commanded = np.maximum(np.asarray(commanded, float) - pad, 0.0)
+    fell = np.asarray(fell, bool)
     f = promote_fraction
     up = (commanded >= PROMOTE_MIN_DISTANCE) & (distance >= f * commanded)
     down = ~up & (fell | ((commanded >= PROMOTE_MIN_DISTANCE) & (distance < 0.5 * f * commanded)))
@@ -459,7 +466,7 @@ class Terrain:
         if self.held or not self.cfg.curriculum or envs.size == 0:
             return
         level = self.level[envs] + level_change(distance, self.commanded[envs] + to_come, fell,
-                                                self.cfg.promote_fraction)
+                                                self.cfg.promote_fraction, self.cfg.start_pad - self.start_x[envs])
         top = level >= self.cfg.levels
         level[top] = rng.integers(0, self.cfg.levels, int(top.sum()))
         self.level[envs] = np.clip(level, 0, self.cfg.levels - 1)
