@@ -34,6 +34,7 @@ import os
 import subprocess
 import sys
 
+import numpy as np
 from pydantic import ValidationError
 
 from hopftrack.config import format_error
@@ -208,6 +209,37 @@ def shown(path: str) -> str:
     """A path inside this repository relative to it (results are committed)."""
     path = os.path.abspath(path)
     return os.path.relpath(path, ROOT) if path.startswith(ROOT + os.sep) else path
+
+
+def terrain_cells(config: str, levels: str, speeds: str):
+    """A preset's (or file's) terrain and the ``--levels`` / ``--speeds`` of a probe on its ground:
+    (TerrainConfig, levels, speeds), or a UsageError naming the flag."""
+    from hopftrack.config import load_config_text
+    from hopftrack.learn.config import TrainConfig
+
+    terrain = TrainConfig.build(load_config_text(config)).env.terrain
+    try:
+        lv = [int(v) for v in levels.split(",")]
+        vs = [float(v) for v in speeds.split(",")]
+    except ValueError:
+        raise UsageError("--levels and --speeds: comma-separated numbers, e.g. --levels 4,6 --speeds 0.2,0.4") from None
+    if not lv or not all(0 <= x < terrain.levels for x in lv):
+        raise UsageError(f"--levels: each in 0..{terrain.levels - 1}")
+    if not vs or not all(0.05 <= v <= 1.5 for v in vs):
+        raise UsageError("--speeds: each in 0.05..1.5 m/s")
+    return terrain, lv, vs
+
+
+def episode_ends(alive, x) -> list[tuple[int, int, bool]]:
+    """Per env of a run on a lane (``alive`` (steps, n) from ``run_policy``, ``x`` (steps + 1, n)
+    the trunk's x per step): the last step alive, the step its walk ends (before a time-out at
+    the lane's end starts it on a new lane) and whether it fell."""
+    out = []
+    for i in range(alive.shape[1]):
+        last = max(int(alive[:, i].sum()) - 1, 0)
+        back = np.flatnonzero(np.diff(x[: last + 1, i]) < -1.0)
+        out.append((last, int(back[0]) if back.size else last, bool(not alive[-1, i]) and not back.size))
+    return out
 
 
 def check_positive(value: float, flag: str, what: str) -> float:

@@ -13,14 +13,12 @@ from __future__ import annotations
 
 import numpy as np
 
-from _runner import Bench
-from hopftrack.config import load_config_text
+from _runner import Bench, episode_ends, terrain_cells
 from hopftrack.env.config import CONTROL_HZ
 from hopftrack.env.terrain import TERRAIN_TYPES, level_change
 from hopftrack.errors import UsageError
 from hopftrack.evaluate.protocol import evaluation_env, run_policy
 from hopftrack.evaluate.terrain import SUITE_FALL
-from hopftrack.learn.config import TrainConfig
 
 BENCH = Bench(__file__, __doc__)
 
@@ -42,13 +40,8 @@ def probe(policy, terrain: dict, kind: str, levels, speeds, seed: int = 3) -> li
     s = run_policy(policy, np.array([v for _, v in cells]), seconds, env_cfg=cfg, seed=seed, on_step=on_step,
                    setup=setup)
     rows = []
-    for i, (lv, v) in enumerate(cells):
-        alive = s["alive"][:, i]
-        last = max(int(alive.sum()) - 1, 0)
-        back = np.flatnonzero(np.diff(x[: last + 1, i]) < -1.0)  # the lane's end: a time-out, then a new lane
-        end = int(back[0]) if back.size else last
+    for i, ((lv, v), (last, end, fell)) in enumerate(zip(cells, episode_ends(s["alive"], x))):
         walked = float(x[end, i] - x[0, i])
-        fell = bool(not alive[-1]) and not back.size
         verdict = int(level_change([walked], [v * seconds], [fell], terrain["promote_fraction"],
                                    terrain["start_pad"] - x[0, i])[0])
         rows.append({"level": lv, "target": v, "walked_fraction": round(walked / (v * seconds), 3), "fell": fell,
@@ -65,16 +58,7 @@ def main(argv=None) -> int:
     args = BENCH.parse(ap, argv)
     if args.type not in TERRAIN_TYPES or args.type == "flat":
         raise UsageError(f"--type {args.type!r}: choose from {', '.join(t for t in TERRAIN_TYPES if t != 'flat')}")
-    terrain = TrainConfig.build(load_config_text(args.config)).env.terrain
-    try:
-        levels = [int(v) for v in args.levels.split(",")]
-        speeds = [float(v) for v in args.speeds.split(",")]
-    except ValueError:
-        raise UsageError("--levels and --speeds: comma-separated numbers, e.g. --levels 0,2,4 --speeds 0.3,0.6") from None
-    if not levels or not all(0 <= lv < terrain.levels for lv in levels):
-        raise UsageError(f"--levels: each in 0..{terrain.levels - 1}")
-    if not speeds or not all(0.05 <= v <= 1.5 for v in speeds):
-        raise UsageError("--speeds: each in 0.05..1.5 m/s")
+    terrain, levels, speeds = terrain_cells(args.config, args.levels, args.speeds)
     args.name = args.name or f"curriculum_probe_{args.type}"
     fields = terrain.to_dict() | {"types": {args.type: 1.0}}
     result = {"type": args.type, "config": args.config, "policies": {}}

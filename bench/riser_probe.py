@@ -31,13 +31,10 @@ from __future__ import annotations
 import mujoco
 import numpy as np
 
-from _runner import Bench, check_positive
-from hopftrack.config import load_config_text
+from _runner import Bench, check_positive, episode_ends, terrain_cells
 from hopftrack.env.config import CONTROL_HZ
-from hopftrack.errors import UsageError
 from hopftrack.evaluate.protocol import evaluation_env, run_policy
 from hopftrack.evaluate.terrain import SUITE_FALL
-from hopftrack.learn.config import TrainConfig
 from hopftrack.robot.model import LEGS
 
 BENCH = Bench(__file__, __doc__)
@@ -142,14 +139,10 @@ def probe(policy, terrain: dict, levels, speeds, episodes: int, seed: int = 5) -
     s = run_policy(policy, np.array([v for _, v in cells]), seconds, env_cfg=cfg, seed=seed, on_step=on_step,
                    setup=setup)
     rows = []
-    for i, (lv, v) in enumerate(cells):
-        alive = s["alive"][:, i]
-        last = max(int(alive.sum()) - 1, 0)
-        back = np.flatnonzero(np.diff(rec.base_x[: last + 1, i]) < -1.0)  # a time-out at the lane's end
-        end = int(back[0]) if back.size else last
+    for i, ((lv, v), (_, end, fell)) in enumerate(zip(cells, episode_ends(s["alive"], rec.base_x))):
         k = knots[i]
         first_up = k[1, 1] > k[0, 1] or (len(k) > 2 and k[2, 1] > k[1, 1])
-        row = {"level": lv, "target": v, "up_first": bool(first_up), "fell": bool(not alive[-1]) and not back.size,
+        row = {"level": lv, "target": v, "up_first": bool(first_up), "fell": fell,
                "walked_fraction": round(float(rec.base_x[end, i] - rec.base_x[0, i]) / (v * seconds), 3)}
         if first_up:
             row |= analyse(rec, i, up_edges(k), end)
@@ -184,16 +177,7 @@ def main(argv=None) -> int:
     ap.add_argument("--episodes", type=int, default=6, help="staircases per level and speed (default 6)")
     args = BENCH.parse(ap, argv)
     check_positive(args.episodes, "--episodes", "number of staircases per cell, e.g. 6")
-    terrain = TrainConfig.build(load_config_text(args.config)).env.terrain
-    try:
-        levels = [int(v) for v in args.levels.split(",")]
-        speeds = [float(v) for v in args.speeds.split(",")]
-    except ValueError:
-        raise UsageError("--levels and --speeds: comma-separated numbers, e.g. --levels 4,6 --speeds 0.2,0.4") from None
-    if not levels or not all(0 <= lv < terrain.levels for lv in levels):
-        raise UsageError(f"--levels: each in 0..{terrain.levels - 1}")
-    if not speeds or not all(0.05 <= v <= 1.5 for v in speeds):
-        raise UsageError("--speeds: each in 0.05..1.5 m/s")
+    terrain, levels, speeds = terrain_cells(args.config, args.levels, args.speeds)
     fields = terrain.to_dict() | {"types": {"stairs": 1.0}}
     result = {"config": args.config, "levels": levels, "speeds": speeds, "episodes": args.episodes, "policies": {}}
     for name, policy in BENCH.policies(args.policies):
