@@ -124,7 +124,8 @@ class TerrainConfig(Section):
     """each env starts at a level drawn from 0 .. init_level"""
     curriculum: bool = True
     """move an env one level up when it walks promote_fraction of the distance its whole episode is
-    commanded, one down when it falls before that or walks less than half of it"""
+    commanded, one down when it falls before that or walks less than half of it (both past the
+    start pad)"""
     promote_fraction: float = Field(0.5, gt=0.0, le=1.0)
     """fraction of the commanded distance an episode must walk to go one level up"""
     length: float = Field(24.0, ge=4.0, le=200.0)
