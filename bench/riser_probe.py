@@ -57,9 +57,10 @@ class Recorder:
     """Per control step and env: the feet's positions, the TG's stance, the riser-face contacts."""
 
     def __init__(self, steps: int):
-        self.steps, self.ready = steps, False
+        self.steps = steps
 
     def setup(self, env) -> None:
+        """Before the run: the env's feet, ground geoms and one ``MjData`` per env model."""
         n = env.num_envs
         m0 = env.physics.models[0]
         self.feet = np.array([m0.geom(f"{leg}_foot").id for leg in LEGS])
@@ -70,14 +71,9 @@ class Recorder:
         self.stance = np.zeros((self.steps + 1, n, 4), bool)
         self.face = np.zeros((self.steps + 1, n, 4), bool)
         self.base_x = np.zeros((self.steps + 1, n))
-        self.alive = np.ones((self.steps + 1, n), bool)
 
     def __call__(self, k, env) -> None:
-        if not self.ready:
-            self.setup(env)
-            self.ready = True
         k = min(k, self.steps)
-        stance = env.control.tg.stance() > 0.5
         for i, (m, d) in enumerate(zip(env.physics.models, self.datas)):
             mujoco.mj_setState(m, d, env.physics.state[i], mujoco.mjtState.mjSTATE_FULLPHYSICS)
             mujoco.mj_fwdPosition(m, d)
@@ -87,7 +83,7 @@ class Recorder:
                 leg = [j for j, f in enumerate(self.feet) if f in g]
                 if leg and g & self.ground and abs(c.frame[2]) < np.sqrt(0.5):
                     self.face[k, i, leg[0]] = True
-        self.stance[k] = stance
+        self.stance[k] = env.control.tg.stance() > 0.5
         self.base_x[k] = env.state.base_pos[:, 0]
 
 
@@ -130,9 +126,10 @@ def probe(policy, terrain: dict, levels, speeds, episodes: int, seed: int = 5) -
 
     def setup(env):
         env.terrain.hold(["stairs"] * len(cells), [lv for lv, _ in cells], seed=seed)
+        rec.setup(env)
 
     def on_step(k, env):
-        if k == 0 or not knots:
+        if k == 0:  # the held ground, the same at every reset
             knots.update({i: env.terrain.knots[i].copy() for i in range(env.num_envs)})
         rec(k, env)
 

@@ -61,7 +61,7 @@ def physics_timers(env, i: int, steps: int) -> dict:
     m = env.physics.models[i]
     d = mujoco.MjData(m)
     mujoco.mj_setState(m, d, env.physics.state[i], mujoco.mjtState.mjSTATE_FULLPHYSICS)
-    d.ctrl[:] = env.physics._control[i, -1]  # the last control step's targets, held
+    d.ctrl[:] = env.physics.controls[i]  # the last control step's targets, held
     mujoco.mj_forward(m, d)
     for t in range(len(d.timer)):
         d.timer[t].duration, d.timer[t].number = 0.0, 0

@@ -71,6 +71,11 @@ class BatchedPhysics:
         return self._out_sensor
 
     @property
+    def controls(self) -> np.ndarray:
+        """(num_envs, nu): the actuator controls of the last control step (the position targets)."""
+        return self._control[:, -1]
+
+    @property
     def time(self) -> np.ndarray:
         return self.state[:, 0]
 

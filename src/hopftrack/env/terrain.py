@@ -36,13 +36,14 @@ stairs    4-8 steps of riser ``lerp(stair_riser, d)`` and tread in ``stair_tread
   or walked less than half that, goes one down; both distances count past the start pad, on the
   uneven ground only (a slow episode is not promoted for walking the pad); past the top level it
   draws a random level (so the top envs do not forget the easier ground; legged_gym's rule, with
-  the commanded distance in place of the lane's length). The commanded distance is the whole episode's: what was
-  commanded until the episode ended plus the last target speed over the steps it had left
-  (legged_gym's ``|v_c| x episode length``), so an episode that falls at the first riser is not
-  promoted for having walked, until then, what it was commanded until then; with ``speed_cap``
-  the target speeds drawn on an uneven lane shrink with its difficulty, to ``speed_cap`` at the top level;
-  with ``speed_max`` a type's lanes draw their targets from a lower range at every level (a
-  fast draw on stairs is a fall at any riser, which would hold its lanes at level 0);
+  the commanded distance in place of the lane's length). The commanded distance is the whole
+  episode's: what was commanded until the episode ended plus the last target speed over the steps
+  it had left (legged_gym's ``|v_c| x episode length``), so an episode that falls at the first
+  riser is not promoted for having walked, until then, what it was commanded until then; with
+  ``speed_cap`` the target speeds drawn on an uneven lane shrink with its difficulty, to
+  ``speed_cap`` at the top level; with ``speed_max`` a type's lanes draw their targets from a
+  lower range at every level (a fast draw on stairs is a fall at any riser, which would hold its
+  lanes at level 0);
 * "height" is relative to the ground under the trunk (:meth:`Terrain.height_at`): the critic's
   base height and the fall criterion's read it; the robot's own estimator measures it from the
   stance feet, as on flat ground. The reward's roll and pitch (``R_roll``, ``R_pitch``) are the
@@ -65,7 +66,8 @@ from hopftrack.config import Section
 #: Metres of ground behind the start; the lowest and highest ground height (m) the heightfield holds.
 BACK = 1.5
 HEIGHT_RANGE = (-2.0, 2.0)
-#: An episode must have been commanded at least this distance (m) past the start pad for its success to promote it.
+#: An episode must have been commanded at least this distance (m) past the start pad for its
+#: success to promote it.
 PROMOTE_MIN_DISTANCE = 1.0
 #: How close (m) to the lane's edge the trunk may come before the episode ends as a time-out.
 EDGE_MARGIN = 0.5
