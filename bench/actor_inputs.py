@@ -21,7 +21,7 @@ def input_norms(policy) -> dict[str, float]:
     """Channel name -> mean column norm of the actor's first linear layer over its inputs."""
     first = next(m for m in policy.actor.modules() if isinstance(m, torch.nn.Linear))
     w = first.weight.detach().numpy()
-    slices = obs_slices(obs_layout(policy.config.env.observation))
+    slices = obs_slices(obs_layout(policy.config.env))
     return {name: float(np.linalg.norm(w[:, sl], axis=0).mean()) for name, sl in slices.items()}
 
 

@@ -46,7 +46,7 @@ def _facts():
     env = EnvConfig()
     demo_md = _doc("docs/demo.md")
     return [
-        pytest.param(_gym_module, r"Observation ``Box\(-inf, inf, \((\d+),\)", (obs_dim(env.observation),),
+        pytest.param(_gym_module, r"Observation ``Box\(-inf, inf, \((\d+),\)", (obs_dim(env),),
                      id="gym-observation-dim"),
         pytest.param(_gym_module, r"action ``Box\(-1, 1, \((\d+),\)", (ACTION_DIM,), id="gym-action-dim"),
         pytest.param(_gym_module, r"``episode_length`` \((\d+)\) steps", (env.episode.length,), id="gym-episode-length"),

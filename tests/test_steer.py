@@ -229,8 +229,8 @@ def test_anchor_holds_the_fine_tuned_actor_to_its_source_where_the_command_is_ze
     source = load_policy(tiny_policy)
     held = _fine_tune(tmp_path, tiny_policy, 10.0, steps=6 * 16 * 8)
     free = _fine_tune(tmp_path, tiny_policy, 0.0, steps=6 * 16 * 8)
-    reference, columns, weight = held.alg.anchor
-    assert free.alg.anchor is None and weight == 10.0
+    reference, columns, weight, actions = held.alg.anchor
+    assert free.alg.anchor is None and weight == 10.0 and actions == 14
     n = held.alg.actor.obs_dim
     assert sorted(columns.tolist()) == [n - 2, n - 1]  # lateral_command, yaw_rate_command
     torch.manual_seed(1)
@@ -289,9 +289,9 @@ def test_a_steering_policy_is_evaluated_without_steering_draws(steer_policy, tin
         obs, *_ = env.step(steer(obs))
     env.close()
     source = load_policy(tiny_policy)
-    actor = build_actor(steer.config.policy, obs_dim(steer.config.env.observation), ACTION_DIM)
-    actor.load_state_dict(grow_inputs(source.actor.state_dict(), layout_of(source.config.env.observation),
-                                      layout_of(steer.config.env.observation)))
+    actor = build_actor(steer.config.policy, obs_dim(steer.config.env), ACTION_DIM)
+    actor.load_state_dict(grow_inputs(source.actor.state_dict(), layout_of(source.config.env),
+                                      layout_of(steer.config.env)))
     grown = Policy(actor, steer.config, "grown")
     a, b = evaluate(source, speeds=(0.4, 1.0), seconds=3.0), evaluate(grown, speeds=(0.4, 1.0), seconds=3.0)
     for k in ("tracking_error", "yaw_deviation"):  # the same up to float32 rounding (the grown layer's sums)

@@ -588,7 +588,7 @@ def test_fine_tuning_to_another_knee_residual_scale_starts_with_the_same_joint_t
         assert new[list(KNEE_JOINTS)].tolist() == [0.3] * 4 and old[list(KNEE_JOINTS)].tolist() == [0.1] * 4
         rng = np.random.default_rng(0)
         obs = rng.normal(size=(64, t.alg.actor.obs_dim)) * 0.5
-        prev = layout_slices(obs_layout(t.cfg.env.observation))["prev_action"]
+        prev = layout_slices(obs_layout(t.cfg.env))["prev_action"]
         obs_new = obs.copy()
         obs_new[:, prev.start:prev.start + 12] *= old / new  # the last action in the new units
         a_old = source(obs)

@@ -12,7 +12,8 @@ import os
 import re
 import sys
 
-from hopftrack.env.observation import ACTION_LAYOUT, OBS_LAYOUT
+from hopftrack.control.layout import action_layout
+from hopftrack.env.observation import OBS_LAYOUT
 from hopftrack.env.rewards import reward_table
 from hopftrack.env.tables import config_table, layout_table, optional_channels_table, sensors_table, terms_table
 from hopftrack.files import atomic_write_text
@@ -25,7 +26,7 @@ def generated() -> dict[str, dict[str, str]]:
     """doc file -> {table name -> table}."""
     env = {
         "observation": layout_table(OBS_LAYOUT, "obs") + optional_channels_table(),
-        "action": layout_table(ACTION_LAYOUT, "action"),
+        "action": layout_table(action_layout(lift=True), "action"),
         "reward": reward_table(),
         "controller-terms": terms_table(),
         "env-config": config_table(prefix="env."),

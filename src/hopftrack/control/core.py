@@ -9,7 +9,8 @@ A control step is two calls around the policy:
    commanded speed, the channels with memory);
 2. :meth:`ControllerCore.act`: action -> joint targets: the action clipped to [-1, 1], the TG
    parameters ``A_h' = a0 + a1 |a_amp|``, ``T' = t0 + t1 |a_per|`` (the terms' ``amplitude``
-   hooks), one TG step, the TG's joint offsets (the terms' ``offsets`` hooks), then
+   hooks) and, where the action has it, the knee lift ``A_k'`` (``TGParams.knee_lift``), one
+   TG step, the TG's joint offsets (the terms' ``offsets`` hooks), then
    :func:`joint_targets`.
 
 Its parameters are one plain :class:`ControlParams` (built from the config tree by
@@ -27,7 +28,7 @@ import numpy as np
 
 from .estimator import STATE as ESTIMATOR_STATE
 from .estimator import EstimatorParams, StateEstimator
-from .layout import ACTION, ACTION_DIM, OBS_LAYOUT, ROBOT_SENSORS, SENSORS, layout_slices
+from .layout import ACTION, ROBOT_SENSORS, SENSORS, action_layout, layout_slices, obs_layout
 from .oscillator import Oscillators
 from .params import TGParams, clip, reference_speed
 from .rotations import wrap_angle
@@ -90,6 +91,8 @@ class ControlParams:
         """Plain JSON values (controller.json's ``control``)."""
         d = dataclasses.asdict(self)
         d["terms"] = {name: dataclasses.asdict(p) for name, p in self.terms.items()}
+        if self.tg.lift_range is None:
+            del d["tg"]["lift_range"]  # as a controller without the lift action always wrote it
         if self.estimator is None:
             del d["estimator"]  # as a controller without one always wrote it
         return d
@@ -114,9 +117,15 @@ class ControlParams:
                    estimator=EstimatorParams.from_dict(d["estimator"]) if d.get("estimator") is not None else None)
 
     @property
+    def action_layout(self) -> tuple:
+        """The action layout: ACTION_LAYOUT, with the knee lift action where the TG has one."""
+        return action_layout(self.tg.lift_action)
+
+    @property
     def obs_layout(self) -> tuple:
-        """The observation layout: OBS_LAYOUT plus the channels of the terms."""
-        rows = OBS_LAYOUT
+        """The observation layout: OBS_LAYOUT (prev_action as long as the action) plus the
+        channels of the terms."""
+        rows = obs_layout(lift=self.tg.lift_action)
         for term in self.make_terms():
             rows += tuple(term.channels())
         return rows
@@ -140,6 +149,7 @@ class ControllerCore:
         self.layout = p.obs_layout
         self.slices = layout_slices(self.layout)
         self.obs_dim = sum(row[1] for row in self.layout)
+        self.action_dim = sum(row[1] for row in p.action_layout)
         self.tg = Oscillators(num_envs, p.tg)
         self._nominal = np.asarray(p.robot.nominal, dtype=np.float64)
         self._lower = np.asarray(p.robot.lower, dtype=np.float64)
@@ -147,7 +157,7 @@ class ControllerCore:
         self._residual_scale = np.asarray(p.residual_scale, dtype=np.float64)
         self._command_term = next((t for t in self.terms if hasattr(t, "command")), None)
         self.state: dict[str, np.ndarray] = {"yaw0": np.zeros(num_envs), "period": np.zeros(num_envs),
-                                             "actions": np.zeros((num_envs, ACTION_DIM))}
+                                             "actions": np.zeros((num_envs, self.action_dim))}
         for term in self.terms:
             for name, shape in term.state.items():
                 self.state.setdefault(name, np.zeros((num_envs, *shape)))
@@ -158,12 +168,14 @@ class ControllerCore:
         self.trunk = None  # the trunk state of the last observation (the estimate, or the sensors')
         self.sensors = None  # the sensor values of the last observation (the terms that read the robot's)
         self.command = np.zeros(num_envs)  # v_c of the last observation
+        # the knee lift A_k' of the last step (N,) (the TG's A_k where the action has no lift)
+        self.knee_lift = np.full(num_envs, p.tg.knee_lift(0.0) if p.tg.lift_action else p.tg.knee_amplitude)
         self.steer = np.zeros((num_envs, 2))  # the steering command (v_y,c, omega_c) of the last observation
 
     # ---------------------------------------------------------------------------- state
     @property
     def action(self) -> np.ndarray:
-        """(N, 14) the clipped action of the last step (the observation's prev_action)."""
+        """(N, action_dim) the clipped action of the last step (the observation's prev_action)."""
         return self.state["actions"]
 
     @property
@@ -184,11 +196,13 @@ class ControllerCore:
     def reset(self, envs: np.ndarray, yaw) -> None:
         """Back to the start of an episode for robots ``envs`` (indices), ``yaw`` (rad) their yaw
         now (the new heading reference): the TG on its limit cycle at the gait's offsets with the
-        zero action's A_h' and T', previous action 0, the terms' state 0."""
+        zero action's A_h', T' (and knee lift), previous action 0, the terms' state 0."""
         s = self.state
         s["yaw0"][envs] = yaw
         s["actions"][envs] = 0.0
         s["period"][envs] = self.box.period(0.0)
+        if self.params.tg.lift_action:
+            self.knee_lift[envs] = self.params.tg.knee_lift(0.0)
         amplitude = self.tg.amplitude.copy()
         amplitude[envs] = self.box.amplitude(0.0)
         mask = np.zeros(self.n, bool)
@@ -273,9 +287,9 @@ class ControllerCore:
         return target
 
     def act(self, action: np.ndarray) -> np.ndarray:
-        """Action (N, 14) -> joint position targets (N, 12): clip (NaN -> 0), TG parameters, one
-        TG step, the TG's offsets with the terms', :func:`joint_targets`."""
-        a = np.asarray(action, dtype=float).reshape(self.n, ACTION_DIM)
+        """Action (N, action_dim) -> joint position targets (N, 12): clip (NaN -> 0), TG parameters,
+        one TG step, the TG's offsets with the terms', :func:`joint_targets`."""
+        a = np.asarray(action, dtype=float).reshape(self.n, self.action_dim)
         a = clip(np.where(a == a, a, 0.0), -1.0, 1.0)  # NaN -> 0 (an infinity clips to +-1)
         self.state["actions"][:] = a
         amplitude = self.box.amplitude(a[:, ACTION["tg_amplitude"]][:, 0])
@@ -283,7 +297,11 @@ class ControllerCore:
             amplitude = term.amplitude(self, amplitude)
         self.state["period"][:] = self.box.period(a[:, ACTION["tg_period"]][:, 0])
         self.tg.step(amplitude, self.period, self.dt)
-        offsets = self.tg.joint_offsets(self.robot.thigh_sign, self.robot.knee_sign)
+        lift = None
+        if self.params.tg.lift_action:
+            self.knee_lift[:] = self.params.tg.knee_lift(a[:, ACTION["tg_lift"]][:, 0])
+            lift = self.knee_lift
+        offsets = self.tg.joint_offsets(self.robot.thigh_sign, self.robot.knee_sign, lift)
         for term in self.terms:
             term.offsets(self, offsets)
         return joint_targets(self._nominal, offsets, a[:, ACTION["residual"]], self._residual_scale,

@@ -31,8 +31,20 @@ ACTION_LAYOUT = (
     ("tg_amplitude", 1, "TG amplitude action: A_h' = a0 + a1 abs(a)", "kept"),
     ("tg_period", 1, "TG period action: T' = t0 + t1 abs(a)", "kept"),
 )
+#: The optional TG action (``env.tg.lift_range``), appended after ACTION_LAYOUT: the swing's knee
+#: lift set by the policy, as it sets A_h' and T'.
+LIFT_ACTION = ("tg_lift", 1, "TG knee lift action: A_k' = (k_lo + k_hi) / 2 + (k_hi - k_lo) / 2 a; only with env.tg.lift_range [k_lo, k_hi]", "kept")
 OBS_DIM = sum(row[1] for row in OBS_LAYOUT)
 ACTION_DIM = sum(row[1] for row in ACTION_LAYOUT)
+
+
+def action_layout(lift: bool = False) -> tuple:
+    """The layout of an action: ACTION_LAYOUT, then (``lift``) the TG's knee lift action."""
+    return ACTION_LAYOUT + ((LIFT_ACTION,) if lift else ())
+
+
+def action_dim(lift: bool = False) -> int:
+    return sum(row[1] for row in action_layout(lift))
 #: The trunk and joint state an observation is made of: name -> size (docs/deploy.md: units and
 #: frames). A controller without a state estimator reads these from the robot (the simulator's
 #: true values); one with the estimator computes them from :data:`ROBOT_SENSORS`.
@@ -71,10 +83,15 @@ def layout_slices(layout) -> dict[str, slice]:
     return out
 
 
-def obs_layout(speed_error_ema=(), steer: bool = False, foot_force: bool = False) -> tuple:
-    """The layout of an observation: OBS_LAYOUT plus the speed-error channels, one per time
-    constant in ``speed_error_ema`` (s), then (``steer``) the lateral-speed and yaw-rate
-    commands, then (``foot_force``) the feet's force readings (the terms' registry order)."""
+def obs_layout(speed_error_ema=(), steer: bool = False, foot_force: bool = False, lift: bool = False) -> tuple:
+    """The layout of an observation: OBS_LAYOUT (its prev_action as long as the action, with the
+    knee lift action when ``lift``) plus the speed-error channels, one per time constant in
+    ``speed_error_ema`` (s), then (``steer``) the lateral-speed and yaw-rate commands, then
+    (``foot_force``) the feet's force readings (the terms' registry order)."""
+    base = OBS_LAYOUT
+    if lift:
+        name, _, what, mirror = OBS_LAYOUT[-1]
+        base = OBS_LAYOUT[:-1] + ((name, action_dim(lift), what, mirror),)
     extra = ()
     if speed_error_ema:
         what, mirror = EXTRA_CHANNELS["speed_error_ema"]
@@ -83,16 +100,17 @@ def obs_layout(speed_error_ema=(), steer: bool = False, foot_force: bool = False
         extra += tuple((name, 1, *EXTRA_CHANNELS[name]) for name in STEER_CHANNELS)
     if foot_force:
         extra += (("foot_force", 4, *EXTRA_CHANNELS["foot_force"]),)
-    return OBS_LAYOUT + extra
+    return base + extra
 
 
 #: The steering commands' channels (``observation.steer``), in their order.
 STEER_CHANNELS = ("lateral_command", "yaw_rate_command")
 
 
-def obs_dim(speed_error_ema=(), steer: bool = False, foot_force: bool = False) -> int:
-    return sum(row[1] for row in obs_layout(speed_error_ema, steer, foot_force))
+def obs_dim(speed_error_ema=(), steer: bool = False, foot_force: bool = False, lift: bool = False) -> int:
+    return sum(row[1] for row in obs_layout(speed_error_ema, steer, foot_force, lift))
 
 
-#: Slices of the action vector by name (``a[:, ACTION["tg_amplitude"]]``).
-ACTION = layout_slices(ACTION_LAYOUT)
+#: Slices of the action vector by name (``a[:, ACTION["tg_amplitude"]]``; ``tg_lift`` where the
+#: action has it).
+ACTION = layout_slices(action_layout(lift=True))

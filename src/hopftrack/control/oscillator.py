@@ -60,10 +60,12 @@ class Oscillators:
                                        p.rk4_substeps, p.alpha, p.sharpness)
         self.amplitude = amplitude.copy()
 
-    def joint_offsets(self, thigh_sign: float, knee_sign: float) -> np.ndarray:
-        """Joint offsets (N, 12) in canonical order: ab/ad 0, thigh, knee."""
-        return joint_offsets(self.x, self.z, self.amplitude[:, None], self.params.knee_amplitude,
-                             thigh_sign, knee_sign, self.unit, self.params.lift_ramp)
+    def joint_offsets(self, thigh_sign: float, knee_sign: float, knee_amplitude=None) -> np.ndarray:
+        """Joint offsets (N, 12) in canonical order: ab/ad 0, thigh, knee; ``knee_amplitude`` (N,)
+        the knee lift per robot (None: the TG's ``A_k``)."""
+        knee = self.params.knee_amplitude if knee_amplitude is None else np.asarray(knee_amplitude)[:, None]
+        return joint_offsets(self.x, self.z, self.amplitude[:, None], knee, thigh_sign, knee_sign, self.unit,
+                             self.params.lift_ramp)
 
     def phase_features(self) -> np.ndarray:
         """(N, 8): cos and sin of each leg's oscillator angle, legs in canonical order."""

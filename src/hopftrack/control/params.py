@@ -74,7 +74,9 @@ class TGParams:
     from an export's ``controller.json``): duty factor ``beta``, knee lift ``A_k``
     (``knee_amplitude``), the gait's per-leg ``phase_offsets``, the Hopf constants, the
     oscillator form (``unit``: radius 1, signals scaled by A_h'; else the paper's radius A_h'),
-    the knee-lift ramp, the start phase, the parameter ``box`` and the rate limit of A_h'."""
+    the knee-lift ramp, the start phase, the parameter ``box``, and ``lift_range`` (None: the
+    knee lift is ``A_k``; [low, high] (rad): the policy sets it with an action of its own,
+    :meth:`knee_lift`)."""
 
     beta: float
     knee_amplitude: float
@@ -86,13 +88,30 @@ class TGParams:
     knee_lift_ramp: float
     start_phase: float
     box: TGScaling
+    lift_range: tuple[float, float] | None = None
 
     @classmethod
     def from_dict(cls, d: dict) -> "TGParams":
         d = dict(d)
         d["box"] = TGScaling(**{k: float(d["box"][k]) for k in ("a0", "a1", "t0", "t1")})
         d["phase_offsets"] = tuple(float(v) for v in d["phase_offsets"])
+        if d.get("lift_range") is not None:
+            d["lift_range"] = tuple(float(v) for v in d["lift_range"])
         return cls(**d)
+
+    @property
+    def lift_action(self) -> bool:
+        """Whether the action has the knee lift (``tg_lift``)."""
+        return self.lift_range is not None
+
+    def knee_lift(self, action):
+        """The knee lift ``A_k' = (k_lo + k_hi) / 2 + (k_hi - k_lo) / 2 a`` (rad) of the lift
+        action ``a`` in [-1, 1], ``[k_lo, k_hi] = lift_range``. Affine as A_h' and T' are, but
+        without their ``|a|``: a zero action is the middle of the range, and the mean action's
+        gradient has a sign there (at the fold of ``|a|`` it has none), where a fine-tune from a
+        policy without the action starts (its A_k the middle of the range)."""
+        lo, hi = self.lift_range
+        return 0.5 * (lo + hi) + 0.5 * (hi - lo) * clip(action, -1.0, 1.0)
 
     @property
     def lift_ramp(self) -> float:

@@ -568,7 +568,8 @@ class Steer(Term):
         if tg.lift_ramp > 0:  # lift the feet for the largest stride of each leg, not only the policy's A_h'
             amp = core.amplitude[:, None]
             extra = lift_scale(np.hypot(amp + fore, side), tg.lift_ramp) - lift_scale(amp, tg.lift_ramp)
-            offsets[:, r.knee] += r.knee_sign * tg.knee_amplitude * np.maximum(extra, 0.0) * np.maximum(-core.tg.z, 0.0)
+            offsets[:, r.knee] += (r.knee_sign * core.knee_lift[:, None] * np.maximum(extra, 0.0)
+                                   * np.maximum(-core.tg.z, 0.0))
 
 
 def stumble_trigger(stumbled, x, z, force, threshold: float, start: float, end: float):

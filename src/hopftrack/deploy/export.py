@@ -31,7 +31,6 @@ import shutil
 import numpy as np
 
 import hopftrack.control
-from hopftrack.control import ACTION_DIM, ACTION_LAYOUT
 from hopftrack.control.layout import ROBOT_SENSOR_DOC, SENSOR_DOC
 from hopftrack.control.runtime import FORMAT, Controller
 from hopftrack.env.config import CONTROL_HZ
@@ -91,6 +90,7 @@ def controller_spec(policy, robot=None) -> dict:
     params = control_params(env, robot)
     doc = ROBOT_SENSOR_DOC if params.estimator is not None else SENSOR_DOC
     obs_dim = sum(row[1] for row in params.obs_layout)
+    action_dim = sum(row[1] for row in params.action_layout)
     return {
         "format": FORMAT,
         "hopftrack_version": __version__,
@@ -98,10 +98,10 @@ def controller_spec(policy, robot=None) -> dict:
         "method": policy.config.method,
         "control": params.to_dict(),
         "onnx": {"file": ACTOR_FILE, "input": "obs", "output": "actions", "dtype": "float32",
-                 "input_shape": ["batch", obs_dim], "output_shape": ["batch", ACTION_DIM], "opset": OPSET,
+                 "input_shape": ["batch", obs_dim], "output_shape": ["batch", action_dim], "opset": OPSET,
                  "contains": "observation normaliser (training statistics) -> MLP -> action mean; not clipped"},
         "observation": {"size": obs_dim, "layout": _layout(params.obs_layout)},
-        "action": {"size": ACTION_DIM, "layout": _layout(ACTION_LAYOUT), "clip": [-1.0, 1.0],
+        "action": {"size": action_dim, "layout": _layout(params.action_layout), "clip": [-1.0, 1.0],
                    "nan": "becomes 0 before clipping"},
         "sensors": {k: {"size": n, "unit": doc[k][0], "meaning": doc[k][1]} for k, n in params.sensors.items()},
         "servo": {"kp": robot.kp, "kd": robot.kd, "torque_limits": [float(v) for v in robot.torque_limit()],

@@ -11,7 +11,8 @@ outside are clipped) and reward: the tables below are appended from their one so
 ``hopftrack.env.observation`` and ``hopftrack.env.locomotion``.
 
 The default config's layout; a shipped policy's observation has the channels of its own config
-(the default policy's: 60), so run a policy in ``Go1SpeedEnv(config=policy.config.env)``
+(the default policy's: 60; ``tg.lift_range`` adds the knee lift to the action, 15 values, and to
+prev_action), so run a policy in ``Go1SpeedEnv(config=policy.config.env)``
 (``hopftrack.learn.policy.load_policy``). With ``env.sensors.estimator`` (the default policy's)
 the velocity and height channels are the state estimator's, from the simulated robot's sensors
 (docs/sensors.md).
@@ -116,8 +117,8 @@ def single_observation_space(dim: int = OBS_DIM) -> spaces.Box:
     return spaces.Box(-np.inf, np.inf, (dim,), np.float64)
 
 
-def single_action_space() -> spaces.Box:
-    return spaces.Box(-1.0, 1.0, (ACTION_DIM,), np.float32)
+def single_action_space(dim: int = ACTION_DIM) -> spaces.Box:
+    return spaces.Box(-1.0, 1.0, (dim,), np.float32)
 
 
 #: Gymnasium-style keyword names for tree fields (the rest: a dotted path, or a unique leaf name).
@@ -232,7 +233,7 @@ class Go1SpeedEnv(gymnasium.Env):
         self.config = _make_config(config, 1, options)
         self.env = LocomotionEnv(self.config)
         self.observation_space = single_observation_space(self.env.obs_dim)
-        self.action_space = single_action_space()
+        self.action_space = single_action_space(self.env.action_dim)
         self.render_mode = render_mode
         self.metadata = {**type(self).metadata, "render_modes": available_render_modes()}
         self.width, self.height, self.camera_name = int(width), int(height), camera_name
@@ -278,7 +279,7 @@ class Go1SpeedEnv(gymnasium.Env):
 
     def step(self, action):
         self._before_reset = None
-        obs, reward, terminated, truncated, info = self.env.step(np.asarray(action, float).reshape(1, ACTION_DIM))
+        obs, reward, terminated, truncated, info = self.env.step(np.asarray(action, float).reshape(1, self.env.action_dim))
         term, trunc = bool(terminated[0]), bool(truncated[0])
         self._shown_qpos = None
         if term or trunc:  # LocomotionEnv already began the next episode: report the last obs
@@ -358,7 +359,7 @@ class Go1SpeedVectorEnv(gymnasium.vector.VectorEnv):
         self.env = LocomotionEnv(self.config)
         self.num_envs = self.config.num_envs
         self.single_observation_space = single_observation_space(self.env.obs_dim)
-        self.single_action_space = single_action_space()
+        self.single_action_space = single_action_space(self.env.action_dim)
         self.observation_space = batch_space(self.single_observation_space, self.num_envs)
         self.action_space = batch_space(self.single_action_space, self.num_envs)
         self.render_mode = render_mode

@@ -36,7 +36,7 @@ import json
 
 import numpy as np
 
-from hopftrack.control import ACTION_DIM, ControllerCore, wrap_angle
+from hopftrack.control import ControllerCore, wrap_angle
 from hopftrack.env.config import CONTROL_HZ, LATERAL_RANGE, YAW_RATE_RANGE, EnvConfig
 from hopftrack.env.control import control_params
 from hopftrack.env.metrics import tracking_error
@@ -91,7 +91,6 @@ def check_steer(lateral, yaw_rate) -> tuple[np.ndarray, np.ndarray]:
 
 
 class LocomotionEnv:
-    action_dim = ACTION_DIM
     #: per-env episode arrays that, with the physics, the controller's state and the generator, are the state
     STATE_ARRAYS = ("episode_length", "target_speed", "target_steer", "prev_actions", "prev_prev_actions", "obs",
                     "actor_obs")
@@ -106,6 +105,7 @@ class LocomotionEnv:
         self.tg = self.control.tg
         self.obs_layout = self.control.layout
         self.obs_dim = self.control.obs_dim
+        self.action_dim = self.control.action_dim
         self.mirror = MirrorMaps(self.robot, self.obs_layout)
         self.dt = 1.0 / CONTROL_HZ
         self.rng = np.random.default_rng(seed)
@@ -113,8 +113,8 @@ class LocomotionEnv:
         self.episode_length = np.zeros(n, dtype=np.int64)
         self.target_speed = np.zeros(n)
         self.target_steer = np.zeros((n, 2))  # (v_y,c m/s, omega_c rad/s): 0 without observation.steer
-        self.prev_actions = np.zeros((n, ACTION_DIM))
-        self.prev_prev_actions = np.zeros((n, ACTION_DIM))
+        self.prev_actions = np.zeros((n, self.action_dim))
+        self.prev_prev_actions = np.zeros((n, self.action_dim))
         self.obs = np.zeros((n, self.obs_dim))  # the last observation: clean (the critic's)
         self.actor_obs = np.zeros((n, self.obs_dim))  # and as the actor saw it (sensor noise)
         self.nan_resets = 0

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from hopftrack.env.observation import OBS_LAYOUT, action_mirror_map, observation_mirror_map
+from hopftrack.env.observation import OBS_LAYOUT, action_mirror_map, obs_slices, observation_mirror_map
 from hopftrack.robot import Robot
 
 
@@ -18,7 +18,8 @@ class MirrorMaps:
     def __init__(self, robot: Robot, layout=None):
         self.robot = robot
         self.obs_perm, self.obs_sign = observation_mirror_map(robot, layout or OBS_LAYOUT)
-        self.act_perm, self.act_sign = action_mirror_map(robot)
+        prev = obs_slices(layout or OBS_LAYOUT)["prev_action"]  # the observation holds the action
+        self.act_perm, self.act_sign = action_mirror_map(robot, prev.stop - prev.start)
         self._torch = {}
 
     def _apply(self, x, perm, sign):

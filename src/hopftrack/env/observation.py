@@ -11,30 +11,42 @@ from hopftrack.control.layout import (ACTION, ACTION_DIM, ACTION_LAYOUT, EXTRA_C
                                       layout_slices)
 from hopftrack.robot import Robot
 
-__all__ = ["ACTION", "ACTION_DIM", "ACTION_LAYOUT", "EXTRA_CHANNELS", "OBS_DIM", "OBS_LAYOUT", "action_mirror_map",
-           "obs_dim", "obs_layout", "obs_slices", "observation_mirror_map"]
+__all__ = ["ACTION", "ACTION_DIM", "ACTION_LAYOUT", "EXTRA_CHANNELS", "OBS_DIM", "OBS_LAYOUT", "action_dim",
+           "action_layout", "action_mirror_map", "obs_dim", "obs_layout", "obs_slices", "observation_mirror_map"]
 
 
-def obs_layout(observation=None) -> tuple:
-    """The layout of an env's observation: OBS_LAYOUT plus the channels ``observation``
-    (an ``ObservationConfig``) switches on."""
-    if observation is None:
+def obs_layout(env=None) -> tuple:
+    """The layout of an env's observation: OBS_LAYOUT (its prev_action as long as the action)
+    plus the channels ``env`` (an ``EnvConfig``: its ``observation`` section) switches on."""
+    if env is None:
         return layout.obs_layout()
-    return layout.obs_layout(observation.speed_error_ema, observation.steer, observation.foot_force is not None)
+    o = env.observation
+    return layout.obs_layout(o.speed_error_ema, o.steer, o.foot_force is not None, env.tg.lift_range is not None)
 
 
-def obs_dim(observation=None) -> int:
-    return sum(row[1] for row in obs_layout(observation))
+def obs_dim(env=None) -> int:
+    return sum(row[1] for row in obs_layout(env))
+
+
+def action_layout(env=None) -> tuple:
+    """The layout of an env's action: ACTION_LAYOUT, with the TG's knee lift where ``env.tg``
+    has a ``lift_range``."""
+    return layout.action_layout(env is not None and env.tg.lift_range is not None)
+
+
+def action_dim(env=None) -> int:
+    return sum(row[1] for row in action_layout(env))
 
 
 def obs_slices(layout_rows=OBS_LAYOUT) -> dict[str, slice]:
     return layout_slices(layout_rows)
 
 
-def action_mirror_map(robot: Robot) -> tuple[np.ndarray, np.ndarray]:
-    """(perm, sign) with ``psi_a(a) = a[perm] * sign``."""
-    perm = np.arange(ACTION_DIM)
-    sign = np.ones(ACTION_DIM)
+def action_mirror_map(robot: Robot, size: int = ACTION_DIM) -> tuple[np.ndarray, np.ndarray]:
+    """(perm, sign) with ``psi_a(a) = a[perm] * sign`` for an action of ``size`` values (the TG
+    actions after the residuals are kept)."""
+    perm = np.arange(size)
+    sign = np.ones(size)
     res = ACTION["residual"]
     perm[res] = res.start + robot.joint_mirror
     sign[res] = robot.joint_mirror_sign
@@ -62,7 +74,7 @@ def observation_mirror_map(robot: Robot, layout=OBS_LAYOUT) -> tuple[np.ndarray,
             sign[s[name]] = -1.0
         elif rule == "legs swapped" and size == 4:
             perm[s[name]] = s[name].start + robot.leg_mirror
-    ap, asg = action_mirror_map(robot)
+    ap, asg = action_mirror_map(robot, s["prev_action"].stop - s["prev_action"].start)
     perm[s["prev_action"]] = s["prev_action"].start + ap
     sign[s["prev_action"]] = asg
     return perm, sign

@@ -10,10 +10,10 @@ import json
 import re
 
 from hopftrack.config import default_of, leaf_fields, type_name
-from hopftrack.control.layout import ROBOT_SENSOR_DOC, ROBOT_SENSORS, SENSOR_DOC, SENSORS
+from hopftrack.control.layout import ROBOT_SENSOR_DOC, ROBOT_SENSORS, SENSOR_DOC, SENSORS, action_layout
 from hopftrack.control.terms import TERMS, adds_channels
 from hopftrack.env.config import TERM_CONFIG, EnvConfig
-from hopftrack.env.observation import ACTION_LAYOUT, EXTRA_CHANNELS, OBS_LAYOUT
+from hopftrack.env.observation import EXTRA_CHANNELS, OBS_LAYOUT
 from hopftrack.env.rewards import reward_table
 
 
@@ -82,5 +82,5 @@ def config_table(cls=None, prefix: str = "") -> str:
 
 def env_tables() -> str:
     return ("Observation:\n\n" + layout_table(OBS_LAYOUT, "obs") + "\nAction:\n\n"
-            + layout_table(ACTION_LAYOUT, "action") + "\nReward (signed weights, summed):\n\n" + reward_table()
+            + layout_table(action_layout(lift=True), "action") + "\nReward (signed weights, summed):\n\n" + reward_table()
             + "\nConfiguration (``EnvConfig``):\n\n" + config_table())

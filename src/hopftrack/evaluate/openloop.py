@@ -30,10 +30,11 @@ def check_tg_setting(tg: TGConfig, amplitude, period) -> None:
                              f"[{lo:g}, {hi:g}] {unit} (other boxes: --env.tg.scaling)")
 
 
-def tg_only_action(box: TGScaling, amplitude, period) -> np.ndarray:
-    """The action (N, 14) with zero residuals whose TG parameters are ``amplitude``, ``period``."""
+def tg_only_action(box: TGScaling, amplitude, period, size: int = ACTION_DIM) -> np.ndarray:
+    """The action (N, ``size``) with zero residuals whose TG parameters are ``amplitude``,
+    ``period`` (a knee lift action, where the action has one, 0: the middle of its range)."""
     amplitude, period = np.broadcast_arrays(np.asarray(amplitude, float), np.asarray(period, float))
-    a = np.zeros((amplitude.size, ACTION_DIM))
+    a = np.zeros((amplitude.size, size))
     a[:, ACTION["tg_amplitude"]] = ((amplitude.ravel() - box.a0) / box.a1)[:, None]
     a[:, ACTION["tg_period"]] = ((period.ravel() - box.t0) / box.t1)[:, None]
     return a
@@ -65,7 +66,8 @@ def run_tg_alone(cfg: EnvConfig, amplitude, period, seconds: float = 10.0, ramp_
     x0, yaw0, x_last, yaw_last = (np.zeros(n) for _ in range(4))
     for k in range(steps):
         ramp = min(1.0, (k + 1) * dt / ramp_seconds) if ramp_seconds > 0 else 1.0
-        _, _, terminated, _, info = env.step(tg_only_action(box, box.a0 + ramp * (amplitude - box.a0), period))
+        action = tg_only_action(box, box.a0 + ramp * (amplitude - box.a0), period, env.action_dim)
+        _, _, terminated, _, info = env.step(action)
         down = alive & info["fell"]
         fall_time[down] = (k + 1) * dt
         alive &= ~terminated

@@ -17,7 +17,7 @@ import os
 
 import torch
 
-from hopftrack.env.observation import ACTION_DIM, obs_dim
+from hopftrack.env.observation import action_dim, obs_dim
 from hopftrack.errors import UsageError
 from hopftrack.files import atomic_write_text, atomic_writer
 from hopftrack.learn.integrity import bytes_digest, check_finite, tree_digest
@@ -126,8 +126,8 @@ def policy_metadata(cfg, iteration: int) -> dict:
     the library versions it was trained with (``eval`` notes a different MuJoCo)."""
     from hopftrack.runinfo import versions
 
-    return {"format": POLICY_FORMAT, "config": cfg.to_dict(), "obs_dim": obs_dim(cfg.env.observation),
-            "action_dim": ACTION_DIM,
+    return {"format": POLICY_FORMAT, "config": cfg.to_dict(), "obs_dim": obs_dim(cfg.env),
+            "action_dim": action_dim(cfg.env),
             "iteration": iteration, "env_steps": iteration * cfg.samples_per_iteration, "versions": versions()}
 
 

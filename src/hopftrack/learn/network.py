@@ -48,12 +48,15 @@ def build_actor(net: PolicyNetConfig, obs_dim: int, action_dim: int) -> torch.nn
         return cls(observation_td(torch.zeros(1, obs_dim)), OBS_GROUPS, "actor", action_dim, **spec)
 
 
-def grow_inputs(state: dict, old_layout, new_layout) -> dict:
+def grow_inputs(state: dict, old_layout, new_layout, grown=("prev_action",)) -> dict:
     """An actor's weights (``state_dict``) for an observation with more channels: the columns of
     the first layer and of the observation normaliser moved to where ``new_layout`` (name, size,
     ...) puts the channels of ``old_layout``; a new channel starts with weight 0 (the actor acts
     as before on it), normaliser mean 0 and std 1. Fine-tuning a forward-only policy into a
-    steering one keeps its gait. ValueError if a channel of the old layout is missing or resized."""
+    steering one keeps its gait. A channel named in ``grown`` may be longer than the source's
+    (prev_action, when the action gains a TG parameter): its first values keep their columns,
+    the new ones start as a new channel. ValueError if a channel of the old layout is missing or
+    resized otherwise."""
     old = {row[0]: row[1] for row in old_layout}
     new_dim = sum(row[1] for row in new_layout)
     old_dim = sum(old.values())
@@ -64,10 +67,10 @@ def grow_inputs(state: dict, old_layout, new_layout) -> dict:
         i += n
     for name, n, *_ in new_layout:
         if name in old:
-            if old[name] != n:
+            if old[name] != n and not (name in grown and old[name] < n):
                 raise ValueError(f"channel {name} has {old[name]} values in the source, {n} here")
-            src += range(starts[name], starts[name] + n)
-            dst += range(j, j + n)
+            src += range(starts[name], starts[name] + old[name])
+            dst += range(j, j + old[name])
         j += n
     if len(src) != old_dim:
         raise ValueError("the source observation has channels this one lacks")
@@ -83,6 +86,30 @@ def grow_inputs(state: dict, old_layout, new_layout) -> dict:
     return out
 
 
+def _output_layer(state: dict) -> tuple[str, str]:
+    """The keys of the MLP's last layer's weight and bias in an actor's ``state_dict``."""
+    last = max((key for key in state if key.startswith("mlp.") and key.endswith(".weight")),
+               key=lambda key: int(key.split(".")[1]))
+    return last, last[: -len("weight")] + "bias"
+
+
+def grow_outputs(state: dict, old_dim: int, new_dim: int, std: float) -> dict:
+    """An actor's weights (``state_dict``) for an action with more values after its ``old_dim``
+    (a TG parameter of its own, ``env.tg.lift_range``): the new output rows and biases start at
+    0, so the new actions' mean is 0 (the middle of their range) and the actor acts as before;
+    their Gaussian std starts at ``std`` (the run's ``policy.init_std``, as a fresh actor's)."""
+    last, bias = _output_layer(state)
+    out = dict(state)
+    for key, fill in ((last, 0.0), (bias, 0.0), ("distribution.std_param", std)):
+        t = state[key]
+        if t.shape[0] != old_dim:
+            raise ValueError(f"{key} has {t.shape[0]} actions, not {old_dim}")
+        g = torch.full((new_dim, *t.shape[1:]), fill, dtype=t.dtype)
+        g[:old_dim] = t
+        out[key] = g
+    return out
+
+
 def rescale_residuals(state: dict, old_scales, new_scales, prev_action: slice) -> dict:
     """An actor's weights (``state_dict``) for joint residuals of other scales (rad per unit,
     (12,) each, ``env.action.joint_residual_scales``) that command the same joint targets: with
@@ -95,9 +122,7 @@ def rescale_residuals(state: dict, old_scales, new_scales, prev_action: slice) -
     old, new = np.asarray(old_scales, dtype=np.float64), np.asarray(new_scales, dtype=np.float64)
     k = torch.as_tensor(np.where((old > 0) & (new > 0), old / np.where(new > 0, new, 1.0), 1.0))
     out = dict(state)
-    last = max((key for key in state if key.startswith("mlp.") and key.endswith(".weight")),
-               key=lambda key: int(key.split(".")[1]))
-    bias = last[: -len("weight")] + "bias"
+    last, bias = _output_layer(state)
     cols = list(range(prev_action.start, prev_action.start + len(k)))
     for key, t in state.items():
         t = t.clone()

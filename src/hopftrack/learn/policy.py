@@ -13,7 +13,7 @@ import numpy as np
 import torch
 
 from hopftrack.env.locomotion import make_env
-from hopftrack.env.observation import ACTION_DIM, obs_dim
+from hopftrack.env.observation import action_dim, obs_dim
 from hopftrack.errors import UsageError
 from hopftrack.files import check_out_dir, move_folder_into_place
 from hopftrack.learn.checkpoint import load_checkpoint, load_policy_files, seal
@@ -90,7 +90,7 @@ def load_policy(path: str | None = None) -> Policy:
         if tree is None:
             raise UsageError(f"{where!r} lacks its 'config' part; it is not a hopftrack policy config")
         cfg = from_saved(tree, where)
-        for key, want in (("obs_dim", obs_dim(cfg.env.observation)), ("action_dim", ACTION_DIM)):
+        for key, want in (("obs_dim", obs_dim(cfg.env)), ("action_dim", action_dim(cfg.env))):
             if key in meta and meta[key] != want:
                 raise UsageError(f"{where!r}: {key} {meta[key]!r} does not match this hopftrack ({want})")
     elif os.path.isfile(path):
@@ -99,7 +99,7 @@ def load_policy(path: str | None = None) -> Policy:
         state = ck["actor"]
     else:
         raise UsageError(f"policy {path!r} does not exist; pass a policy folder, a run folder or a checkpoint.pt")
-    actor = build_actor(cfg.policy, obs_dim(cfg.env.observation), ACTION_DIM)
+    actor = build_actor(cfg.policy, obs_dim(cfg.env), action_dim(cfg.env))
     check_state(state, actor.state_dict(), f"policy {path!r}")  # names, dtypes, shapes, finite
     try:
         actor.load_state_dict(state)
@@ -130,8 +130,8 @@ def configure_policy(source: str | None, out: str, changes: dict) -> dict:
                          "policy's name)")
     policy = load_policy(path)
     new = policy.config.replace(**changes)
-    if obs_dim(new.env.observation) != obs_dim(policy.config.env.observation):
-        raise UsageError("the changes alter the observation layout the actor was trained on; retrain instead")
+    if (obs_dim(new.env), action_dim(new.env)) != (obs_dim(policy.config.env), action_dim(policy.config.env)):
+        raise UsageError("the changes alter the observation or action layout the actor was trained on; retrain instead")
 
     diff = {p: [a, b] for p, a, b in changed_fields(policy.config, new)}
     with open(os.path.join(path, "config.json")) as f:
@@ -155,7 +155,7 @@ def configure_policy(source: str | None, out: str, changes: dict) -> dict:
 
 
 class ExportedPolicy(Policy):
-    """``policy(obs (N, 58)) -> actions (N, 14)`` through ONNX Runtime; same interface as Policy
+    """``policy(obs (N, obs_dim)) -> actions (N, action_dim)`` through ONNX Runtime; same interface as Policy
     (``config``, ``source``, ``env_config``, ``make_env``), no torch module (``actor`` is None)."""
 
     def __init__(self, session, config, source: str, spec: dict):
@@ -179,7 +179,7 @@ def load_exported(folder: str) -> ExportedPolicy:
     where = os.path.join(folder, "controller.json")
     sizes = (spec["observation"]["size"], spec["action"]["size"])
     cfg = from_saved(spec["config"], where)
-    want = (obs_dim(cfg.env.observation), ACTION_DIM)
+    want = (obs_dim(cfg.env), action_dim(cfg.env))
     if sizes != want:
         raise UsageError(f"{where!r}: observation/action sizes {sizes} do not match its config {want}")
     import onnxruntime as ort  # only for export folders

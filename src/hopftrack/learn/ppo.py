@@ -87,15 +87,17 @@ class PMTGPPO(PPO):
             self.symmetry = PaperSymmetry(**symmetry_cfg)
         self.anchor = None  # set_anchor
 
-    def set_anchor(self, reference: torch.nn.Module, new_inputs, weight: float) -> None:
+    def set_anchor(self, reference: torch.nn.Module, new_inputs, weight: float, actions: int | None = None) -> None:
         """Hold the actor to ``reference`` (a frozen actor: the fine-tuning's source) with
         :meth:`anchor_loss` at ``weight``; ``new_inputs``: the observation columns the source did
-        not have, set to 0 for the comparison. Needs the mirror loss (the anchor joins its term)."""
+        not have, set to 0 for the comparison; ``actions``: how many of the first actions the
+        source had (the others, a TG parameter it did not set, are free; None: all). Needs the
+        mirror loss (the anchor joins its term)."""
         if self.symmetry is None or not self.symmetry.use_mirror_loss or self.symmetry.mirror_loss_coeff <= 0:
             raise ValueError("the anchor loss needs the mirror loss on (method symmetry or full, symmetry_alpha > 0)")
         for param in reference.parameters():
             param.requires_grad_(False)
-        self.anchor = (reference.eval(), torch.as_tensor(list(new_inputs), dtype=torch.long), float(weight))
+        self.anchor = (reference.eval(), torch.as_tensor(list(new_inputs), dtype=torch.long), float(weight), actions)
 
     def anchor_loss(self, actor, observations) -> torch.Tensor:
         """``L_anchor = mean_i sum_j |pi(s_i^0)_j - pi_0(s_i)_j|``: the actor's mean action on the
@@ -103,12 +105,12 @@ class PMTGPPO(PPO):
         actor's ``pi_0`` (which does not read them), L1 per sample as the paper's mirror loss,
         averaged over the mini-batch. Added to the PPO loss with ``ppo.anchor_weight``: where the
         command is 0 the fine-tuned policy stays the policy it started from."""
-        reference, columns, _ = self.anchor
+        reference, columns, _, actions = self.anchor
         obs = observations.detach().clone()
         obs["policy"][:, columns] = 0.0
         with torch.no_grad():
-            target = reference(obs)
-        return (actor(obs) - target).abs().sum(-1).mean()
+            target = reference(obs)[..., :actions]
+        return (actor(obs)[..., :actions] - target).abs().sum(-1).mean()
 
     def decouple_behavior(self, max_weight: float = 1.0) -> dict[str, float]:
         """Decoupled PPO (Hilton et al. 2022, "Batch size-invariance for policy optimization"):

@@ -24,7 +24,7 @@ import torch
 from hopftrack.config import get_path, leaf_fields
 from hopftrack.control.layout import layout_slices
 from hopftrack.env.locomotion import make_env
-from hopftrack.env.observation import ACTION_DIM, obs_dim, obs_layout
+from hopftrack.env.observation import action_dim, obs_dim, obs_layout
 from hopftrack.env.physics import default_threads
 from hopftrack.errors import UsageError
 from hopftrack.files import atomic_write_text
@@ -32,7 +32,8 @@ from hopftrack.learn.checkpoint import (
     load_run_checkpoint, policy_metadata, previous_generation, save_checkpoint, save_policy,
 )
 from hopftrack.learn.config import TrainConfig, changed_fields, from_saved
-from hopftrack.learn.network import OBS_GROUPS, actor_spec, build_actor, grow_inputs, mlp_spec, rescale_residuals
+from hopftrack.learn.network import (OBS_GROUPS, actor_spec, build_actor, grow_inputs, grow_outputs, mlp_spec,
+                                     rescale_residuals)
 from hopftrack.learn.policy import Policy, load_policy
 from hopftrack.learn.ppo import PMTGPPO
 from hopftrack.outdir import abandon, check_owned, take
@@ -261,14 +262,14 @@ class Trainer:
         self.iteration = int(ck["iteration"])
         self.history = history
 
-    def _source_networks(self, source: str) -> tuple[dict, dict | None, dict[str, range]]:
-        """``source``'s actor (grown to this run's observation, :func:`grow_inputs`) and critic (a
-        run folder's; None from a policy), and the observation channels its actor did not read
-        (name -> their columns)."""
+    def _source_networks(self, source: str) -> tuple[dict, dict | None, dict[str, range], int]:
+        """``source``'s actor (grown to this run's observation, :func:`grow_inputs`, and action,
+        :func:`grow_outputs`) and critic (a run folder's; None from a policy), the observation
+        columns its actor did not read (name -> their columns), and how many actions it had."""
         ckpt_file = os.path.join(source, CHECKPOINT)
         if os.path.isdir(source) and os.path.exists(ckpt_file):
             ck, _ = load_run_checkpoint(ckpt_file)
-            return ck["actor"], ck["critic"], {}
+            return ck["actor"], ck["critic"], {}, action_dim(self.cfg.env)
         try:
             policy = load_policy(source)
         except UsageError as exc:
@@ -276,26 +277,38 @@ class Trainer:
         if getattr(policy, "actor", None) is None:  # ExportedPolicy (ONNX) is a Policy without torch weights
             raise UsageError(f"init_from {source!r} is an export (ONNX); pass the policy or run folder it came from")
         actor, added = policy.actor.state_dict(), {}
-        old, new = obs_layout(policy.config.env.observation), obs_layout(self.cfg.env.observation)
+        actions, wanted = action_dim(policy.config.env), action_dim(self.cfg.env)
+        if actions > wanted:
+            raise UsageError(f"init_from {source!r}: its action has {actions} values, this run's {wanted} "
+                             "(it sets a TG parameter, env.tg.lift_range, that this run does not)")
+        old, new = obs_layout(policy.config.env), obs_layout(self.cfg.env)
         if old != new:
             try:
                 actor = grow_inputs(actor, old, new)
             except ValueError as exc:
                 raise UsageError(f"init_from {source!r}: its observation does not fit this run's ({exc})") from None
-            known = {o[0] for o in old}
-            added = {name: range(sl.start, sl.stop) for name, sl in layout_slices(new).items() if name not in known}
+            known = {o[0]: o[1] for o in old}
+            for name, sl in layout_slices(new).items():
+                first = known.get(name, 0)  # a grown channel (prev_action): its new values only
+                if sl.start + first < sl.stop:
+                    added[name if first == 0 else f"{name}[{first}:]"] = range(sl.start + first, sl.stop)
+        if actions < wanted:
+            actor = grow_outputs(actor, actions, wanted, self.cfg.policy.init_std)
         old_scales = policy.config.env.action.joint_residual_scales()
         new_scales = self.cfg.env.action.joint_residual_scales()
         if not np.allclose(old_scales, new_scales):  # the same joint targets in the new units
             actor = rescale_residuals(actor, old_scales, new_scales, layout_slices(new)["prev_action"])
-        return actor, None, added
+        return actor, None, added, actions
 
     def _init_weights(self, source: str) -> None:
         """Fine-tuning: the actor (and, from a run folder, the critic) of ``source`` start this run;
         its optimizer, schedule and env start fresh. The networks must have the same shapes."""
-        actor, critic, added = self._source_networks(source)
+        actor, critic, added, actions = self._source_networks(source)
         if added:
             self.notes.append(f"init_from: the new observation channels start with weight 0 ({', '.join(added)})")
+        if actions < action_dim(self.cfg.env):
+            self.notes.append(f"init_from: the new actions (after the source's {actions}) start at mean 0, std "
+                              f"{self.cfg.policy.init_std:g}")
         try:
             self.alg.actor.load_state_dict(actor)
             if critic is not None:
@@ -307,13 +320,14 @@ class Trainer:
 
     def _set_anchor(self, source: str) -> None:
         """``ppo.anchor_weight``: the update holds the actor to ``source``'s (PMTGPPO.anchor_loss)."""
-        actor, _, added = self._source_networks(source)
-        reference = build_actor(self.cfg.policy, obs_dim(self.cfg.env.observation), ACTION_DIM)
+        actor, _, added, actions = self._source_networks(source)
+        reference = build_actor(self.cfg.policy, obs_dim(self.cfg.env), action_dim(self.cfg.env))
         try:
             reference.load_state_dict(actor)
         except (RuntimeError, KeyError, TypeError) as exc:
             raise UsageError(f"init_from {source!r}: its actor does not fit this run's ({str(exc).splitlines()[0][:100]})") from None
-        self.alg.set_anchor(reference, [c for cols in added.values() for c in cols], self.cfg.ppo.anchor_weight)
+        self.alg.set_anchor(reference, [c for cols in added.values() for c in cols], self.cfg.ppo.anchor_weight,
+                            actions)
 
     def policy_config(self) -> dict:
         return policy_metadata(self.cfg, self.iteration)
@@ -325,7 +339,7 @@ class Trainer:
         t0 = time.perf_counter()
         r = self.cfg.runner
         with torch.random.fork_rng(devices=[]):  # the copy's weight init must not draw from training's RNG
-            actor = build_actor(self.cfg.policy, obs_dim(self.cfg.env.observation), ACTION_DIM)
+            actor = build_actor(self.cfg.policy, obs_dim(self.cfg.env), action_dim(self.cfg.env))
         actor.load_state_dict(self.alg.actor.state_dict())
         threads = torch.get_num_threads()
         torch.set_num_threads(1)

@@ -52,6 +52,10 @@ class TGConfig(Section):
     its swing; beta / 2: one pair mid-stance, the other mid-swing, every thigh at the nominal)"""
     amplitude_rate: float = Field(0.0, ge=0.0, le=1e3)
     """largest change of A_h' per second (rad/s) the TG follows (0: none, the paper's)"""
+    lift_range: tuple[float, float] | None = None
+    """[low, high] of the knee lift A_k' (rad) a TG action of its own sets, ``A_k' = (low + high) / 2
+    + (high - low) / 2 a`` (the action gains ``tg_lift``, the observation's prev_action with it;
+    knee_amplitude is then unused); null: the fixed knee_amplitude, the paper's"""
 
     @field_validator("amplitude_range", "period_range")
     @classmethod
@@ -63,6 +67,13 @@ class TGConfig(Section):
         low_ok = v[0] >= 0.0 if amplitude else v[0] > 0.0
         if not (low_ok and v[0] <= v[1] <= top):
             raise ValueError(f"need 0 {'<=' if amplitude else '<'} low <= high <= {top:g}")
+        return v
+
+    @field_validator("lift_range")
+    @classmethod
+    def _lift_range(cls, v):
+        if v is not None and not 0.0 <= v[0] <= v[1] <= 1.5:
+            raise ValueError("need 0 <= low <= high <= 1.5 rad")
         return v
 
     @field_validator("gait")
@@ -84,7 +95,8 @@ class TGConfig(Section):
         return TGParams(beta=self.beta, knee_amplitude=self.knee_amplitude,
                         phase_offsets=tuple(float(v) for v in gait_offsets(self.gait)), alpha=self.alpha,
                         sharpness=self.sharpness, rk4_substeps=self.rk4_substeps, unit=self.oscillator == "unit",
-                        knee_lift_ramp=self.knee_lift_ramp, start_phase=self.start_phase, box=self.box)
+                        knee_lift_ramp=self.knee_lift_ramp, start_phase=self.start_phase, box=self.box,
+                        lift_range=None if self.lift_range is None else tuple(float(v) for v in self.lift_range))
 
     @property
     def box(self) -> TGScaling:
