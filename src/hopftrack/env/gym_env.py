@@ -65,7 +65,7 @@ except ImportError:  # pragma: no cover - older gymnasium
     _SAME_STEP = "SameStep"
 
 #: Per-env scalar entries of ``LocomotionEnv.step``'s info passed through to the gym infos.
-_SCALAR_INFO = ("v_robot", "v_target", "v_ref", "amplitude", "period", "tracking_error",
+_SCALAR_INFO = ("v_robot", "v_target", "v_ref", "amplitude", "period", "knee_lift", "tracking_error",
                 "yaw", "roll", "pitch", "fell", "time_outs", "v_lateral", "yaw_rate")
 #: ... and those of an env with ``env.terrain``.
 _TERRAIN_INFO = ("v_ground", "terrain_level")

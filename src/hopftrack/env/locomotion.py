@@ -439,6 +439,7 @@ class LocomotionEnv:
             "v_ref": v_ref,
             "amplitude": self.amplitude.copy(),
             "period": self.period.copy(),
+            "knee_lift": self.control.knee_lift.copy(),
             "tracking_error": tracking_error(v_r, self.target_speed),
             "yaw": yaw_error,
             "roll": rpy[:, 0],

@@ -84,7 +84,7 @@ class EpisodeStats:
     """Per-iteration means of what the env reports, for the progress bar and TensorBoard."""
 
     KEYS = {"tracking_error": "track/tracking_error", "v_robot": "track/v_robot",
-            "v_ref": "tg/v_ref", "amplitude": "tg/amplitude", "period": "tg/period"}
+            "v_ref": "tg/v_ref", "amplitude": "tg/amplitude", "period": "tg/period", "knee_lift": "tg/knee_lift"}
 
     def __init__(self):
         self.sums: dict[str, float] = {}
