@@ -15,12 +15,15 @@ Per episode whose first staircase goes up, from the contacts MuJoCo makes at eve
   began (0: the foot stood against the face);
 * the **free lift**: how high (cm) a front foot rises over its lift-off point in a swing that
   neither begins nor ends within 15 cm of a riser (the gait's own lift, on a tread or a landing);
+* the **knee lift** the TG swung each foot with (A_k' averaged over the swing: the policy's
+  where it sets it, ``env.tg.lift_range``; else the fixed A_k), in the free swings and in the
+  swings that begin near a riser;
 * the risers the trunk passed (of the first staircase) and the share of the commanded distance
   walked.
 
 Per policy and cell: the episodes, hits per front-foot swing that began within 15 cm of a riser,
 the medians of the hit's swing share, height (cm and share of the riser) and gap, of the free
-lift, the risers passed, the walked share,
+lift, of the knee lift in free and near swings, the risers passed, the walked share,
 the falls. Writes the record ``riser_probe`` of bench/results/results.jsonl (``--name``).
 
     .venv/bin/python bench/riser_probe.py go1_sense runs/x/policy --levels 6 --speeds 0.2,0.4,0.6
@@ -71,6 +74,7 @@ class Recorder:
         self.stance = np.zeros((self.steps + 1, n, 4), bool)
         self.face = np.zeros((self.steps + 1, n, 4), bool)
         self.base_x = np.zeros((self.steps + 1, n))
+        self.knee_lift = np.zeros((self.steps + 1, n))
 
     def __call__(self, k, env) -> None:
         k = min(k, self.steps)
@@ -85,11 +89,12 @@ class Recorder:
                     self.face[k, i, leg[0]] = True
         self.stance[k] = env.control.tg.stance() > 0.5
         self.base_x[k] = env.state.base_pos[:, 0]
+        self.knee_lift[k] = env.control.knee_lift
 
 
 def analyse(rec: Recorder, i: int, edges: np.ndarray, last: int) -> dict:
     """One episode (env ``i``, steps 0..last): its riser hits, swings near a riser, risers passed."""
-    hits, near_swings, apex = [], 0, []
+    hits, near_swings, apex, lift = [], 0, [], {"free": [], "near": []}
     for leg in FRONT:
         swing = ~rec.stance[: last + 1, i, leg]
         starts = np.flatnonzero(swing[1:] & ~swing[:-1]) + 1
@@ -97,11 +102,14 @@ def analyse(rec: Recorder, i: int, edges: np.ndarray, last: int) -> dict:
             e = s + int(np.argmax(~swing[s:])) if (~swing[s:]).any() else last
             x0 = rec.foot[s, i, leg, 0] + rec.radius
             ahead = edges[edges[:, 0] >= x0 - 0.01]
+            knee = float(rec.knee_lift[s:e + 1, i].mean())
             if not ahead.size or ahead[0, 0] - x0 > NEAR:  # a free swing: its lift over its lift-off point
                 if e > s and (not ahead.size or ahead[0, 0] - rec.foot[e, i, leg, 0] > NEAR):
                     apex.append(100 * float(rec.foot[s:e + 1, i, leg, 2].max() - rec.foot[s, i, leg, 2]))
+                    lift["free"].append(knee)
                 continue
             near_swings += 1
+            lift["near"].append(knee)
             xe, lo, hi = ahead[0]
             face = np.flatnonzero(rec.face[s:e + 1, i, leg])
             if face.size:
@@ -112,7 +120,7 @@ def analyse(rec: Recorder, i: int, edges: np.ndarray, last: int) -> dict:
                              "gap_cm": 100 * max(xe - x0, 0.0)})
     passed = int((rec.base_x[: last + 1, i].max() > edges[:, 0]).sum()) if edges.size else 0
     return {"hits": hits, "near_swings": near_swings, "free_swing_lift_cm": apex, "risers": int(len(edges)),
-            "passed": passed}
+            "passed": passed, "knee_lift_free": lift["free"], "knee_lift_near": lift["near"]}
 
 
 def probe(policy, terrain: dict, levels, speeds, episodes: int, seed: int = 5) -> list[dict]:
@@ -161,6 +169,9 @@ def summary(rows: list[dict]) -> dict:
             "hit_swing_share": med("swing_share"), "hit_height_share": med("height_share"),
             "hit_height_cm": med("height_cm"), "riser_cm": med("riser_cm"), "hit_gap_cm": med("gap_cm"),
             "free_swing_lift_cm": round(float(np.median(lift)), 2) if lift else None,
+            **{f"knee_lift_{k}": round(float(np.median(v)), 3) if v else None
+               for k, v in (("free", [a for r in up for a in r["knee_lift_free"]]),
+                            ("near", [a for r in up for a in r["knee_lift_near"]]))},
             "risers_passed": [r["passed"] for r in up], "risers": [r["risers"] for r in up],
             "walked_fraction": round(float(np.median([r["walked_fraction"] for r in rows])), 3),
             "falls": sum(r["fell"] for r in rows)}
@@ -187,7 +198,8 @@ def main(argv=None) -> int:
         for key, c in cells.items():
             print(f"  {key:>8}  {c['up_first']}/{c['episodes']} up, {c['hits']}/{c['near_swings']} hits "
                   f"({c['hits_per_near_swing']}), share {c['hit_swing_share']}, height {c['hit_height_cm']} cm of "
-                  f"{c['riser_cm']}, gap {c['hit_gap_cm']}; free lift {c['free_swing_lift_cm']} cm; passed "
+                  f"{c['riser_cm']}, gap {c['hit_gap_cm']}; free lift {c['free_swing_lift_cm']} cm; knee lift free / near "
+                  f"{c['knee_lift_free']} / {c['knee_lift_near']} rad; passed "
                   f"{c['risers_passed']} of {c['risers']}; walked {c['walked_fraction']}; falls {c['falls']}",
                   flush=True)
     BENCH.save(args, result)
