@@ -33,7 +33,8 @@ ACTION_LAYOUT = (
 )
 #: The optional TG action (``env.tg.lift_range``), appended after ACTION_LAYOUT: the swing's knee
 #: lift set by the policy, as it sets A_h' and T'.
-LIFT_ACTION = ("tg_lift", 1, "TG knee lift action: A_k' = (k_lo + k_hi) / 2 + (k_hi - k_lo) / 2 a; only with env.tg.lift_range [k_lo, k_hi]", "kept")
+LIFT_ACTION = ("tg_lift", 1, "TG knee lift action: A_k' = (k_lo + k_hi) / 2 + (k_hi - k_lo) / 2 a; only with "
+               "env.tg.lift_range [k_lo, k_hi]", "kept")
 OBS_DIM = sum(row[1] for row in OBS_LAYOUT)
 ACTION_DIM = sum(row[1] for row in ACTION_LAYOUT)
 
@@ -45,6 +46,8 @@ def action_layout(lift: bool = False) -> tuple:
 
 def action_dim(lift: bool = False) -> int:
     return sum(row[1] for row in action_layout(lift))
+
+
 #: The trunk and joint state an observation is made of: name -> size (docs/deploy.md: units and
 #: frames). A controller without a state estimator reads these from the robot (the simulator's
 #: true values); one with the estimator computes them from :data:`ROBOT_SENSORS`.
