@@ -66,7 +66,8 @@ def test_the_lift_channel_is_kept_by_the_mirror_and_the_maps_are_involutions(rob
     np.testing.assert_array_equal(m.mirror_action(m.mirror_action(a)), a)
     prev = {r[0]: r[1] for r in rows}["prev_action"]
     start = sum(r[1] for r in rows[:[r[0] for r in rows].index("prev_action")])
-    np.testing.assert_array_equal(m.mirror_observation(o)[:, start:start + prev], m.mirror_action(o[:, start:start + prev]))
+    cols = slice(start, start + prev)
+    np.testing.assert_array_equal(m.mirror_observation(o)[:, cols], m.mirror_action(o[:, cols]))
     assert [r[0] for r in action_layout(lift=True)][-1] == "tg_lift"
 
 
@@ -121,7 +122,8 @@ def lift_policy(tmp_path_factory):
     from hopftrack.learn.trainer import Trainer
 
     runs = tmp_path_factory.mktemp("lift")
-    for name, kw in (("source", {}), ("lift", {"env.tg.lift_range": LIFT, "init_from": str(runs / "source" / "policy")})):
+    grown = {"env.tg.lift_range": LIFT, "init_from": str(runs / "source" / "policy")}
+    for name, kw in (("source", {}), ("lift", grown)):
         t = Trainer(tiny_config(**kw), str(runs / name), quiet=True)
         try:
             t.train()
