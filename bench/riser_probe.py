@@ -19,12 +19,15 @@ Per episode whose first staircase goes up, from the contacts MuJoCo makes at eve
   where it sets it, ``env.tg.lift_range``; else the fixed A_k), in the free swings and in the
   swings that begin near a riser;
 * the risers the trunk passed (of the first staircase) and the share of the commanded distance
-  walked.
+  walked;
+* for an episode that fell, how: the trunk's pitch and roll at the fall (+ pitch: nose down)
+  against the fall criterion's limits (``pitch``, ``roll``, else ``other``: trunk low or a body on
+  the ground), and where: on the first flight's way up (the risers it had passed) or past its top.
 
 Per policy and cell: the episodes, hits per front-foot swing that began within 15 cm of a riser,
 the medians of the hit's swing share, height (cm and share of the riser) and gap, of the free
 lift, of the knee lift in free and near swings, the risers passed, the walked share,
-the falls. Writes the record ``riser_probe`` of bench/results/results.jsonl (``--name``).
+the falls, and the falls per cause and place. Writes the record ``riser_probe`` of bench/results/results.jsonl (``--name``).
 
     .venv/bin/python bench/riser_probe.py go1_sense runs/x/policy --levels 6 --speeds 0.2,0.4,0.6
 """
@@ -143,6 +146,7 @@ def probe(policy, terrain: dict, levels, speeds, episodes: int, seed: int = 5) -
 
     s = run_policy(policy, np.array([v for _, v in cells]), seconds, env_cfg=cfg, seed=seed, on_step=on_step,
                    setup=setup)
+    limits = cfg.episode.fall
     rows = []
     for i, ((lv, v), (_, end, fell)) in enumerate(zip(cells, episode_ends(s["alive"], rec.base_x))):
         k = knots[i]
@@ -151,6 +155,13 @@ def probe(policy, terrain: dict, levels, speeds, episodes: int, seed: int = 5) -
                "walked_fraction": round(float(rec.base_x[end, i] - rec.base_x[0, i]) / (v * seconds), 3)}
         if first_up:
             row |= analyse(rec, i, up_edges(k), end)
+            if fell:
+                f = min(end + 1, len(s["pitch"]) - 1)  # the step that fell (its info: before the reset)
+                pitch, roll = float(s["pitch"][f, i]), float(s["roll"][f, i])
+                cause = ("pitch" if abs(pitch) > limits.max_pitch else "roll" if abs(roll) > limits.max_roll
+                         else "other")
+                row["fall"] = {"pitch": round(pitch, 3), "roll": round(roll, 3), "cause": cause,
+                               "where": "up" if row["passed"] < row["risers"] else "past the top"}
         rows.append(row)
     return rows
 
@@ -174,7 +185,9 @@ def summary(rows: list[dict]) -> dict:
                             ("near", [a for r in up for a in r["knee_lift_near"]]))},
             "risers_passed": [r["passed"] for r in up], "risers": [r["risers"] for r in up],
             "walked_fraction": round(float(np.median([r["walked_fraction"] for r in rows])), 3),
-            "falls": sum(r["fell"] for r in rows)}
+            "falls": sum(r["fell"] for r in rows),
+            "up_falls": {f"{c}, {w}": sum(r.get("fall", {}).get("cause") == c and r["fall"]["where"] == w for r in up)
+                         for c in ("pitch", "roll", "other") for w in ("up", "past the top")}}
 
 
 def main(argv=None) -> int:
@@ -200,8 +213,8 @@ def main(argv=None) -> int:
                   f"({c['hits_per_near_swing']}), share {c['hit_swing_share']}, height {c['hit_height_cm']} cm of "
                   f"{c['riser_cm']}, gap {c['hit_gap_cm']}; free lift {c['free_swing_lift_cm']} cm; knee lift free / near "
                   f"{c['knee_lift_free']} / {c['knee_lift_near']} rad; passed "
-                  f"{c['risers_passed']} of {c['risers']}; walked {c['walked_fraction']}; falls {c['falls']}",
-                  flush=True)
+                  f"{c['risers_passed']} of {c['risers']}; walked {c['walked_fraction']}; falls {c['falls']} (up-first: "
+                  + (", ".join(f"{n} {k}" for k, n in c["up_falls"].items() if n) or "none") + ")", flush=True)
     BENCH.save(args, result)
     return 0
 
