@@ -18,6 +18,7 @@ import numpy as np
 
 from _runner import BENCH_DIR, Bench, check_positive, episode_ends, terrain_cells
 from hopftrack.env.config import CONTROL_HZ
+from hopftrack.errors import UsageError
 from hopftrack.evaluate.protocol import evaluation_env, run_policy
 from hopftrack.evaluate.terrain import SUITE_FALL
 from hopftrack.files import atomic_savefig, writable_file
@@ -92,7 +93,10 @@ def main(argv=None) -> int:
     args = BENCH.parse(ap, argv)
     check_positive(args.episodes, "--episodes", "number of runs per ground and speed, e.g. 3")
     writable_file(args.plot, "--plot", ".png")
-    terrain, (level,), speeds = terrain_cells(args.config, str(args.level), args.speeds)
+    terrain, _, speeds = terrain_cells(args.config, "0", args.speeds)
+    level = args.level
+    if not 0 <= level < terrain.levels:
+        raise UsageError(f"--level {level}: give a level in 0..{terrain.levels - 1}")
     result = {"config": args.config, "level": level, "speeds": speeds, "episodes": args.episodes, "policies": {}}
     for name, policy in BENCH.policies(args.policies):
         cells = lift_runs(policy, terrain.to_dict(), level, speeds, args.episodes)

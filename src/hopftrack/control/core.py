@@ -169,7 +169,7 @@ class ControllerCore:
         self.sensors = None  # the sensor values of the last observation (the terms that read the robot's)
         self.command = np.zeros(num_envs)  # v_c of the last observation
         # the knee lift A_k' of the last step (N,) (the TG's A_k where the action has no lift)
-        self.knee_lift = np.full(num_envs, p.tg.knee_lift(0.0) if p.tg.lift_action else p.tg.knee_amplitude)
+        self.knee_lift = np.full(num_envs, p.tg.knee_lift(0.0))
         self.steer = np.zeros((num_envs, 2))  # the steering command (v_y,c, omega_c) of the last observation
 
     # ---------------------------------------------------------------------------- state
@@ -201,8 +201,7 @@ class ControllerCore:
         s["yaw0"][envs] = yaw
         s["actions"][envs] = 0.0
         s["period"][envs] = self.box.period(0.0)
-        if self.params.tg.lift_action:
-            self.knee_lift[envs] = self.params.tg.knee_lift(0.0)
+        self.knee_lift[envs] = self.params.tg.knee_lift(0.0)
         amplitude = self.tg.amplitude.copy()
         amplitude[envs] = self.box.amplitude(0.0)
         mask = np.zeros(self.n, bool)

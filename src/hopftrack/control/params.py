@@ -106,10 +106,12 @@ class TGParams:
 
     def knee_lift(self, action):
         """The knee lift ``A_k' = (k_lo + k_hi) / 2 + (k_hi - k_lo) / 2 a`` (rad) of the lift
-        action ``a`` in [-1, 1], ``[k_lo, k_hi] = lift_range``. Affine as A_h' and T' are, but
+        action ``a`` in [-1, 1], ``[k_lo, k_hi] = lift_range`` (without a lift range: ``A_k``). Affine as A_h' and T' are, but
         without their ``|a|``: a zero action is the middle of the range, and the mean action's
         gradient has a sign there (at the fold of ``|a|`` it has none), where a fine-tune from a
         policy without the action starts (its A_k the middle of the range)."""
+        if self.lift_range is None:
+            return np.full(np.shape(action), self.knee_amplitude)
         lo, hi = self.lift_range
         return 0.5 * (lo + hi) + 0.5 * (hi - lo) * clip(action, -1.0, 1.0)
 
